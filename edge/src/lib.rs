@@ -1,0 +1,14 @@
+//! `fly0-edge`: the drone side of Fly0.
+//!
+//! The core of this crate is sans-I/O: plain structs and functions that take
+//! their inputs (grounding, depth frame, intrinsics, extrinsics, pose at capture
+//! time, map, `now`) and return decisions. Nothing in the core reads a clock,
+//! opens a socket or touches a file; adapters (zenoh, MAVLink, recorder) live
+//! beside it and are the only place where the outside world is touched.
+//!
+//! Frames follow `DESIGN.md`: world ENU (origin at take-off, ground at z = 0),
+//! body FLU, camera optical (x right, y down, z forward). Time is `i64`
+//! nanoseconds supplied by the caller.
+
+pub mod geometry;
+pub mod time;
