@@ -1,1 +1,2 @@
+//! Interface-core benchmarks (filled in with the semantic update pipeline).
 fn main() {}
