@@ -1,2 +1,216 @@
-//! Interface-core benchmarks (filled in with the semantic update pipeline).
-fn main() {}
+//! Interface-core benchmarks: ROI aggregation on the largest patch, and a
+//! full semantic update (lift → relation → projection → anchor) in a
+//! cluttered map. Besides criterion's estimates, prints the median and P95
+//! of individually timed updates, since the target is a P95.
+
+use criterion::{BatchSize, Criterion};
+use fly0_edge::camera::{GroundingFraming, Intrinsics};
+use fly0_edge::config::CoreConfig;
+use fly0_edge::geometry::Pose;
+use fly0_edge::interface::InterfaceCore;
+use fly0_edge::lift::{roi_statistics, Capture, DepthFrame, LiftConfig, PixelRect, RoiScratch};
+use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
+use fly0_proto::cloud_to_edge::Outcome;
+use fly0_proto::{Grounding, ImageSize, Relation};
+use glam::{DMat3, DQuat, DVec3};
+use std::hint::black_box;
+use std::time::Instant;
+
+const W: u32 = 896;
+const UAV: DVec3 = DVec3::new(0.0, 0.0, 2.0);
+
+/// Deterministic xorshift noise in [0, 1).
+struct Noise(u64);
+
+impl Noise {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// A depth frame of a surface at ~9 m with 5 cm noise and 10 % dropouts.
+fn noisy_depth() -> DepthFrame {
+    let mut noise = Noise(0x9E37_79B9_7F4A_7C15);
+    let data = (0..W * W)
+        .map(|_| {
+            if noise.next() < 0.1 {
+                f32::NAN
+            } else {
+                (9.0 + 0.05 * (noise.next() - 0.5)) as f32
+            }
+        })
+        .collect();
+    DepthFrame::new(W, W, data).expect("size matches")
+}
+
+/// A cluttered 30 m window: ground plus 40 pillars and blocks, one sweep.
+fn cluttered_map() -> OccupancyMap {
+    let mut noise = Noise(42);
+    let mut blocks = Vec::new();
+    for _ in 0..40 {
+        let (x, y) = (noise.next() * 28.0 - 14.0, noise.next() * 28.0 - 14.0);
+        if (x.abs() < 2.0 && y.abs() < 2.0) || (x > 6.0 && x < 12.0 && y.abs() < 3.0) {
+            continue; // keep the UAV and the target's front clear
+        }
+        let size = DVec3::new(
+            0.3 + noise.next() * 2.0,
+            0.3 + noise.next() * 2.0,
+            1.0 + noise.next() * 6.0,
+        );
+        let min = DVec3::new(x, y, 0.0);
+        blocks.push((min, min + size));
+    }
+    blocks.push((DVec3::new(9.0, -1.0, 0.0), DVec3::new(11.0, 1.0, 1.5))); // the target
+    let mut points = Vec::new();
+    for el in -7..=52 {
+        for az in 0..360 {
+            let (el, az) = (f64::from(el).to_radians(), f64::from(az).to_radians());
+            let dir = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let mut nearest = if dir.z < 0.0 {
+                -UAV.z / dir.z
+            } else {
+                f64::INFINITY
+            };
+            for (min, max) in &blocks {
+                nearest = nearest.min(slab(*min, *max, UAV, dir));
+            }
+            if nearest < 30.0 {
+                points.push((dir * nearest).as_vec3());
+            }
+        }
+    }
+    let mut map = OccupancyMap::new(OccupancyConfig::default()).expect("default config is valid");
+    let lidar = Pose::new(UAV, DQuat::IDENTITY).expect("unit quaternion");
+    for stamp in 0..3 {
+        map.insert_scan(&points, &lidar, stamp)
+            .expect("stamps increase");
+    }
+    map
+}
+
+fn slab(min: DVec3, max: DVec3, origin: DVec3, dir: DVec3) -> f64 {
+    let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+    for axis in 0..3 {
+        let inv = 1.0 / dir[axis];
+        let (a, b) = (
+            (min[axis] - origin[axis]) * inv,
+            (max[axis] - origin[axis]) * inv,
+        );
+        t0 = t0.max(a.min(b));
+        t1 = t1.min(a.max(b));
+    }
+    if t0 <= t1 {
+        t0
+    } else {
+        f64::INFINITY
+    }
+}
+
+fn capture(depth: &DepthFrame) -> Capture<'_> {
+    let rotation = DQuat::from_mat3(&DMat3::from_cols(
+        DVec3::new(0.0, -1.0, 0.0),
+        DVec3::new(0.0, 0.0, -1.0),
+        DVec3::new(1.0, 0.0, 0.0),
+    ));
+    Capture {
+        depth,
+        intrinsics: Intrinsics {
+            fx: 448.0,
+            fy: 448.0,
+            cx: 448.0,
+            cy: 448.0,
+            width: W,
+            height: W,
+        },
+        framing: GroundingFraming::new(ImageSize {
+            width: W,
+            height: W,
+        })
+        .expect("non-empty"),
+        body_from_camera: Pose::new(DVec3::ZERO, rotation).expect("unit quaternion"),
+        world_from_body: Pose::from_position_yaw(UAV, 0.0).expect("finite"),
+        stamp: 10,
+    }
+}
+
+fn reply(relation: Relation) -> Outcome {
+    let grounding = Grounding::new(
+        [448.0, 448.0],
+        [300.0, 300.0, 600.0, 600.0],
+        relation,
+        0.85,
+        ImageSize::GROUNDING,
+    )
+    .expect("valid grounding");
+    Outcome::Grounded {
+        image: ImageSize::GROUNDING,
+        grounding,
+        second: None,
+    }
+}
+
+fn benches(c: &mut Criterion, depth: &DepthFrame, map: &OccupancyMap) {
+    let config = LiftConfig::default();
+    let rect = PixelRect {
+        x0: 400,
+        y0: 400,
+        x1: 497,
+        y1: 497,
+    };
+    let mut scratch = RoiScratch::new();
+    c.bench_function("roi_statistics_97x97", |b| {
+        b.iter(|| roi_statistics(black_box(depth), rect, &config, &mut scratch))
+    });
+    let core = InterfaceCore::new(&CoreConfig::default());
+    let capture = capture(depth);
+    for relation in [Relation::Front, Relation::Behind, Relation::Around] {
+        let outcome = reply(relation);
+        c.bench_function(&format!("semantic_update_{relation}"), |b| {
+            b.iter_batched(
+                || core.clone(),
+                |mut core| core.process(&outcome, &capture, map),
+                BatchSize::LargeInput,
+            )
+        });
+    }
+}
+
+/// Times `n` individual updates and prints median and P95.
+fn percentiles(depth: &DepthFrame, map: &OccupancyMap) {
+    let capture = capture(depth);
+    let base = InterfaceCore::new(&CoreConfig::default());
+    for relation in [Relation::Front, Relation::Behind, Relation::Around] {
+        let outcome = reply(relation);
+        let mut samples: Vec<f64> = (0..2000)
+            .map(|_| {
+                let mut core = base.clone();
+                let start = Instant::now();
+                let report = core.process(&outcome, &capture, map);
+                let elapsed = start.elapsed().as_secs_f64() * 1e6;
+                black_box(report);
+                elapsed
+            })
+            .collect();
+        samples.sort_by(f64::total_cmp);
+        let at = |q: f64| samples[((samples.len() - 1) as f64 * q) as usize];
+        let kind = base.clone().process(&outcome, &capture, map).outcome.kind();
+        println!(
+            "semantic_update_{relation} ({kind}): median {:.1} µs, P95 {:.1} µs over {} runs",
+            at(0.5),
+            at(0.95),
+            samples.len()
+        );
+    }
+}
+
+fn main() {
+    let depth = noisy_depth();
+    let map = cluttered_map();
+    let mut criterion = Criterion::default().configure_from_args();
+    benches(&mut criterion, &depth, &map);
+    criterion.final_summary();
+    percentiles(&depth, &map);
+}

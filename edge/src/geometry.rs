@@ -17,7 +17,9 @@ pub enum PoseError {
     #[error("pose rotation is not finite")]
     NonFiniteRotation,
     /// The rotation quaternion is not of unit length.
-    #[error("pose rotation quaternion has norm {norm}, expected 1 +/- {UNIT_QUATERNION_TOLERANCE}")]
+    #[error(
+        "pose rotation quaternion has norm {norm}, expected 1 +/- {UNIT_QUATERNION_TOLERANCE}"
+    )]
     NonUnitRotation {
         /// The norm that was received.
         norm: f64,

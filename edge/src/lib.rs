@@ -10,5 +10,19 @@
 //! body FLU, camera optical (x right, y down, z forward). Time is `i64`
 //! nanoseconds supplied by the caller.
 
+// Shared vocabulary.
+pub mod config;
 pub mod geometry;
 pub mod time;
+
+// The semantic-to-geometric interface (sans-I/O core).
+pub mod anchor;
+pub mod camera;
+pub mod clause;
+pub mod goal;
+pub mod interface;
+pub mod lift;
+pub mod mission;
+pub mod occupancy;
+pub mod projection;
+pub mod schedule;

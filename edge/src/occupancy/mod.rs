@@ -1,0 +1,1256 @@
+//! LiDAR ring-buffer occupancy map: the local free-space set `F_t` of the
+//! paper's goal projection and the obstacle buffer of the planner.
+//!
+//! # What it is
+//!
+//! A 30 m × 30 m × 8 m window of 0.2 m voxels (150 × 150 × 40, paper appendix
+//! *Fixed constants*) that follows the UAV. Each LiDAR scan is ray cast from
+//! the sensor origin: voxels a ray passes through collect a *miss*, the voxel
+//! of its endpoint a *hit*. Occupied voxels are inflated by 0.45 m. Unknown
+//! voxels are never free: goal projection asks [`OccupancyMap::is_navigable`]
+//! (known free *and* not inflated) and the planner asks
+//! [`OccupancyMap::distance_to_obstacle`].
+//!
+//! # Design choices
+//!
+//! * **Ring buffer, no copies.** A world voxel `w = floor(p / voxel)` is
+//!   stored in slot `w mod dims` (per axis, Euclidean). Recentring only moves
+//!   the window's bounds; the slabs that scroll out are reset to unknown (and
+//!   their inflation withdrawn), the voxels that stay are not touched
+//!   ([`ring`]).
+//! * **Window placement.** Horizontally the window is centred on the UAV
+//!   (to the nearest voxel boundary). Vertically it is centred on the UAV too
+//!   — the planner needs room above *and* below the vehicle whatever its
+//!   altitude, and a fixed band would leave a UAV flying above it with an
+//!   all-unknown map — but its bottom is clamped to
+//!   [`OccupancyConfig::window_floor_z_m`] (default −0.4 m: two voxels of
+//!   slack below the ground at z = 0 for range noise and pose drift). Nothing
+//!   below ground is worth mapping, so for every altitude up to 3.6 m the
+//!   window is the fixed band [−0.4 m, 7.6 m], which holds the ground and
+//!   almost all of the accepted goal band [0.8 m, 8.0 m] and never scrolls
+//!   vertically; above 3.6 m it keeps ±4 m around the UAV. Goal candidates
+//!   above the window's top are unknown and therefore rejected, never
+//!   accepted blindly.
+//! * **Log-odds with clamping, one update per voxel per scan.** Values are
+//!   OctoMap's defaults (hit 0.7, miss 0.4, clamp [0.12, 0.97], occupied
+//!   above 0.5) so the side-by-side in `bench/octomap` runs the same sensor
+//!   model. Compared with hit/miss counting, clamped log-odds bound how long
+//!   the past can outvote the present: a voxel seen free for a long time
+//!   becomes occupied after 3 consecutive hit scans (0.3 s at 10 Hz), one seen
+//!   occupied for a long time is released after 9 consecutive miss scans —
+//!   fast to add obstacles, slower to erase them, which is the safe
+//!   asymmetry — and a single stray return cannot pin a voxel forever.
+//!   Within one scan a voxel gets one update, and a hit wins over misses
+//!   (as in OctoMap), so rays that graze a thin pole on their way past it in
+//!   the same sweep do not erase it. Log-odds are stored as `i8` in units of
+//!   1/32 ([`LOGODDS_UNITS_PER_NAT`]), with `i8::MIN` meaning unknown.
+//! * **Max range.** Default 30 m. Points further away are cast as free up to
+//!   30 m and leave no endpoint (OctoMap's `maxrange` semantics). 30 m exceeds
+//!   the window's half-diagonal (≈ 22.7 m), so the range limit never hides a
+//!   voxel of the window from a sensor at its centre; endpoints that far are
+//!   outside the window anyway. Points closer than `min_range_m` (default
+//!   0.1 m, the Mid-360 blind zone, and the all-zero "no return" points of
+//!   the driver) are dropped. Rays that leave the window are clipped to it.
+//! * **Inflation** is a counter grid maintained incrementally: when a voxel
+//!   turns occupied (or stops being occupied, or scrolls in or out) the
+//!   counters of the voxels within the inflation radius change by ±1, so
+//!   [`OccupancyMap::is_inflated_occupied`] is one load. The geometry is
+//!   conservative for the query point: a point within 0.45 m of an occupied
+//!   voxel's centre is always inflated ([`inflation`] has the exact rule).
+//! * **Distance** is a nearest-occupied-voxel-centre search over a
+//!   precomputed distance-sorted offset table with early exit ([`distance`]);
+//!   unknown voxels do *not* count as obstacles for it (the planner must be
+//!   able to plan through space it has not seen yet, as Ego-Planner does, and
+//!   replans at 50 Hz as the map fills in); [`OccupancyMap::distance_to_non_free`]
+//!   counts unknown too, for callers that must be conservative.
+//!
+//! # Frames and time
+//!
+//! All positions are world ENU metres (`DVec3`); scans come in the LiDAR frame
+//! as `f32` points with `world_from_lidar` (the caller composes
+//! `world_from_body ∘ body_from_lidar`). Time is an input: scans carry their
+//! stamp and the map refuses a stamp older than the last one it accepted.
+//!
+//! # Typical cycle (10 Hz)
+//!
+//! ```
+//! use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
+//! use fly0_edge::geometry::Pose;
+//! use glam::{DVec3, Vec3};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let mut map = OccupancyMap::new(OccupancyConfig::default())?;
+//! let world_from_lidar = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 2.0), 0.0)?;
+//! map.recenter(world_from_lidar.translation())?;
+//! let report = map.insert_scan(&[Vec3::new(5.0, 0.0, 0.0)], &world_from_lidar, 1_000)?;
+//! assert_eq!(report.inserted, 1);
+//! assert!(map.is_navigable(DVec3::new(2.0, 0.0, 2.0)));
+//! assert!(!map.is_navigable(DVec3::new(5.0, 0.0, 2.0)));
+//! # Ok(()) }
+//! ```
+
+mod distance;
+mod inflation;
+mod raycast;
+mod ring;
+pub mod synthetic;
+
+use glam::{DMat3, DVec2, DVec3, IVec3, Vec3};
+use thiserror::Error;
+
+use crate::geometry::Pose;
+use crate::time::Nanos;
+
+use distance::OffsetTable;
+use inflation::Kernel;
+use raycast::{clip_segment, RayTracer, ScanMarks, FREE_MARK, HIT_MARK};
+use ring::{RingAddress, VoxelBox};
+
+/// Stored log-odds units per unit (natural-log) log-odds: values are kept as
+/// `i8` multiples of 1/32 ≈ 0.031, far finer than any sensor model step.
+pub const LOGODDS_UNITS_PER_NAT: f64 = 32.0;
+
+/// Stored value of a voxel nothing has been observed about.
+const UNKNOWN: i8 = i8::MIN;
+
+/// Largest number of voxels a window may have (≈ 67 M, ~270 MB of state).
+pub const MAX_WINDOW_VOXELS: u64 = 1 << 26;
+
+/// Largest number of voxels along one window axis (keeps the exact integer
+/// ray traversal of [`raycast`] below 2^63).
+pub const MAX_WINDOW_AXIS_VOXELS: i32 = 1024;
+
+/// Largest `|coordinate| / voxel_size` accepted for a window centre or floor,
+/// keeping all voxel arithmetic far from `i32` overflow.
+const MAX_ABS_VOXEL_COORD: f64 = (1u64 << 29) as f64;
+
+/// Largest inflation radius and distance-search radius, in voxels.
+const MAX_KERNEL_RADIUS_VOX: f64 = 16.0;
+const MAX_DISTANCE_RADIUS_VOX: f64 = 32.0;
+
+/// Map parameters. `Default` holds the paper's values (appendix *Fixed
+/// constants*) plus the choices documented on each field.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OccupancyConfig {
+    /// Edge length of a voxel, metres (paper: 0.2).
+    pub voxel_size_m: f64,
+    /// Window extent along world x, y, z, metres (paper: 30 × 30 × 8). Each is
+    /// rounded up to a whole number of voxels.
+    pub window_size_m: DVec3,
+    /// Lowest world z the window's bottom may reach, metres; `None` keeps the
+    /// window vertically centred on the UAV at every altitude. Rounded to the
+    /// nearest voxel boundary. Default −0.4 (see the module docs).
+    pub window_floor_z_m: Option<f64>,
+    /// Obstacle inflation radius, metres (paper: 0.45).
+    pub inflation_radius_m: f64,
+    /// Points beyond this range are cast as free up to it, without an
+    /// endpoint, metres. Default 30.
+    pub max_range_m: f64,
+    /// Points closer than this are dropped, metres. Default 0.1.
+    pub min_range_m: f64,
+    /// Probability of occupancy given a hit (OctoMap default 0.7).
+    pub prob_hit: f64,
+    /// Probability of occupancy given a miss (OctoMap default 0.4).
+    pub prob_miss: f64,
+    /// Lower clamp of the occupancy probability (OctoMap default 0.1192).
+    pub clamp_min: f64,
+    /// Upper clamp of the occupancy probability (OctoMap default 0.971).
+    pub clamp_max: f64,
+    /// A voxel is occupied above this probability, free at or below (0.5).
+    pub occupancy_threshold: f64,
+    /// Largest distance the distance queries resolve, metres; larger caps are
+    /// reduced to it. Default 2.0 (the planner's clearance is 0.5 m).
+    pub distance_search_radius_m: f64,
+}
+
+impl Default for OccupancyConfig {
+    fn default() -> Self {
+        OccupancyConfig {
+            voxel_size_m: 0.2,
+            window_size_m: DVec3::new(30.0, 30.0, 8.0),
+            window_floor_z_m: Some(-0.4),
+            inflation_radius_m: 0.45,
+            max_range_m: 30.0,
+            min_range_m: 0.1,
+            prob_hit: 0.7,
+            prob_miss: 0.4,
+            clamp_min: 0.1192,
+            clamp_max: 0.971,
+            occupancy_threshold: 0.5,
+            distance_search_radius_m: 2.0,
+        }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ConfigError {
+    /// A length that must be finite and strictly positive is not.
+    #[error("{field} must be finite and > 0, got {value}")]
+    NotPositive {
+        /// The offending field.
+        field: &'static str,
+        /// The value received.
+        value: f64,
+    },
+    /// A length that must be finite and non-negative is not.
+    #[error("{field} must be finite and >= 0, got {value}")]
+    Negative {
+        /// The offending field.
+        field: &'static str,
+        /// The value received.
+        value: f64,
+    },
+    /// A value is NaN, infinite, or too far from the origin to index.
+    #[error("{field} must be finite and within {limit} m of the origin, got {value}")]
+    OutOfRange {
+        /// The offending field.
+        field: &'static str,
+        /// The value received.
+        value: f64,
+        /// The largest accepted magnitude, metres.
+        limit: f64,
+    },
+    /// `min_range_m` is not below `max_range_m`.
+    #[error("min_range_m ({min_range_m}) must be below max_range_m ({max_range_m})")]
+    RangeOrder {
+        /// The minimum range received.
+        min_range_m: f64,
+        /// The maximum range received.
+        max_range_m: f64,
+    },
+    /// The window has more voxels than [`MAX_WINDOW_VOXELS`] or more than
+    /// [`MAX_WINDOW_AXIS_VOXELS`] along an axis.
+    #[error("window of {dims} voxels is larger than the supported {MAX_WINDOW_VOXELS} voxels or {MAX_WINDOW_AXIS_VOXELS} per axis")]
+    WindowTooLarge {
+        /// Voxels per axis.
+        dims: IVec3,
+    },
+    /// The inflation or distance-search radius spans too many voxels.
+    #[error("{field} = {value} m spans more than {max_voxels} voxels")]
+    RadiusTooLarge {
+        /// The offending field.
+        field: &'static str,
+        /// The value received.
+        value: f64,
+        /// The largest radius in voxels.
+        max_voxels: f64,
+    },
+    /// A probability is not in the open interval (0, 1).
+    #[error("{field} = {value} is not a probability in (0, 1)")]
+    NotAProbability {
+        /// The offending field.
+        field: &'static str,
+        /// The value received.
+        value: f64,
+    },
+    /// The sensor model is inconsistent or does not fit the `i8` storage.
+    #[error("inconsistent log-odds model: {reason}")]
+    LogOddsModel {
+        /// What is wrong.
+        reason: &'static str,
+    },
+}
+
+/// Why a recentre was refused (the map is unchanged).
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum RecenterError {
+    /// The centre is NaN, infinite, or too far from the origin to index.
+    #[error("window centre {center} is not finite or too far from the origin")]
+    CenterOutOfRange {
+        /// The centre received.
+        center: DVec3,
+    },
+}
+
+/// Why a scan was refused (the map is unchanged).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum ScanError {
+    /// The scan is older than the last scan inserted.
+    #[error("scan stamp {stamp_nanos} ns is older than the last inserted scan ({last_nanos} ns)")]
+    StampWentBackwards {
+        /// Stamp of the refused scan.
+        stamp_nanos: Nanos,
+        /// Stamp of the last inserted scan.
+        last_nanos: Nanos,
+    },
+}
+
+/// What the map knows about a voxel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub enum VoxelState {
+    /// Never observed, or outside the window. Never free.
+    Unknown,
+    /// Observed, occupancy probability at or below the threshold.
+    Free,
+    /// Observed, occupancy probability above the threshold.
+    Occupied,
+}
+
+/// What [`OccupancyMap::insert_scan`] did with a scan. Every point is counted
+/// in exactly one of `inserted`, `skipped_non_finite`, `too_close`,
+/// `beyond_max_range` and `out_of_window`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct ScanReport {
+    /// Points in the scan.
+    pub points: usize,
+    /// Points whose endpoint voxel was inside the window and got a hit.
+    pub inserted: usize,
+    /// Points with a NaN or infinite coordinate, dropped.
+    pub skipped_non_finite: usize,
+    /// Points closer than `min_range_m`, dropped.
+    pub too_close: usize,
+    /// Points beyond `max_range_m`: cast free up to the max range, no endpoint.
+    pub beyond_max_range: usize,
+    /// Points within range whose endpoint is outside the window: the part of
+    /// the ray inside the window was cast free, no endpoint.
+    pub out_of_window: usize,
+    /// Distinct voxels that received an update.
+    pub voxels_updated: usize,
+    /// Voxels that turned occupied (from unknown or free).
+    pub became_occupied: usize,
+    /// Voxels that turned from occupied to free.
+    pub became_free: usize,
+}
+
+/// What [`OccupancyMap::recenter`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct RecenterReport {
+    /// How far the window's minimum corner moved, voxels.
+    pub shift_voxels: IVec3,
+    /// Voxels reset to unknown because they scrolled out.
+    pub voxels_cleared: usize,
+}
+
+/// One cell of a [`MapSlice`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct SliceCell {
+    /// Occupancy state.
+    pub state: VoxelState,
+    /// Within the inflation radius of an occupied voxel.
+    pub inflated: bool,
+}
+
+/// A horizontal layer of the window, for drawing and logging.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MapSlice {
+    /// World voxel z index of the layer.
+    pub z_voxel: i32,
+    /// World x, y of the layer's minimum corner, metres.
+    pub min_corner_m: DVec2,
+    /// Voxel edge, metres.
+    pub voxel_size_m: f64,
+    /// Cells along x.
+    pub nx: usize,
+    /// Cells along y.
+    pub ny: usize,
+    /// `nx * ny` cells, x fastest, in world order (not ring order).
+    pub cells: Vec<SliceCell>,
+}
+
+impl MapSlice {
+    /// Cell `(ix, iy)` counted from the minimum corner.
+    pub fn cell(&self, ix: usize, iy: usize) -> Option<SliceCell> {
+        if ix >= self.nx {
+            return None;
+        }
+        self.cells.get(iy * self.nx + ix).copied()
+    }
+
+    /// World x, y of the centre of cell `(ix, iy)`, metres.
+    pub fn cell_center_m(&self, ix: usize, iy: usize) -> DVec2 {
+        self.min_corner_m + (DVec2::new(ix as f64, iy as f64) + 0.5) * self.voxel_size_m
+    }
+}
+
+/// The sensor model in stored units.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct LogOddsModel {
+    hit: i16,
+    miss: i16,
+    min: i16,
+    max: i16,
+    threshold: i16,
+}
+
+impl LogOddsModel {
+    #[inline]
+    fn is_occupied(&self, stored: i8) -> bool {
+        // UNKNOWN (-128) is below `min` (>= -127) and so below `threshold`.
+        i16::from(stored) > self.threshold
+    }
+
+    #[inline]
+    fn is_free(&self, stored: i8) -> bool {
+        stored != UNKNOWN && i16::from(stored) <= self.threshold
+    }
+
+    #[inline]
+    fn state(&self, stored: i8) -> VoxelState {
+        if stored == UNKNOWN {
+            VoxelState::Unknown
+        } else if self.is_occupied(stored) {
+            VoxelState::Occupied
+        } else {
+            VoxelState::Free
+        }
+    }
+
+    /// One scan's update; `stored` may be unknown (treated as p = 0.5).
+    #[inline]
+    fn update(&self, stored: i8, hit: bool) -> i8 {
+        let base = if stored == UNKNOWN {
+            0
+        } else {
+            i16::from(stored)
+        };
+        let next = if hit {
+            (base + self.hit).min(self.max)
+        } else {
+            (base + self.miss).max(self.min)
+        };
+        // In [min, max] ⊂ [-127, 127] by validation.
+        next as i8
+    }
+}
+
+fn logit(p: f64) -> f64 {
+    (p / (1.0 - p)).ln()
+}
+
+fn quantize(log_odds: f64) -> f64 {
+    (log_odds * LOGODDS_UNITS_PER_NAT).round()
+}
+
+impl OccupancyConfig {
+    /// Checks every field; the map is built only from a valid config.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.derived().map(|_| ())
+    }
+
+    fn derived(&self) -> Result<Derived, ConfigError> {
+        let positive = |field: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::NotPositive { field, value })
+            }
+        };
+        positive("voxel_size_m", self.voxel_size_m)?;
+        positive("window_size_m.x", self.window_size_m.x)?;
+        positive("window_size_m.y", self.window_size_m.y)?;
+        positive("window_size_m.z", self.window_size_m.z)?;
+        positive("max_range_m", self.max_range_m)?;
+        positive("distance_search_radius_m", self.distance_search_radius_m)?;
+        let non_negative = |field: &'static str, value: f64| {
+            if value.is_finite() && value >= 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::Negative { field, value })
+            }
+        };
+        non_negative("inflation_radius_m", self.inflation_radius_m)?;
+        non_negative("min_range_m", self.min_range_m)?;
+        if self.min_range_m >= self.max_range_m {
+            return Err(ConfigError::RangeOrder {
+                min_range_m: self.min_range_m,
+                max_range_m: self.max_range_m,
+            });
+        }
+        let s = self.voxel_size_m;
+        let per_axis = self.window_size_m / s;
+        if per_axis.max_element() > MAX_WINDOW_VOXELS as f64 {
+            return Err(ConfigError::WindowTooLarge {
+                dims: per_axis.ceil().as_ivec3(),
+            });
+        }
+        // Round up, tolerating float noise such as 30 / 0.2 = 150.000…03.
+        let dims = (per_axis - 1e-6).ceil().max(DVec3::ONE).as_ivec3();
+        let voxels = dims.x as u64 * dims.y as u64 * dims.z as u64;
+        if voxels > MAX_WINDOW_VOXELS || dims.max_element() > MAX_WINDOW_AXIS_VOXELS {
+            return Err(ConfigError::WindowTooLarge { dims });
+        }
+        let floor_vox = match self.window_floor_z_m {
+            None => None,
+            Some(z) => {
+                let limit = MAX_ABS_VOXEL_COORD * s;
+                if !(z.is_finite() && z.abs() < limit) {
+                    return Err(ConfigError::OutOfRange {
+                        field: "window_floor_z_m",
+                        value: z,
+                        limit,
+                    });
+                }
+                Some((z / s).round() as i32)
+            }
+        };
+        let inflation_vox = self.inflation_radius_m / s;
+        if inflation_vox > MAX_KERNEL_RADIUS_VOX {
+            return Err(ConfigError::RadiusTooLarge {
+                field: "inflation_radius_m",
+                value: self.inflation_radius_m,
+                max_voxels: MAX_KERNEL_RADIUS_VOX,
+            });
+        }
+        let distance_vox = self.distance_search_radius_m / s;
+        if distance_vox > MAX_DISTANCE_RADIUS_VOX {
+            return Err(ConfigError::RadiusTooLarge {
+                field: "distance_search_radius_m",
+                value: self.distance_search_radius_m,
+                max_voxels: MAX_DISTANCE_RADIUS_VOX,
+            });
+        }
+        let model = self.model()?;
+        Ok(Derived {
+            dims,
+            floor_vox,
+            model,
+            inflation_vox,
+            distance_vox,
+        })
+    }
+
+    fn model(&self) -> Result<LogOddsModel, ConfigError> {
+        for (field, value) in [
+            ("prob_hit", self.prob_hit),
+            ("prob_miss", self.prob_miss),
+            ("clamp_min", self.clamp_min),
+            ("clamp_max", self.clamp_max),
+            ("occupancy_threshold", self.occupancy_threshold),
+        ] {
+            if !(value > 0.0 && value < 1.0) {
+                return Err(ConfigError::NotAProbability { field, value });
+            }
+        }
+        let bad = |reason| Err(ConfigError::LogOddsModel { reason });
+        if self.prob_hit <= 0.5 || self.prob_miss >= 0.5 {
+            return bad("prob_miss < 0.5 < prob_hit is required");
+        }
+        if !(self.clamp_min < self.occupancy_threshold
+            && self.occupancy_threshold < self.clamp_max)
+        {
+            return bad("clamp_min < occupancy_threshold < clamp_max is required");
+        }
+        let hit = quantize(logit(self.prob_hit));
+        let miss = quantize(logit(self.prob_miss));
+        let min = quantize(logit(self.clamp_min));
+        let max = quantize(logit(self.clamp_max));
+        let threshold = quantize(logit(self.occupancy_threshold));
+        if hit < 1.0 || miss > -1.0 {
+            return bad("prob_hit or prob_miss is too close to 0.5 for the 1/32 log-odds step");
+        }
+        if min < -127.0 || max > 127.0 {
+            return bad("clamps beyond log-odds ±3.97 (p outside [0.019, 0.981]) do not fit i8");
+        }
+        if !(min < threshold && threshold < max) {
+            return bad("clamps and threshold collapse after quantization");
+        }
+        Ok(LogOddsModel {
+            hit: hit as i16,
+            miss: miss as i16,
+            min: min as i16,
+            max: max as i16,
+            threshold: threshold as i16,
+        })
+    }
+}
+
+/// Quantities computed once from a validated config.
+struct Derived {
+    dims: IVec3,
+    floor_vox: Option<i32>,
+    model: LogOddsModel,
+    inflation_vox: f64,
+    distance_vox: f64,
+}
+
+/// The ring-buffer occupancy map. See the module docs.
+#[derive(Debug, Clone)]
+pub struct OccupancyMap {
+    config: OccupancyConfig,
+    voxel_m: f64,
+    inv_voxel: f64,
+    dims: IVec3,
+    dims_f: DVec3,
+    floor_vox: Option<i32>,
+    /// Window in world voxel coordinates.
+    window: VoxelBox,
+    window_min_f: DVec3,
+    center: DVec3,
+    ring: RingAddress,
+    model: LogOddsModel,
+    kernel: Kernel,
+    offsets: OffsetTable,
+    /// Stored log-odds per slot, `UNKNOWN` when unobserved.
+    log_odds: Vec<i8>,
+    /// Number of occupied voxels whose inflation covers each slot.
+    inflation: Vec<u16>,
+    /// Per-scan scratch marks, all zero between scans.
+    marks: ScanMarks,
+    /// Per-row scratch of the update pass (occupancy transitions).
+    row_scratch: Vec<u8>,
+    occupied: usize,
+    last_stamp: Option<Nanos>,
+}
+
+impl OccupancyMap {
+    /// An empty (all unknown) map whose window is placed around the world
+    /// origin (the take-off point); call [`OccupancyMap::recenter`] with the
+    /// UAV position before inserting scans.
+    pub fn new(config: OccupancyConfig) -> Result<Self, ConfigError> {
+        let derived = config.derived()?;
+        let dims = derived.dims;
+        let n = (dims.x * dims.y * dims.z) as usize;
+        let voxel_m = config.voxel_size_m;
+        let mut map = OccupancyMap {
+            voxel_m,
+            inv_voxel: 1.0 / voxel_m,
+            dims,
+            dims_f: dims.as_dvec3(),
+            floor_vox: derived.floor_vox,
+            window: VoxelBox::new(IVec3::ZERO, dims),
+            window_min_f: DVec3::ZERO,
+            center: DVec3::ZERO,
+            ring: RingAddress::new(dims, IVec3::ZERO),
+            model: derived.model,
+            kernel: Kernel::new(derived.inflation_vox),
+            offsets: OffsetTable::new(derived.distance_vox),
+            log_odds: vec![UNKNOWN; n],
+            inflation: vec![0; n],
+            marks: ScanMarks::new(dims.to_array()),
+            row_scratch: vec![0; dims.x as usize],
+            occupied: 0,
+            last_stamp: None,
+            config,
+        };
+        let min = map.window_min_for(DVec3::ZERO).unwrap_or(IVec3::ZERO);
+        map.set_window(VoxelBox::new(min, min + dims));
+        Ok(map)
+    }
+
+    /// The configuration the map was built with.
+    pub fn config(&self) -> &OccupancyConfig {
+        &self.config
+    }
+
+    /// Voxel edge length, metres.
+    pub fn voxel_size_m(&self) -> f64 {
+        self.voxel_m
+    }
+
+    /// Voxels per axis of the window.
+    pub fn dims(&self) -> IVec3 {
+        self.dims
+    }
+
+    /// Window extent per axis, metres (`dims * voxel_size_m`).
+    pub fn window_size_m(&self) -> DVec3 {
+        self.dims_f * self.voxel_m
+    }
+
+    /// The centre last requested by [`OccupancyMap::recenter`] (the origin
+    /// before the first call). The window itself is placed around it as the
+    /// module docs describe; see [`OccupancyMap::window_bounds_m`].
+    pub fn center(&self) -> DVec3 {
+        self.center
+    }
+
+    /// World-frame corners of the window, `(min, max)`, metres; a point `p`
+    /// is inside when `min <= p < max` on every axis.
+    pub fn window_bounds_m(&self) -> (DVec3, DVec3) {
+        (
+            self.window.min.as_dvec3() * self.voxel_m,
+            self.window.max.as_dvec3() * self.voxel_m,
+        )
+    }
+
+    /// World voxel coordinates of the window, `(min inclusive, max exclusive)`.
+    pub fn window_voxels(&self) -> (IVec3, IVec3) {
+        (self.window.min, self.window.max)
+    }
+
+    /// Whether `p_world` lies inside the window (false for non-finite points).
+    pub fn contains(&self, p_world: DVec3) -> bool {
+        self.local_of_point(p_world).is_some()
+    }
+
+    /// World voxel coordinates of the voxel holding `p_world`, when inside the window.
+    pub fn voxel_of(&self, p_world: DVec3) -> Option<IVec3> {
+        self.local_of_point(p_world).map(|l| l + self.window.min)
+    }
+
+    /// World position of the centre of world voxel `voxel`, metres.
+    pub fn voxel_center(&self, voxel: IVec3) -> DVec3 {
+        (voxel.as_dvec3() + 0.5) * self.voxel_m
+    }
+
+    /// Stamp of the last inserted scan.
+    pub fn last_stamp(&self) -> Option<Nanos> {
+        self.last_stamp
+    }
+
+    /// Number of occupied voxels in the window.
+    pub fn occupied_count(&self) -> usize {
+        self.occupied
+    }
+
+    /// Number of voxels one occupied voxel inflates (117 at 0.2 m / 0.45 m).
+    pub fn inflation_kernel_len(&self) -> usize {
+        self.kernel.len()
+    }
+
+    /// State of the voxel holding `p_world`; `Unknown` outside the window.
+    pub fn state(&self, p_world: DVec3) -> VoxelState {
+        match self.slot_of_point(p_world) {
+            Some(slot) => self.stored_state(slot),
+            None => VoxelState::Unknown,
+        }
+    }
+
+    /// State of world voxel `voxel`; `Unknown` outside the window.
+    pub fn voxel_state(&self, voxel: IVec3) -> VoxelState {
+        match self.slot_of_voxel(voxel) {
+            Some(slot) => self.stored_state(slot),
+            None => VoxelState::Unknown,
+        }
+    }
+
+    /// Occupancy probability of the voxel holding `p_world`; `None` when
+    /// unknown or outside the window.
+    pub fn occupancy_probability(&self, p_world: DVec3) -> Option<f64> {
+        let stored = *self.log_odds.get(self.slot_of_point(p_world)?)?;
+        if stored == UNKNOWN {
+            return None;
+        }
+        let l = f64::from(stored) / LOGODDS_UNITS_PER_NAT;
+        Some(1.0 / (1.0 + (-l).exp()))
+    }
+
+    /// Whether the voxel holding `p_world` is occupied (false outside the window).
+    pub fn is_occupied(&self, p_world: DVec3) -> bool {
+        self.state(p_world) == VoxelState::Occupied
+    }
+
+    /// Whether `p_world` is within the inflation radius of an occupied voxel
+    /// (true for every point within `inflation_radius_m` of an occupied
+    /// voxel's centre; see [`inflation`] for the exact rule). False outside
+    /// the window, where nothing is known. O(1).
+    pub fn is_inflated_occupied(&self, p_world: DVec3) -> bool {
+        self.slot_of_point(p_world)
+            .and_then(|slot| self.inflation.get(slot))
+            .is_some_and(|&count| count > 0)
+    }
+
+    /// Whether `p_world` may be used as a goal: its voxel is known free and
+    /// not inflated. False for unknown voxels and outside the window. O(1).
+    pub fn is_navigable(&self, p_world: DVec3) -> bool {
+        let Some(slot) = self.slot_of_point(p_world) else {
+            return false;
+        };
+        match (self.log_odds.get(slot), self.inflation.get(slot)) {
+            (Some(&stored), Some(&count)) => count == 0 && self.model.is_free(stored),
+            _ => false,
+        }
+    }
+
+    /// The occupied voxel whose centre is nearest to `p_world`, with its
+    /// centre and the distance to it, if one lies within
+    /// `min(max_m, distance_search_radius_m)`. Unknown voxels are not
+    /// obstacles here.
+    pub fn nearest_obstacle(&self, p_world: DVec3, max_m: f64) -> Option<(DVec3, f64)> {
+        let cap_m = self.distance_cap_m(max_m)?;
+        let far = self.offsets.radius_vox() + 1.0;
+        let pl = (p_world * self.inv_voxel) - self.window_min_f;
+        if !pl.is_finite()
+            || pl.cmplt(DVec3::splat(-far)).any()
+            || pl.cmpgt(self.dims_f + far).any()
+        {
+            return None;
+        }
+        let model = self.model;
+        let (best_sq, best) = self.search(pl, cap_m, |slot| {
+            slot.and_then(|s| self.log_odds.get(s))
+                .is_some_and(|&v| model.is_occupied(v))
+        });
+        best.map(|l| {
+            (
+                self.voxel_center(l + self.window.min),
+                best_sq.sqrt() * self.voxel_m,
+            )
+        })
+    }
+
+    /// Distance from `p_world` to the nearest occupied voxel centre, capped at
+    /// `min(max_m, distance_search_radius_m)`, metres. Unknown voxels (and
+    /// space outside the window) do not count as obstacles. Returns 0 for a
+    /// non-finite point or a cap that is NaN or not positive.
+    pub fn distance_to_obstacle(&self, p_world: DVec3, max_m: f64) -> f64 {
+        let Some(cap_m) = self.distance_cap_m(max_m) else {
+            return 0.0;
+        };
+        if !p_world.is_finite() {
+            return 0.0;
+        }
+        self.nearest_obstacle(p_world, max_m)
+            .map_or(cap_m, |(_, d)| d.min(cap_m))
+    }
+
+    /// Like [`OccupancyMap::distance_to_obstacle`] but unknown voxels and
+    /// space outside the window count as obstacles too: the distance to the
+    /// nearest voxel centre that is not known free. 0 when `p_world` is
+    /// outside the window.
+    pub fn distance_to_non_free(&self, p_world: DVec3, max_m: f64) -> f64 {
+        let Some(cap_m) = self.distance_cap_m(max_m) else {
+            return 0.0;
+        };
+        if !self.contains(p_world) {
+            return 0.0;
+        }
+        let pl = (p_world * self.inv_voxel) - self.window_min_f;
+        let model = self.model;
+        let (best_sq, best) = self.search(pl, cap_m, |slot| {
+            slot.and_then(|s| self.log_odds.get(s))
+                .is_none_or(|&v| !model.is_free(v))
+        });
+        best.map_or(cap_m, |_| (best_sq.sqrt() * self.voxel_m).min(cap_m))
+    }
+
+    /// World voxel coordinates of every occupied voxel in the window (a full
+    /// sweep of the window: for drawing, logging and tests, not for the 50 Hz
+    /// loop).
+    pub fn occupied_voxels(&self) -> impl Iterator<Item = IVec3> + '_ {
+        let d = self.dims;
+        (0..d.z)
+            .flat_map(move |z| (0..d.y).flat_map(move |y| (0..d.x).map(move |x| IVec3::new(x, y, z))))
+            .filter(move |&l| {
+                self.ring
+                    .slot(l)
+                    .and_then(|s| self.log_odds.get(s))
+                    .is_some_and(|&v| self.model.is_occupied(v))
+            })
+            .map(move |l| l + self.window.min)
+    }
+
+    /// The horizontal layer of the window holding height `z_m`; `None` when
+    /// `z_m` is outside the window.
+    pub fn slice_z(&self, z_m: f64) -> Option<MapSlice> {
+        if !z_m.is_finite() {
+            return None;
+        }
+        let lz = (z_m * self.inv_voxel).floor() - self.window_min_f.z;
+        if lz < 0.0 || lz >= self.dims_f.z {
+            return None;
+        }
+        let lz = lz as i32;
+        let (nx, ny) = (self.dims.x as usize, self.dims.y as usize);
+        let mut cells = Vec::with_capacity(nx * ny);
+        for ly in 0..self.dims.y {
+            for lx in 0..self.dims.x {
+                let slot = self.ring.slot(IVec3::new(lx, ly, lz));
+                cells.push(SliceCell {
+                    state: slot.map_or(VoxelState::Unknown, |s| self.stored_state(s)),
+                    inflated: slot
+                        .and_then(|s| self.inflation.get(s))
+                        .is_some_and(|&c| c > 0),
+                });
+            }
+        }
+        Some(MapSlice {
+            z_voxel: self.window.min.z + lz,
+            min_corner_m: DVec2::new(self.window_min_f.x, self.window_min_f.y) * self.voxel_m,
+            voxel_size_m: self.voxel_m,
+            nx,
+            ny,
+            cells,
+        })
+    }
+
+    /// Forgets everything (all voxels unknown); keeps the window and the last
+    /// stamp, so time still may not go backwards.
+    pub fn clear(&mut self) {
+        self.log_odds.fill(UNKNOWN);
+        self.inflation.fill(0);
+        self.marks.clear();
+        self.occupied = 0;
+    }
+
+    /// Moves the window to be centred on `center_world` (normally the UAV
+    /// position). Voxels that stay inside keep their state; the slabs that
+    /// scroll out are reset to unknown and the voxels that scroll in start
+    /// unknown (with the inflation of occupied voxels next to them). A move of
+    /// less than a voxel changes nothing. On error the map is unchanged.
+    pub fn recenter(&mut self, center_world: DVec3) -> Result<RecenterReport, RecenterError> {
+        let new_min = self.window_min_for(center_world)?;
+        self.center = center_world;
+        let old = self.window;
+        let shift = new_min - old.min;
+        if shift == IVec3::ZERO {
+            return Ok(RecenterReport::default());
+        }
+        let new = VoxelBox::new(new_min, new_min + self.dims);
+        let stay = old.intersection(&new);
+        if stay.is_empty() {
+            self.clear();
+            self.set_window(new);
+            return Ok(RecenterReport {
+                shift_voxels: shift,
+                voxels_cleared: old.volume(),
+            });
+        }
+        let leaving: Vec<VoxelBox> = old
+            .difference(&new)
+            .iter()
+            .map(|b| b.translated(-old.min))
+            .collect();
+        let mut voxels_cleared = 0;
+        {
+            let Self {
+                ring,
+                log_odds,
+                inflation,
+                kernel,
+                model,
+                occupied,
+                ..
+            } = self;
+            // 1. Occupied voxels that leave stop inflating the voxels that stay.
+            let stay_local = stay.translated(-old.min);
+            for part in &leaving {
+                part.for_each(|l| {
+                    let Some(slot) = ring.slot(l) else { return };
+                    if log_odds.get(slot).is_some_and(|&v| model.is_occupied(v)) {
+                        kernel.apply(inflation, ring, l, &stay_local, u16::MAX);
+                        *occupied = occupied.saturating_sub(1);
+                    }
+                });
+            }
+            // 2. Their slots are reset; they are reused by the voxels scrolling in.
+            for part in &leaving {
+                voxels_cleared += part.volume();
+                part.for_each(|l| {
+                    let Some(slot) = ring.slot(l) else { return };
+                    if let Some(v) = log_odds.get_mut(slot) {
+                        *v = UNKNOWN;
+                    }
+                    if let Some(c) = inflation.get_mut(slot) {
+                        *c = 0;
+                    }
+                });
+            }
+        }
+        // 3. Move the window.
+        self.set_window(new);
+        // 4. Voxels scrolling in are inflated by occupied voxels that stayed
+        //    within the kernel's reach of them.
+        {
+            let Self {
+                ring,
+                log_odds,
+                inflation,
+                kernel,
+                model,
+                ..
+            } = self;
+            let entering: Vec<VoxelBox> = new
+                .difference(&old)
+                .iter()
+                .map(|b| b.translated(-new.min))
+                .collect();
+            let stay_local = stay.translated(-new.min);
+            let bands: Vec<VoxelBox> = entering
+                .iter()
+                .map(|e| e.expanded(kernel.extent()).intersection(&stay_local))
+                .collect();
+            for (i, band) in bands.iter().enumerate() {
+                band.for_each(|l| {
+                    if bands[..i].iter().any(|b| b.contains(l)) {
+                        return; // already handled by an earlier band
+                    }
+                    let Some(slot) = ring.slot(l) else { return };
+                    if log_odds.get(slot).is_some_and(|&v| model.is_occupied(v)) {
+                        for part in &entering {
+                            kernel.apply(inflation, ring, l, part, 1);
+                        }
+                    }
+                });
+            }
+        }
+        Ok(RecenterReport {
+            shift_voxels: shift,
+            voxels_cleared,
+        })
+    }
+
+    /// Inserts one LiDAR scan: `points_in_lidar` in the LiDAR frame, metres,
+    /// taken at `world_from_lidar` at `stamp`. Each valid point's ray is cast
+    /// from the sensor origin (clipped to the window and to the max range);
+    /// traversed voxels get a miss, the endpoint voxel a hit, one update per
+    /// voxel per scan with hits winning. Non-finite and too-close points are
+    /// skipped and counted. A stamp older than the last inserted scan's is
+    /// refused with the map unchanged; an equal stamp is accepted.
+    pub fn insert_scan(
+        &mut self,
+        points_in_lidar: &[Vec3],
+        world_from_lidar: &Pose,
+        stamp: Nanos,
+    ) -> Result<ScanReport, ScanError> {
+        if let Some(last) = self.last_stamp {
+            if stamp < last {
+                return Err(ScanError::StampWentBackwards {
+                    stamp_nanos: stamp,
+                    last_nanos: last,
+                });
+            }
+        }
+        self.last_stamp = Some(stamp);
+        let mut report = ScanReport {
+            points: points_in_lidar.len(),
+            ..ScanReport::default()
+        };
+        if points_in_lidar.is_empty() {
+            return Ok(report);
+        }
+        self.trace_scan(points_in_lidar, world_from_lidar, &mut report);
+        self.marks.stamp_hits();
+        self.apply_marks(&mut report);
+        Ok(report)
+    }
+
+    // ----- internals -------------------------------------------------------
+
+    fn distance_cap_m(&self, max_m: f64) -> Option<f64> {
+        // NaN fails the comparison.
+        if max_m > 0.0 {
+            Some(max_m.min(self.offsets.radius_vox() * self.voxel_m))
+        } else {
+            None
+        }
+    }
+
+    /// Nearest voxel (window-local) matching `is_obstacle` to the local point
+    /// `pl`, within `cap_m`. `is_obstacle` receives the slot, `None` outside
+    /// the window. Returns the squared distance in voxel units.
+    fn search(
+        &self,
+        pl: DVec3,
+        cap_m: f64,
+        is_obstacle: impl Fn(Option<usize>) -> bool,
+    ) -> (f64, Option<IVec3>) {
+        let cap = cap_m * self.inv_voxel;
+        let mut best_sq = cap * cap;
+        let mut best = None;
+        let v = pl.floor().as_ivec3();
+        for o in self.offsets.offsets() {
+            if o.bound_sq >= best_sq {
+                break;
+            }
+            let t = v + o.d;
+            if is_obstacle(self.ring.slot(t)) {
+                let d_sq = (pl - (t.as_dvec3() + 0.5)).length_squared();
+                if d_sq < best_sq {
+                    best_sq = d_sq;
+                    best = Some(t);
+                }
+            }
+        }
+        (best_sq, best)
+    }
+
+    fn window_min_for(&self, center: DVec3) -> Result<IVec3, RecenterError> {
+        let c = center * self.inv_voxel;
+        if !c.is_finite() || c.abs().max_element() >= MAX_ABS_VOXEL_COORD {
+            return Err(RecenterError::CenterOutOfRange { center });
+        }
+        // Even dims: window centre on the voxel boundary nearest the UAV; odd
+        // dims: the UAV's voxel is the middle one.
+        let mut min = (c - self.dims_f * 0.5 + 0.5).floor().as_ivec3();
+        if let Some(floor) = self.floor_vox {
+            min.z = min.z.max(floor);
+        }
+        Ok(min)
+    }
+
+    fn set_window(&mut self, window: VoxelBox) {
+        self.window = window;
+        self.window_min_f = window.min.as_dvec3();
+        self.ring.set_window_min(window.min);
+    }
+
+    #[inline]
+    fn local_of_point(&self, p: DVec3) -> Option<IVec3> {
+        if !p.is_finite() {
+            return None;
+        }
+        let l = (p * self.inv_voxel).floor() - self.window_min_f;
+        if l.cmplt(DVec3::ZERO).any() || l.cmpge(self.dims_f).any() {
+            return None;
+        }
+        Some(l.as_ivec3())
+    }
+
+    #[inline]
+    fn slot_of_point(&self, p: DVec3) -> Option<usize> {
+        self.ring.slot(self.local_of_point(p)?)
+    }
+
+    fn slot_of_voxel(&self, voxel: IVec3) -> Option<usize> {
+        if !self.window.contains(voxel) {
+            return None;
+        }
+        self.ring.slot(voxel - self.window.min)
+    }
+
+    fn stored_state(&self, slot: usize) -> VoxelState {
+        self.log_odds
+            .get(slot)
+            .map_or(VoxelState::Unknown, |&v| self.model.state(v))
+    }
+
+    /// Pass 1: transform, classify and ray cast every point into `marks`.
+    fn trace_scan(&mut self, points: &[Vec3], world_from_lidar: &Pose, report: &mut ScanReport) {
+        let inv = self.inv_voxel;
+        // LiDAR frame (metres) → window-local voxel units, in f32.
+        let rot = (DMat3::from_quat(world_from_lidar.rotation()) * inv).as_mat3();
+        let origin = (world_from_lidar.translation() * inv - self.window_min_f).as_vec3();
+        let dims = self.dims.as_vec3();
+        let inside = |p: Vec3| p.cmpge(Vec3::ZERO).all() && p.cmplt(dims).all();
+        let origin_inside = inside(origin);
+        let max_range = self.config.max_range_m;
+        let max_range_sq = (max_range * max_range) as f32;
+        let min_range_sq = (self.config.min_range_m * self.config.min_range_m) as f32;
+        let mut tracer = RayTracer {
+            marks: &mut self.marks,
+        };
+        for &p in points {
+            if !p.is_finite() {
+                report.skipped_non_finite += 1;
+                continue;
+            }
+            let range_sq = p.length_squared();
+            if range_sq < min_range_sq {
+                report.too_close += 1;
+                continue;
+            }
+            let (end, in_range) = if range_sq > max_range_sq {
+                // f64 so that huge finite points neither overflow nor lose direction.
+                let pd = p.as_dvec3();
+                let scaled = (pd * (max_range / pd.length())).as_vec3();
+                (rot * scaled + origin, false)
+            } else {
+                (rot * p + origin, true)
+            };
+            let end_inside = in_range && inside(end);
+            if end_inside {
+                report.inserted += 1;
+            } else if in_range {
+                report.out_of_window += 1;
+            } else {
+                report.beyond_max_range += 1;
+            }
+            if origin_inside && end_inside {
+                tracer.cast(origin, end, true);
+            } else if let Some((t0, t1)) = clip_segment(origin, end, dims) {
+                let d = end - origin;
+                let a = if t0 > 0.0 { origin + d * t0 } else { origin };
+                let b = if end_inside { end } else { origin + d * t1 };
+                tracer.cast(a, b, end_inside);
+            }
+        }
+    }
+
+    /// Pass 2: one log-odds update per marked voxel (a hit for `HIT_MARK`, a
+    /// miss for `FREE_MARK`); inflation follows occupancy transitions; the
+    /// marks are cleared. Works a window row at a time: a row of the ring
+    /// storage is the local row rotated by the ring origin, i.e. two
+    /// contiguous runs, each updated by a branch-free loop the compiler
+    /// vectorises; the rare transitions are then handled voxel by voxel.
+    fn apply_marks(&mut self, report: &mut ScanReport) {
+        let full = VoxelBox::new(IVec3::ZERO, self.dims);
+        let nx = self.dims.x as usize;
+        let Self {
+            marks,
+            log_odds,
+            inflation,
+            ring,
+            kernel,
+            model,
+            occupied,
+            dims,
+            row_scratch,
+            ..
+        } = self;
+        let ring: &RingAddress = ring;
+        let model = *model;
+        let ox = ring.ring_origin().x as usize;
+        let split = nx - ox;
+        let transitions = &mut row_scratch[..];
+        for lz in 0..dims.z {
+            for ly in 0..dims.y {
+                let row_start = (ly as usize + lz as usize * dims.y as usize) * nx;
+                let Some(row) = marks.marks.get_mut(row_start..row_start + nx) else {
+                    continue;
+                };
+                if row.iter().fold(0u8, |acc, &m| acc | m) == 0 {
+                    continue;
+                }
+                let Some(yz) = ring.yz_base(ly, lz) else {
+                    continue;
+                };
+                let Some(stored) = log_odds.get_mut(yz..yz + nx) else {
+                    continue;
+                };
+                // Local [0, split) lives at ring [ox, nx); local [split, nx) at ring [0, ox).
+                let (low, high) = stored.split_at_mut(ox);
+                let (t1, t2) = transitions.split_at_mut(split);
+                update_run(&row[..split], high, t1, &model);
+                update_run(&row[split..], low, t2, &model);
+                report.voxels_updated += row.iter().filter(|&&m| m != 0).count();
+                row.fill(0);
+                if transitions.iter().fold(0u8, |acc, &t| acc | t) == 0 {
+                    continue;
+                }
+                for (lx, t) in transitions.iter_mut().enumerate() {
+                    if std::mem::take(t) == 0 {
+                        continue;
+                    }
+                    let slot = yz + if lx < split { lx + ox } else { lx - split };
+                    let now_occupied = log_odds.get(slot).is_some_and(|&v| model.is_occupied(v));
+                    let l = IVec3::new(lx as i32, ly, lz);
+                    if now_occupied {
+                        kernel.apply(inflation, ring, l, &full, 1);
+                        *occupied += 1;
+                        report.became_occupied += 1;
+                    } else {
+                        kernel.apply(inflation, ring, l, &full, u16::MAX);
+                        *occupied = occupied.saturating_sub(1);
+                        report.became_free += 1;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Applies one scan's marks to a contiguous run of stored log-odds and flags
+/// the voxels whose occupancy flipped. Branch-free so that it vectorises.
+#[inline]
+fn update_run(marks: &[u8], stored: &mut [i8], transitions: &mut [u8], model: &LogOddsModel) {
+    for ((&m, v), t) in marks.iter().zip(stored.iter_mut()).zip(transitions.iter_mut()) {
+        let old = i16::from(*v);
+        let base = if *v == UNKNOWN { 0 } else { old };
+        let hit = (base + model.hit).min(model.max);
+        let miss = (base + model.miss).max(model.min);
+        let new = if m == HIT_MARK {
+            hit
+        } else if m == FREE_MARK {
+            miss
+        } else {
+            old
+        };
+        *v = new as i8;
+        *t = u8::from((old > model.threshold) != (new > model.threshold));
+    }
+}
+
+#[cfg(test)]
+mod tests;

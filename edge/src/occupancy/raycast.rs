@@ -1,0 +1,330 @@
+//! Ray traversal of one scan into per-scan scratch marks.
+//!
+//! All coordinates here are *window-local voxel units*: `x = p / voxel - window.min`,
+//! so the window is the box `[0, dims)` and voxel `i` spans `[i, i + 1)`.
+//! Working in local units keeps precision independent of how far the UAV is
+//! from the world origin.
+//!
+//! A scan is cast in two passes. The traversal only stores `FREE_MARK` into a
+//! per-scan scratch byte for every voxel a ray passes through (a plain store:
+//! no read, no branch on map state) and remembers endpoint voxels in a list;
+//! the endpoints are then stamped `HIT_MARK`, so a hit wins over every miss of
+//! the same scan (as in OctoMap's `insertPointCloud`) and rays grazing a thin
+//! obstacle in the same sweep cannot erase it. The update pass then applies
+//! exactly one log-odds update per marked voxel, however many rays crossed it.
+//!
+//! Scratch layout: window-local, x fastest (`lx + dims.x * (ly + dims.y * lz)`),
+//! so the traversal never wraps; the update pass maps local to ring slots.
+
+use glam::Vec3;
+
+/// Scratch mark: a ray passed through the voxel in this scan.
+pub(crate) const FREE_MARK: u8 = 1;
+/// Scratch mark: a ray ended in the voxel in this scan.
+pub(crate) const HIT_MARK: u8 = 2;
+
+/// Clips the segment `a → b` to the box `[0, dims]` (Liang–Barsky). Returns
+/// the parameter interval `(t0, t1)` inside the box, or `None` when the
+/// segment misses it.
+pub(crate) fn clip_segment(a: Vec3, b: Vec3, dims: Vec3) -> Option<(f32, f32)> {
+    if !(a.is_finite() && b.is_finite()) {
+        return None;
+    }
+    let d = b - a;
+    let mut t0 = 0.0f32;
+    let mut t1 = 1.0f32;
+    for i in 0..3 {
+        if d[i] == 0.0 {
+            if a[i] < 0.0 || a[i] > dims[i] {
+                return None;
+            }
+            continue;
+        }
+        let inv = 1.0 / d[i];
+        let mut ta = (0.0 - a[i]) * inv;
+        let mut tb = (dims[i] - a[i]) * inv;
+        if ta > tb {
+            std::mem::swap(&mut ta, &mut tb);
+        }
+        t0 = t0.max(ta);
+        t1 = t1.min(tb);
+        if t0 > t1 {
+            return None;
+        }
+    }
+    Some((t0, t1))
+}
+
+/// Per-scan scratch state (see the module docs). All marks are zero and the
+/// hit list is empty between scans.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct ScanMarks {
+    pub(crate) dims: [i32; 3],
+    /// One byte per window voxel, local layout.
+    pub(crate) marks: Vec<u8>,
+    /// Local indices of the endpoint voxels of this scan (may repeat).
+    pub(crate) hits: Vec<u32>,
+}
+
+impl ScanMarks {
+    pub(crate) fn new(dims: [i32; 3]) -> Self {
+        let n = dims[0] as usize * dims[1] as usize * dims[2] as usize;
+        ScanMarks {
+            dims,
+            marks: vec![0; n],
+            hits: Vec::new(),
+        }
+    }
+
+    #[cfg(test)]
+    pub(crate) fn is_clear(&self) -> bool {
+        self.hits.is_empty() && self.marks.iter().all(|&m| m == 0)
+    }
+
+    pub(crate) fn clear(&mut self) {
+        self.marks.fill(0);
+        self.hits.clear();
+    }
+
+    /// Stamps the endpoints recorded by the traversal; called once per scan
+    /// after all rays, so that hits override the free marks.
+    pub(crate) fn stamp_hits(&mut self) {
+        for &h in &self.hits {
+            if let Some(m) = self.marks.get_mut(h as usize) {
+                *m = HIT_MARK;
+            }
+        }
+        self.hits.clear();
+    }
+}
+
+/// Traces segments into [`ScanMarks`].
+pub(crate) struct RayTracer<'a> {
+    pub(crate) marks: &'a mut ScanMarks,
+}
+
+impl RayTracer<'_> {
+    /// Marks every voxel the segment `a → b` passes through free, and records
+    /// `b`'s voxel as an endpoint when `hit_end`. Both ends must already lie
+    /// in `[0, dims]` (see [`clip_segment`]).
+    ///
+    /// This visits the voxels of the Amanatides–Woo traversal, organised by
+    /// slabs of the *major* axis (the one with the largest extent): the minor
+    /// axes change by at most one cell per slab, so a slab holds its entry
+    /// voxel, its exit voxel and, in the rare slab where both minor axes
+    /// change, one middle voxel on the side of the minor boundary the ray
+    /// crosses first. Minor coordinates are mirrored so that they increase
+    /// along the ray and carried in 40.24 fixed point: one integer add per
+    /// slab, a cell is a shift, the middle-voxel test is an exact integer
+    /// comparison. The major axis runs over exactly `|v1 - v0| + 1` slabs and
+    /// the minors are clamped to their end values, so the traversal never
+    /// leaves the box spanned by the end voxels, whatever the round-off.
+    #[inline]
+    pub(crate) fn cast(&mut self, a: Vec3, b: Vec3, hit_end: bool) {
+        let ad = (b - a).abs();
+        let (a, b) = (a.to_array(), b.to_array());
+        let ScanMarks { dims, marks, hits } = &mut *self.marks;
+        let end = if ad.x >= ad.y && ad.x >= ad.z {
+            cast_along::<0, 1, 2>(marks, *dims, a, b)
+        } else if ad.y >= ad.z {
+            cast_along::<1, 0, 2>(marks, *dims, a, b)
+        } else {
+            cast_along::<2, 0, 1>(marks, *dims, a, b)
+        };
+        if hit_end {
+            hits.push(end as u32);
+        }
+    }
+}
+
+/// Fractional bits of the fixed-point minor coordinates (1/2^24 voxel).
+const FIX_BITS: u32 = 24;
+const FIX_ONE: f64 = (1u64 << FIX_BITS) as f64;
+
+/// Floor of a window-local coordinate, clamped to `[0, dim)`. Coordinates are
+/// `>= 0` up to round-off, so truncation is floor; `max` also maps NaN to 0.
+#[inline(always)]
+fn cell(v: f32, dim: i32) -> i32 {
+    (v.max(0.0) as i32).min(dim - 1)
+}
+
+/// A minor axis of one ray, mirrored so that its coordinate `u` increases.
+#[derive(Clone, Copy)]
+struct Minor {
+    /// Fixed-point `u` where the ray enters the segment.
+    start: i64,
+    /// Fixed-point `u` at the first major boundary.
+    next: i64,
+    /// Fixed-point increase of `u` per major slab (`0 ..= 2^24`).
+    step: i64,
+    /// Fixed-point `u` at the segment's end.
+    end: i64,
+    /// Index of mirrored cell 0 and index stride per mirrored cell.
+    offset: isize,
+    stride: isize,
+}
+
+impl Minor {
+    /// `first` is the major-axis distance from `a` to the first boundary.
+    ///
+    /// `next` and `step` are rounded *down* by one fixed-point unit, so every
+    /// interior boundary value stays at or below the exact one and therefore
+    /// inside the window and below `end` without a per-slab clamp; the lag
+    /// is at most two units per slab (< 1e-4 voxel over the longest ray).
+    #[inline(always)]
+    fn new(a: f32, b: f32, dim: i32, stride: isize, major_len: f64, first: f64) -> Self {
+        let neg = b < a;
+        let dim_f = f64::from(dim);
+        let mirror = |v: f32| if neg { dim_f - f64::from(v) } else { f64::from(v) };
+        let max = (i64::from(dim) << FIX_BITS) - 1;
+        let fixed = |v: f64| ((v * FIX_ONE) as i64).clamp(0, max);
+        let (ua, ub) = (mirror(a), mirror(b));
+        let slope = if major_len > 0.0 {
+            ((ub - ua) / major_len).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let start = fixed(ua);
+        let end = fixed(ub).max(start);
+        Minor {
+            start,
+            next: (fixed(ua + first * slope) - 1).clamp(start, end),
+            step: ((slope * FIX_ONE) as i64 - 1).max(0),
+            end,
+            offset: if neg { (dim as isize - 1) * stride } else { 0 },
+            stride: if neg { -stride } else { stride },
+        }
+    }
+}
+
+/// All-ones when `b`, zero otherwise.
+#[inline(always)]
+fn mask(b: bool) -> isize {
+    -(b as isize)
+}
+
+/// The slab traversal of [`RayTracer::cast`] with major axis `M` and minor
+/// axes `P`, `Q` fixed at compile time. Returns the local index of the end
+/// voxel.
+#[inline(always)]
+fn cast_along<const M: usize, const P: usize, const Q: usize>(
+    marks: &mut [u8],
+    dims: [i32; 3],
+    a: [f32; 3],
+    b: [f32; 3],
+) -> isize {
+    let strides = [1isize, dims[0] as isize, dims[0] as isize * dims[1] as isize];
+    let m0 = cell(a[M], dims[M]);
+    let m1 = cell(b[M], dims[M]);
+    let dir = if m1 >= m0 { 1 } else { -1 };
+    let major_len = (f64::from(b[M]) - f64::from(a[M])).abs();
+    let first = if dir > 0 {
+        f64::from(m0 + 1) - f64::from(a[M])
+    } else {
+        f64::from(a[M]) - f64::from(m0)
+    };
+    let p = Minor::new(a[P], b[P], dims[P], strides[P], major_len, first);
+    let q = Minor::new(a[Q], b[Q], dims[Q], strides[Q], major_len, first);
+    let (sp, sq) = (p.stride, q.stride);
+    let step_m = dir as isize * strides[M];
+    // Local index of the current slab's entry voxel.
+    let mut idx = m0 as isize * strides[M]
+        + p.offset
+        + (p.start >> FIX_BITS) as isize * sp
+        + q.offset
+        + (q.start >> FIX_BITS) as isize * sq;
+    let mut store = |i: isize| {
+        if let Some(m) = marks.get_mut(i as usize) {
+            *m = FREE_MARK;
+        }
+    };
+    // One slab entered at minor coordinates (pu_in, qu_in) and left at
+    // (pu, qu); returns the index of its exit voxel.
+    let mut slab = |idx: isize, pu_in: i64, qu_in: i64, pu: i64, qu: i64| {
+        let (cp_in, cq_in, cp, cq) = (pu_in >> FIX_BITS, qu_in >> FIX_BITS, pu >> FIX_BITS, qu >> FIX_BITS);
+        // Each minor advances by 0 or 1 cell per slab.
+        let (dp, dq) = (cp - cp_in, cq - cq_in);
+        store(idx);
+        if dp * dq != 0 {
+            // Both minors cross a boundary in this slab: the middle voxel is
+            // on the side of the one crossed first (distances to the
+            // boundaries divided by the slopes, cross-multiplied; < 2^49).
+            let p_first = ((cp << FIX_BITS) - pu_in) * q.step < ((cq << FIX_BITS) - qu_in) * p.step;
+            store(idx + if p_first { sp } else { sq });
+        }
+        let exit = idx + (sp & mask(dp != 0)) + (sq & mask(dq != 0));
+        store(exit);
+        exit
+    };
+    let (mut pu_in, mut qu_in) = (p.start, q.start);
+    let (mut pu, mut qu) = (p.next, q.next);
+    for _ in 0..(m1 - m0).unsigned_abs() {
+        idx = slab(idx, pu_in, qu_in, pu, qu) + step_m;
+        (pu_in, qu_in) = (pu, qu);
+        pu += p.step;
+        qu += q.step;
+    }
+    slab(idx, pu_in, qu_in, p.end, q.end)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::IVec3;
+
+    /// Traces into a small grid and returns the marked local voxels with
+    /// their marks.
+    fn trace(a: Vec3, b: Vec3, dims: IVec3) -> Vec<(IVec3, u8)> {
+        let mut marks = ScanMarks::new(dims.to_array());
+        RayTracer { marks: &mut marks }.cast(a, b, true);
+        marks.stamp_hits();
+        let mut out = Vec::new();
+        for (i, &m) in marks.marks.iter().enumerate() {
+            if m != 0 {
+                let i = i as i32;
+                out.push((IVec3::new(i % dims.x, (i / dims.x) % dims.y, i / (dims.x * dims.y)), m));
+            }
+        }
+        out
+    }
+
+    /// Whether the segment a→b passes through the (slightly grown) unit box at `v`.
+    fn segment_touches_voxel(a: Vec3, b: Vec3, v: IVec3) -> bool {
+        let lo = v.as_vec3() - Vec3::splat(1e-4);
+        let hi = v.as_vec3() + Vec3::splat(1.0 + 1e-4);
+        clip_segment(a - lo, b - lo, hi - lo).is_some()
+    }
+
+    #[test]
+    fn traversal_is_connected_and_exact() {
+        let dims = IVec3::new(16, 12, 9);
+        let cases = [
+            (Vec3::new(0.5, 0.5, 0.5), Vec3::new(15.2, 11.7, 8.9)),
+            (Vec3::new(14.9, 1.1, 7.3), Vec3::new(0.2, 10.6, 0.4)),
+            (Vec3::new(3.3, 6.0, 4.5), Vec3::new(3.3, 6.0, 4.5)),
+            (Vec3::new(8.0, 2.5, 1.5), Vec3::new(8.0, 9.5, 1.5)),
+        ];
+        for (a, b) in cases {
+            let marked = trace(a, b, dims);
+            let end = b.floor().as_ivec3();
+            let n_expected = (end - a.floor().as_ivec3()).abs().element_sum() as usize + 1;
+            assert_eq!(marked.len(), n_expected, "one voxel per step");
+            for (v, m) in &marked {
+                assert!(segment_touches_voxel(a, b, *v), "{v} is off the segment");
+                let want = if *v == end { HIT_MARK } else { FREE_MARK };
+                assert_eq!(*m, want, "voxel {v}");
+            }
+        }
+    }
+
+    #[test]
+    fn clip_rejects_misses_and_clips_crossings() {
+        let dims = Vec3::new(10.0, 10.0, 4.0);
+        assert!(clip_segment(Vec3::new(-5.0, 1.0, 1.0), Vec3::new(-1.0, 2.0, 1.0), dims).is_none());
+        let (t0, t1) =
+            clip_segment(Vec3::new(-5.0, 5.0, 2.0), Vec3::new(15.0, 5.0, 2.0), dims).unwrap_or_default();
+        assert!((t0 - 0.25).abs() < 1e-6 && (t1 - 0.75).abs() < 1e-6);
+        let nan = Vec3::new(f32::NAN, 1.0, 1.0);
+        assert!(clip_segment(nan, Vec3::ONE, dims).is_none());
+    }
+}

@@ -1,0 +1,238 @@
+//! Window geometry and ring-buffer addressing.
+//!
+//! A world voxel `w` (integer coordinates, `floor(p / voxel_size)`) lives in
+//! storage slot `ring(w) = (w mod dims).x + dims.x * ((w mod dims).y + dims.y
+//! * (w mod dims).z)` (Euclidean modulo). The slot of a voxel therefore never
+//! depends on where the window is: moving the window changes which world voxels
+//! are *valid*, not where any of them is stored, so recentring copies nothing.
+//!
+//! Inside the hot loops we avoid the three divisions of the modulo by working
+//! in *window-local* coordinates `l = w - window.min` (each in `[0, dims)`) and
+//! per-axis lookup tables that map `l` to that axis' share of the slot index.
+
+use glam::IVec3;
+
+/// A half-open box of integer voxel coordinates `[min, max)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct VoxelBox {
+    pub(crate) min: IVec3,
+    pub(crate) max: IVec3,
+}
+
+impl VoxelBox {
+    pub(crate) const fn new(min: IVec3, max: IVec3) -> Self {
+        VoxelBox { min, max }
+    }
+
+    pub(crate) fn is_empty(&self) -> bool {
+        self.max.cmple(self.min).any()
+    }
+
+    pub(crate) fn contains(&self, v: IVec3) -> bool {
+        v.cmpge(self.min).all() && v.cmplt(self.max).all()
+    }
+
+    pub(crate) fn intersection(&self, other: &VoxelBox) -> VoxelBox {
+        VoxelBox::new(self.min.max(other.min), self.max.min(other.max))
+    }
+
+    pub(crate) fn expanded(&self, by: i32) -> VoxelBox {
+        VoxelBox::new(self.min - IVec3::splat(by), self.max + IVec3::splat(by))
+    }
+
+    pub(crate) fn translated(&self, by: IVec3) -> VoxelBox {
+        VoxelBox::new(self.min + by, self.max + by)
+    }
+
+    /// Number of voxels in the box (0 when empty).
+    pub(crate) fn volume(&self) -> usize {
+        if self.is_empty() {
+            0
+        } else {
+            let d = self.max - self.min;
+            d.x as usize * d.y as usize * d.z as usize
+        }
+    }
+
+    /// `self \ other` as at most six disjoint boxes.
+    pub(crate) fn difference(&self, other: &VoxelBox) -> Vec<VoxelBox> {
+        let mut out = Vec::with_capacity(6);
+        if self.is_empty() {
+            return out;
+        }
+        let inter = self.intersection(other);
+        if inter.is_empty() {
+            out.push(*self);
+            return out;
+        }
+        let mut rest = *self;
+        for axis in 0..3 {
+            if rest.min[axis] < inter.min[axis] {
+                let mut part = rest;
+                part.max[axis] = inter.min[axis];
+                out.push(part);
+                rest.min[axis] = inter.min[axis];
+            }
+            if rest.max[axis] > inter.max[axis] {
+                let mut part = rest;
+                part.min[axis] = inter.max[axis];
+                out.push(part);
+                rest.max[axis] = inter.max[axis];
+            }
+        }
+        out
+    }
+
+    /// Calls `f` for every voxel of the box, x fastest.
+    pub(crate) fn for_each(&self, mut f: impl FnMut(IVec3)) {
+        for z in self.min.z..self.max.z {
+            for y in self.min.y..self.max.y {
+                for x in self.min.x..self.max.x {
+                    f(IVec3::new(x, y, z));
+                }
+            }
+        }
+    }
+}
+
+/// Maps window-local voxel coordinates to ring-buffer slots.
+#[derive(Debug, Clone)]
+pub(crate) struct RingAddress {
+    dims: IVec3,
+    /// `window.min mod dims`: the ring coordinate of local coordinate 0.
+    ring_origin: IVec3,
+    x: Vec<usize>,
+    y: Vec<usize>,
+    z: Vec<usize>,
+}
+
+impl RingAddress {
+    pub(crate) fn new(dims: IVec3, window_min: IVec3) -> Self {
+        let mut ring = RingAddress {
+            dims,
+            ring_origin: IVec3::ZERO,
+            x: vec![0; dims.x as usize],
+            y: vec![0; dims.y as usize],
+            z: vec![0; dims.z as usize],
+        };
+        ring.set_window_min(window_min);
+        ring
+    }
+
+    /// Ring coordinate of window-local coordinate 0 (`window.min mod dims`).
+    pub(crate) fn ring_origin(&self) -> IVec3 {
+        self.ring_origin
+    }
+
+    /// Linear strides of the slot index along x, y, z.
+    pub(crate) fn strides(&self) -> [usize; 3] {
+        let dx = self.dims.x as usize;
+        [1, dx, dx * self.dims.y as usize]
+    }
+
+    /// Rebuilds the local-to-slot tables for a window whose minimum corner is
+    /// the world voxel `window_min`.
+    pub(crate) fn set_window_min(&mut self, window_min: IVec3) {
+        self.ring_origin = window_min.rem_euclid(self.dims);
+        let strides = self.strides();
+        let (o, d) = (self.ring_origin, self.dims);
+        fill_axis(&mut self.x, o.x, d.x, strides[0]);
+        fill_axis(&mut self.y, o.y, d.y, strides[1]);
+        fill_axis(&mut self.z, o.z, d.z, strides[2]);
+    }
+
+    /// The slot of window-local voxel `l`; `None` when `l` is outside `[0, dims)`.
+    #[inline]
+    pub(crate) fn slot(&self, l: IVec3) -> Option<usize> {
+        let x = self.x.get(usize::try_from(l.x).ok()?)?;
+        let y = self.y.get(usize::try_from(l.y).ok()?)?;
+        let z = self.z.get(usize::try_from(l.z).ok()?)?;
+        Some(x + y + z)
+    }
+
+    /// Slot shares of a row of local x coordinates, for kernel loops.
+    #[inline]
+    pub(crate) fn x_table(&self) -> &[usize] {
+        &self.x
+    }
+
+    /// Slot share of local `(y, z)`; `None` when outside the window.
+    #[inline]
+    pub(crate) fn yz_base(&self, ly: i32, lz: i32) -> Option<usize> {
+        let y = self.y.get(usize::try_from(ly).ok()?)?;
+        let z = self.z.get(usize::try_from(lz).ok()?)?;
+        Some(y + z)
+    }
+
+    /// The window-local coordinates of a slot (inverse of [`RingAddress::slot`]).
+    #[cfg(test)]
+    pub(crate) fn local_of_slot(&self, slot: usize) -> IVec3 {
+        let dx = self.dims.x as usize;
+        let dy = self.dims.y as usize;
+        let ring = IVec3::new(
+            (slot % dx) as i32,
+            ((slot / dx) % dy) as i32,
+            (slot / (dx * dy)) as i32,
+        );
+        (ring - self.ring_origin).rem_euclid(self.dims)
+    }
+}
+
+fn fill_axis(table: &mut [usize], ring_origin: i32, dim: i32, stride: usize) {
+    for (l, entry) in table.iter_mut().enumerate() {
+        let mut r = ring_origin + l as i32;
+        if r >= dim {
+            r -= dim;
+        }
+        *entry = r as usize * stride;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slot_is_world_coordinate_modulo_dims() {
+        let dims = IVec3::new(5, 4, 3);
+        let min = IVec3::new(-7, 9, -1);
+        let ring = RingAddress::new(dims, min);
+        let window = VoxelBox::new(min, min + dims);
+        let mut seen = vec![false; window.volume()];
+        window.for_each(|w| {
+            let r = w.rem_euclid(dims);
+            let expected = (r.x + dims.x * (r.y + dims.y * r.z)) as usize;
+            let slot = ring.slot(w - min);
+            assert_eq!(slot, Some(expected));
+            assert_eq!(ring.local_of_slot(expected), w - min);
+            seen[expected] = true;
+        });
+        assert!(seen.iter().all(|&s| s), "every slot is used exactly once");
+        assert_eq!(ring.slot(IVec3::new(-1, 0, 0)), None);
+        assert_eq!(ring.slot(IVec3::new(0, 4, 0)), None);
+    }
+
+    #[test]
+    fn difference_covers_exactly_the_complement() {
+        let a = VoxelBox::new(IVec3::new(0, 0, 0), IVec3::new(6, 5, 4));
+        for shift in [
+            IVec3::new(2, 0, 0),
+            IVec3::new(-1, 3, 1),
+            IVec3::new(1, 1, -2),
+            IVec3::new(9, 0, 0),
+        ] {
+            let b = a.translated(shift);
+            let parts = a.difference(&b);
+            a.for_each(|v| {
+                let hits = parts.iter().filter(|p| p.contains(v)).count();
+                assert_eq!(hits, usize::from(!b.contains(v)), "voxel {v} shift {shift}");
+            });
+        }
+        let inner = VoxelBox::new(IVec3::ONE, IVec3::splat(3));
+        let parts = a.difference(&inner);
+        assert_eq!(
+            parts.iter().map(VoxelBox::volume).sum::<usize>(),
+            a.volume() - inner.volume()
+        );
+    }
+}

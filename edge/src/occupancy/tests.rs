@@ -1,0 +1,720 @@
+//! Unit and property tests of the occupancy map. Each names the rule it pins.
+
+use super::*;
+use proptest::prelude::*;
+
+const R_INFLATE: f64 = 0.45;
+
+fn default_map() -> OccupancyMap {
+    OccupancyMap::new(OccupancyConfig::default()).expect("default config is valid")
+}
+
+/// 6 m × 6 m × 4 m at 0.2 m (30 × 30 × 20), vertically centred: small enough
+/// for brute-force checks.
+fn small_config() -> OccupancyConfig {
+    OccupancyConfig {
+        window_size_m: DVec3::new(6.0, 6.0, 4.0),
+        window_floor_z_m: None,
+        max_range_m: 10.0,
+        ..OccupancyConfig::default()
+    }
+}
+
+fn small_map() -> OccupancyMap {
+    OccupancyMap::new(small_config()).expect("small config is valid")
+}
+
+fn pose(at: DVec3, yaw_rad: f64) -> Pose {
+    Pose::from_position_yaw(at, yaw_rad).expect("finite pose")
+}
+
+/// Every world voxel of the window with its raw stored value.
+fn raw_window(map: &OccupancyMap) -> Vec<(IVec3, i8, u16)> {
+    let mut out = Vec::new();
+    map.window.for_each(|w| {
+        let slot = map.slot_of_voxel(w).expect("window voxel has a slot");
+        out.push((w, map.log_odds[slot], map.inflation[slot]));
+    });
+    out
+}
+
+/// Inflation counters recomputed from scratch from the occupied voxels.
+fn brute_inflation(map: &OccupancyMap) -> Vec<u16> {
+    let mut counts = vec![0u16; map.inflation.len()];
+    let k = map.kernel.extent();
+    for o in map.occupied_voxels() {
+        for dz in -k..=k {
+            for dy in -k..=k {
+                for dx in -k..=k {
+                    let d = IVec3::new(dx, dy, dz);
+                    if !map.kernel.contains(d) {
+                        continue;
+                    }
+                    if let Some(slot) = map.slot_of_voxel(o + d) {
+                        counts[slot] += 1;
+                    }
+                }
+            }
+        }
+    }
+    counts
+}
+
+fn assert_inflation_consistent(map: &OccupancyMap) {
+    assert_eq!(map.inflation, brute_inflation(map), "inflation counters drifted");
+    assert_eq!(map.occupied_count(), map.occupied_voxels().count());
+}
+
+fn occupied_centres(map: &OccupancyMap) -> Vec<DVec3> {
+    map.occupied_voxels().map(|v| map.voxel_center(v)).collect()
+}
+
+/// A scan of `n` points scattered around the sensor, in the LiDAR frame.
+fn scattered_scan(seed: u64, n: usize, reach_m: f32) -> Vec<Vec3> {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+    };
+    (0..n)
+        .map(|_| Vec3::new(next(), next(), next() * 0.6) * reach_m)
+        .collect()
+}
+
+// ----- configuration --------------------------------------------------------
+
+#[test]
+fn default_config_has_the_papers_constants() {
+    let c = OccupancyConfig::default();
+    assert_eq!(c.voxel_size_m, 0.2);
+    assert_eq!(c.window_size_m, DVec3::new(30.0, 30.0, 8.0));
+    assert_eq!(c.inflation_radius_m, 0.45);
+    let map = default_map();
+    assert_eq!(map.voxel_size_m(), 0.2);
+    assert_eq!(map.dims(), IVec3::new(150, 150, 40));
+    assert!((map.window_size_m() - DVec3::new(30.0, 30.0, 8.0)).abs().max_element() < 1e-9);
+    assert_eq!(map.inflation_kernel_len(), 117);
+    assert_eq!(map.occupied_count(), 0);
+    assert_eq!(map.last_stamp(), None);
+}
+
+#[test]
+fn config_validation_names_the_bad_field() {
+    let with = |f: fn(&mut OccupancyConfig)| {
+        let mut c = OccupancyConfig::default();
+        f(&mut c);
+        OccupancyMap::new(c).err()
+    };
+    assert!(matches!(
+        with(|c| c.voxel_size_m = 0.0),
+        Some(ConfigError::NotPositive { field: "voxel_size_m", .. })
+    ));
+    assert!(matches!(
+        with(|c| c.voxel_size_m = -0.2),
+        Some(ConfigError::NotPositive { field: "voxel_size_m", .. })
+    ));
+    assert!(matches!(
+        with(|c| c.voxel_size_m = f64::NAN),
+        Some(ConfigError::NotPositive { field: "voxel_size_m", .. })
+    ));
+    assert!(matches!(
+        with(|c| c.window_size_m.z = f64::INFINITY),
+        Some(ConfigError::NotPositive { field: "window_size_m.z", .. })
+    ));
+    assert!(matches!(
+        with(|c| c.inflation_radius_m = -0.1),
+        Some(ConfigError::Negative { field: "inflation_radius_m", .. })
+    ));
+    assert!(matches!(
+        with(|c| c.min_range_m = 40.0),
+        Some(ConfigError::RangeOrder { .. })
+    ));
+    assert!(matches!(
+        with(|c| c.window_size_m = DVec3::splat(1.0e4)),
+        Some(ConfigError::WindowTooLarge { .. })
+    ));
+    assert!(matches!(
+        with(|c| c.inflation_radius_m = 5.0),
+        Some(ConfigError::RadiusTooLarge { field: "inflation_radius_m", .. })
+    ));
+    assert!(matches!(
+        with(|c| c.window_floor_z_m = Some(f64::NAN)),
+        Some(ConfigError::OutOfRange { field: "window_floor_z_m", .. })
+    ));
+    assert!(matches!(
+        with(|c| c.prob_hit = 1.0),
+        Some(ConfigError::NotAProbability { field: "prob_hit", .. })
+    ));
+    assert!(matches!(
+        with(|c| c.prob_hit = 0.45),
+        Some(ConfigError::LogOddsModel { .. })
+    ));
+    assert!(matches!(
+        with(|c| c.clamp_max = 0.999),
+        Some(ConfigError::LogOddsModel { .. })
+    ));
+    assert!(matches!(
+        with(|c| c.occupancy_threshold = 0.05),
+        Some(ConfigError::LogOddsModel { .. })
+    ));
+}
+
+#[test]
+fn config_deserializes_with_defaults_and_rejects_unknown_fields() {
+    use serde::de::value::{Error as DeError, MapDeserializer};
+    use serde::Deserialize;
+    let partial: MapDeserializer<'_, _, DeError> =
+        MapDeserializer::new(vec![("voxel_size_m", 0.1f64), ("max_range_m", 25.0)].into_iter());
+    let c = OccupancyConfig::deserialize(partial).expect("known fields parse");
+    assert_eq!(c.voxel_size_m, 0.1);
+    assert_eq!(c.max_range_m, 25.0);
+    assert_eq!(c.inflation_radius_m, 0.45, "missing fields take the defaults");
+    let unknown: MapDeserializer<'_, _, DeError> =
+        MapDeserializer::new(vec![("voxel_size", 0.1f64)].into_iter());
+    assert!(OccupancyConfig::deserialize(unknown).is_err());
+}
+
+// ----- window placement and recentring ---------------------------------------
+
+#[test]
+fn window_is_centred_horizontally_and_clamped_at_the_floor() {
+    let mut map = default_map();
+    map.recenter(DVec3::new(10.05, -3.0, 2.0)).expect("finite centre");
+    let (lo, hi) = map.window_bounds_m();
+    assert!((lo - DVec3::new(-5.0, -18.0, -0.4)).abs().max_element() < 1e-9, "{lo}");
+    assert!((hi - DVec3::new(25.0, 12.0, 7.6)).abs().max_element() < 1e-9, "{hi}");
+    assert_eq!(map.center(), DVec3::new(10.05, -3.0, 2.0));
+    assert!(map.contains(lo) && !map.contains(hi));
+    assert!(!map.contains(DVec3::new(0.0, 0.0, -0.5)), "below the floor");
+
+    // Above 3.6 m the window follows the UAV: ±4 m.
+    map.recenter(DVec3::new(10.05, -3.0, 6.0)).expect("finite centre");
+    let (lo, hi) = map.window_bounds_m();
+    assert!((lo.z - 2.0).abs() < 1e-9 && (hi.z - 10.0).abs() < 1e-9);
+
+    // Without a floor the window is centred vertically too.
+    let mut free = OccupancyMap::new(OccupancyConfig {
+        window_floor_z_m: None,
+        ..OccupancyConfig::default()
+    })
+    .expect("valid");
+    free.recenter(DVec3::new(0.0, 0.0, 2.0)).expect("finite centre");
+    let (lo, hi) = free.window_bounds_m();
+    assert!((lo.z + 2.0).abs() < 1e-9 && (hi.z - 6.0).abs() < 1e-9);
+
+    assert!(map.recenter(DVec3::new(f64::NAN, 0.0, 0.0)).is_err());
+    assert!(map.recenter(DVec3::new(1e300, 0.0, 0.0)).is_err());
+    assert_eq!(map.center(), DVec3::new(10.05, -3.0, 6.0), "refused centre changes nothing");
+}
+
+#[test]
+fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
+    let mut map = small_map();
+    for (i, seed) in (0..6u64).enumerate() {
+        let sensor = DVec3::new(0.5 * i as f64 - 1.0, 0.3, 0.1);
+        map.insert_scan(&scattered_scan(seed, 300, 3.5), &pose(sensor, 0.4), i as i64)
+            .expect("monotonic stamps");
+    }
+    assert!(map.occupied_count() > 100);
+    let before = raw_window(&map);
+    let old = map.window;
+
+    // Shift by (+5, -2, +1) voxels.
+    let report = map.recenter(DVec3::new(1.0, -0.4, 0.2)).expect("finite centre");
+    assert_eq!(report.shift_voxels, IVec3::new(5, -2, 1));
+    let new = map.window;
+    let stay = old.intersection(&new);
+    assert_eq!(report.voxels_cleared, old.volume() - stay.volume());
+    for &(w, stored, _) in &before {
+        if stay.contains(w) {
+            let slot = map.slot_of_voxel(w).expect("still inside");
+            assert_eq!(map.log_odds[slot], stored, "voxel {w} that stayed was touched");
+        }
+    }
+    new.for_each(|w| {
+        if !old.contains(w) {
+            assert_eq!(map.voxel_state(w), VoxelState::Unknown, "scrolled-in voxel {w}");
+        }
+    });
+    assert_inflation_consistent(&map);
+
+    // Back again: what scrolled out is gone, what stayed is still there.
+    map.recenter(DVec3::ZERO).expect("finite centre");
+    assert_eq!(map.window, old);
+    for &(w, stored, _) in &before {
+        let slot = map.slot_of_voxel(w).expect("inside again");
+        if stay.contains(w) {
+            assert_eq!(map.log_odds[slot], stored);
+        } else {
+            assert_eq!(map.log_odds[slot], UNKNOWN, "voxel {w} scrolled out and back");
+        }
+    }
+    assert_inflation_consistent(&map);
+
+    // Sub-voxel moves change nothing; a jump beyond the window clears all.
+    let snapshot = raw_window(&map);
+    let report = map.recenter(DVec3::new(0.05, -0.05, 0.0)).expect("finite centre");
+    assert_eq!(report, RecenterReport::default());
+    assert_eq!(raw_window(&map), snapshot);
+    let report = map.recenter(DVec3::new(100.0, 0.0, 0.0)).expect("finite centre");
+    assert_eq!(report.voxels_cleared, old.volume());
+    assert_eq!(map.occupied_count(), 0);
+    assert!(map.inflation.iter().all(|&c| c == 0));
+    assert!(raw_window(&map).iter().all(|&(_, v, _)| v == UNKNOWN));
+}
+
+// ----- ray casting -----------------------------------------------------------
+
+#[test]
+fn single_ray_marks_path_free_and_endpoint_occupied() {
+    let mut map = default_map();
+    let sensor = DVec3::new(0.13, -0.27, 2.05);
+    let world_from_lidar = pose(sensor, 0.3);
+    map.recenter(sensor).expect("finite centre");
+    let p_lidar = Vec3::new(6.0, 2.5, -1.0);
+    let report = map
+        .insert_scan(&[p_lidar], &world_from_lidar, 1)
+        .expect("first scan");
+    let end = world_from_lidar.transform_point(p_lidar.as_dvec3());
+    assert_eq!(report.inserted, 1);
+    assert_eq!(map.state(end), VoxelState::Occupied);
+    assert_eq!(map.occupied_count(), 1);
+
+    // Every sample of the segment short of the end voxel is free.
+    let end_voxel = map.voxel_of(end);
+    for i in 0..=1000 {
+        let p = sensor.lerp(end, f64::from(i) / 1000.0);
+        if map.voxel_of(p) != end_voxel {
+            assert_eq!(map.state(p), VoxelState::Free, "sample {i} at {p}");
+        }
+    }
+    // Exactly the DDA's voxels were updated: one per step plus the start.
+    let steps = (map.voxel_of(end).expect("in window") - map.voxel_of(sensor).expect("in window"))
+        .abs()
+        .element_sum() as usize;
+    assert_eq!(report.voxels_updated, steps + 1);
+    // Beyond the endpoint and beside the ray nothing is known.
+    let dir = (end - sensor).normalize();
+    assert_eq!(map.state(end + dir * 0.5), VoxelState::Unknown);
+    assert_eq!(map.state(sensor.lerp(end, 0.5) + DVec3::Z * 0.6), VoxelState::Unknown);
+    let p = map.occupancy_probability(end).expect("observed");
+    assert!((p - 0.7).abs() < 0.01, "one hit from unknown gives ~prob_hit, got {p}");
+}
+
+#[test]
+fn max_range_casts_free_without_endpoint() {
+    let mut map = OccupancyMap::new(OccupancyConfig {
+        max_range_m: 2.0,
+        ..small_config()
+    })
+    .expect("valid");
+    let sensor = DVec3::new(-2.5, 0.1, 0.1);
+    let report = map
+        .insert_scan(&[Vec3::new(4.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+        .expect("first scan");
+    assert_eq!(report.beyond_max_range, 1);
+    assert_eq!(report.inserted, 0);
+    assert_eq!(map.occupied_count(), 0);
+    assert_eq!(map.state(sensor + DVec3::X * 1.9), VoxelState::Free);
+    assert_eq!(map.state(sensor + DVec3::X * 2.3), VoxelState::Unknown);
+    assert_eq!(map.state(sensor + DVec3::X * 4.0), VoxelState::Unknown);
+}
+
+#[test]
+fn ray_leaving_the_window_is_clipped_to_it() {
+    let mut map = default_map();
+    let sensor = DVec3::new(0.1, 0.1, 2.1);
+    let report = map
+        .insert_scan(&[Vec3::new(20.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+        .expect("first scan");
+    assert_eq!(report.out_of_window, 1);
+    assert_eq!(map.occupied_count(), 0);
+    assert_eq!(map.state(DVec3::new(14.9, 0.1, 2.1)), VoxelState::Free);
+    assert_eq!(map.state(DVec3::new(15.1, 0.1, 2.1)), VoxelState::Unknown, "outside");
+    // Straight up: clipped at the window's top (7.6 m).
+    let report = map
+        .insert_scan(&[Vec3::new(0.0, 0.0, 12.0)], &pose(sensor, 0.0), 1)
+        .expect("later scan");
+    assert_eq!(report.out_of_window, 1);
+    assert_eq!(map.state(DVec3::new(0.1, 0.1, 7.5)), VoxelState::Free);
+}
+
+#[test]
+fn sensor_outside_the_window_casts_the_part_inside() {
+    let mut map = small_map(); // x in [-3, 3)
+    let sensor = DVec3::new(-5.0, 0.1, 0.1);
+    let report = map
+        .insert_scan(&[Vec3::new(6.05, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+        .expect("first scan");
+    assert_eq!(report.inserted, 1);
+    assert_eq!(map.state(DVec3::new(1.05, 0.1, 0.1)), VoxelState::Occupied);
+    assert_eq!(map.state(DVec3::new(-2.9, 0.1, 0.1)), VoxelState::Free);
+    assert_eq!(map.state(DVec3::new(0.5, 0.1, 0.1)), VoxelState::Free);
+    // A ray that misses the window entirely changes nothing.
+    let before = raw_window(&map);
+    let report = map
+        .insert_scan(&[Vec3::new(0.0, 5.0, 0.0)], &pose(sensor, 0.0), 1)
+        .expect("later scan");
+    assert_eq!(report.out_of_window, 1);
+    assert_eq!(report.voxels_updated, 0);
+    assert_eq!(raw_window(&map), before);
+}
+
+#[test]
+fn hit_wins_over_miss_within_a_scan_and_clamps_bound_memory() {
+    let mut map = small_map();
+    let sensor = DVec3::new(-2.5, 0.1, 0.1);
+    let world_from_lidar = pose(sensor, 0.0);
+    let near = Vec3::new(2.0, 0.0, 0.0); // ends in voxel V
+    let far = Vec3::new(4.0, 0.0, 0.0); // passes through V
+    let v = sensor + DVec3::X * 2.0;
+    map.insert_scan(&[far, near], &world_from_lidar, 0).expect("scan");
+    assert_eq!(map.state(v), VoxelState::Occupied, "hit beats the miss of the far ray");
+
+    // Clamping: after many hits, exactly 9 miss scans free the voxel
+    // (112 -> 112 - 13k <= 0), and after many misses 3 hit scans re-occupy it.
+    let mut stamp = 1;
+    for _ in 0..50 {
+        map.insert_scan(&[near], &world_from_lidar, stamp).expect("scan");
+        stamp += 1;
+    }
+    for k in 1..=9 {
+        map.insert_scan(&[far], &world_from_lidar, stamp).expect("scan");
+        stamp += 1;
+        let want = if k < 9 { VoxelState::Occupied } else { VoxelState::Free };
+        assert_eq!(map.state(v), want, "after {k} miss scans");
+    }
+    for _ in 0..50 {
+        map.insert_scan(&[far], &world_from_lidar, stamp).expect("scan");
+        stamp += 1;
+    }
+    for k in 1..=3 {
+        map.insert_scan(&[near], &world_from_lidar, stamp).expect("scan");
+        stamp += 1;
+        let want = if k < 3 { VoxelState::Free } else { VoxelState::Occupied };
+        assert_eq!(map.state(v), want, "after {k} hit scans");
+    }
+    assert_inflation_consistent(&map);
+}
+
+// ----- bad input -------------------------------------------------------------
+
+#[test]
+fn empty_and_non_finite_input_is_counted_not_fatal() {
+    let mut map = small_map();
+    let world_from_lidar = pose(DVec3::new(0.1, 0.1, 0.1), 0.0);
+    let report = map.insert_scan(&[], &world_from_lidar, 5).expect("empty is fine");
+    assert_eq!(report, ScanReport::default());
+    assert_eq!(map.last_stamp(), Some(5));
+
+    let points = [
+        Vec3::new(f32::NAN, 0.0, 0.0),
+        Vec3::new(1.0, f32::INFINITY, 0.0),
+        Vec3::new(0.0, 0.0, f32::NEG_INFINITY),
+        Vec3::ZERO,                     // driver's "no return"
+        Vec3::new(1.0e30, 1.0e30, 0.0), // finite but absurd
+        Vec3::new(1.5, 0.0, 0.0),
+    ];
+    let report = map.insert_scan(&points, &world_from_lidar, 6).expect("scan");
+    assert_eq!(report.points, 6);
+    assert_eq!(report.skipped_non_finite, 3);
+    assert_eq!(report.too_close, 1);
+    assert_eq!(report.beyond_max_range, 1);
+    assert_eq!(report.inserted, 1);
+    assert_eq!(
+        report.inserted
+            + report.skipped_non_finite
+            + report.too_close
+            + report.beyond_max_range
+            + report.out_of_window,
+        report.points
+    );
+    assert_eq!(map.occupied_count(), 1);
+}
+
+#[test]
+fn backwards_stamp_is_refused_and_leaves_the_map_unchanged() {
+    let mut map = small_map();
+    let world_from_lidar = pose(DVec3::new(0.1, 0.1, 0.1), 0.0);
+    map.insert_scan(&scattered_scan(1, 50, 2.5), &world_from_lidar, 100)
+        .expect("first scan");
+    let before = raw_window(&map);
+    let err = map.insert_scan(&scattered_scan(2, 50, 2.5), &world_from_lidar, 99);
+    assert_eq!(
+        err,
+        Err(ScanError::StampWentBackwards {
+            stamp_nanos: 99,
+            last_nanos: 100
+        })
+    );
+    assert_eq!(raw_window(&map), before);
+    assert_eq!(map.last_stamp(), Some(100));
+    assert!(map.marks.is_clear());
+    // The same stamp again is not "backwards".
+    assert!(map.insert_scan(&[], &world_from_lidar, 100).is_ok());
+}
+
+#[test]
+fn queries_do_not_panic_on_non_finite_input() {
+    let map = default_map();
+    for p in [
+        DVec3::new(f64::NAN, 0.0, 0.0),
+        DVec3::splat(f64::INFINITY),
+        DVec3::splat(1e300),
+    ] {
+        assert_eq!(map.state(p), VoxelState::Unknown);
+        assert!(!map.is_navigable(p) && !map.is_inflated_occupied(p) && !map.contains(p));
+        assert_eq!(map.distance_to_non_free(p, 1.0), 0.0);
+        assert!(map.nearest_obstacle(p, 1.0).is_none());
+    }
+    assert_eq!(map.distance_to_obstacle(DVec3::splat(f64::NAN), 1.0), 0.0);
+    assert_eq!(map.distance_to_obstacle(DVec3::ZERO, f64::NAN), 0.0);
+    assert_eq!(map.distance_to_obstacle(DVec3::ZERO, -1.0), 0.0);
+    let capped = map.distance_to_obstacle(DVec3::ZERO, 50.0);
+    assert!((capped - 2.0).abs() < 1e-12, "capped at the table radius, got {capped}");
+    assert!(map.slice_z(f64::NAN).is_none());
+}
+
+// ----- navigability and inflation --------------------------------------------
+
+#[test]
+fn unknown_is_never_navigable() {
+    let mut map = default_map();
+    let sensor = DVec3::new(0.1, 0.1, 2.1);
+    for p in [sensor, DVec3::new(3.0, -4.0, 1.0), DVec3::new(100.0, 0.0, 2.0)] {
+        assert_eq!(map.state(p), VoxelState::Unknown);
+        assert!(!map.is_navigable(p), "unknown {p} must not be navigable");
+    }
+    map.insert_scan(&[Vec3::new(5.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+        .expect("scan");
+    let obstacle = sensor + DVec3::X * 5.0;
+    assert!(map.is_navigable(sensor + DVec3::X * 2.0), "known free, clear");
+    assert!(!map.is_navigable(obstacle), "occupied");
+    assert!(!map.is_navigable(obstacle - DVec3::X * 0.4), "free but inflated");
+    assert_eq!(map.state(obstacle + DVec3::X * 1.0), VoxelState::Unknown);
+    assert!(!map.is_navigable(obstacle + DVec3::X * 1.0), "shadow is unknown");
+    assert!(!map.is_navigable(sensor + DVec3::new(2.0, 1.0, 0.0)), "beside the ray");
+    assert!(!map.is_navigable(DVec3::new(40.0, 0.0, 2.0)), "outside the window");
+}
+
+#[test]
+fn inflation_radius_is_0_45_m_from_occupied_voxel_centres() {
+    let mut map = default_map();
+    let sensor = DVec3::new(0.1, 0.1, 2.1); // a voxel centre
+    let c = DVec3::new(3.1, 0.1, 2.1); // the endpoint voxel's centre
+    map.insert_scan(&[(c - sensor).as_vec3()], &pose(sensor, 0.0), 0)
+        .expect("scan");
+    let centres = occupied_centres(&map);
+    assert_eq!(centres.len(), 1);
+    assert!((centres[0] - c).length() < 1e-9);
+
+    for dir in [DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Z] {
+        assert!(map.is_inflated_occupied(c + dir * 0.40), "0.40 m along {dir}");
+        assert!(!map.is_inflated_occupied(c + dir * 0.60), "0.60 m along {dir}");
+    }
+    assert!(map.is_inflated_occupied(c + DVec3::ONE.normalize() * 0.44));
+    assert!(map.is_inflated_occupied(c));
+    // On the ray: 0.4 m short of the obstacle is free but not navigable,
+    // 0.6 m short is navigable.
+    assert_eq!(map.state(c - DVec3::X * 0.4), VoxelState::Free);
+    assert!(!map.is_navigable(c - DVec3::X * 0.4));
+    assert!(map.is_navigable(c - DVec3::X * 0.6));
+
+    // Dense check of the guarantee: within 0.45 m always inflated; beyond
+    // 0.45 m + a voxel diagonal never.
+    let diag = 0.2 * 3f64.sqrt();
+    let mut inside = 0;
+    for i in -9..=9 {
+        for j in -9..=9 {
+            for k in -9..=9 {
+                let p = c + DVec3::new(f64::from(i), f64::from(j), f64::from(k)) * 0.0731;
+                let d = (p - c).length();
+                if d <= R_INFLATE {
+                    inside += 1;
+                    assert!(map.is_inflated_occupied(p), "{d} m");
+                } else if d > R_INFLATE + diag {
+                    assert!(!map.is_inflated_occupied(p), "{d} m");
+                }
+            }
+        }
+    }
+    assert!(inside > 500);
+}
+
+#[test]
+fn slice_shows_a_layer_in_world_order() {
+    let mut map = default_map();
+    let sensor = DVec3::new(0.1, 0.1, 2.1);
+    map.insert_scan(&[Vec3::new(3.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+        .expect("scan");
+    let slice = map.slice_z(2.1).expect("inside");
+    assert_eq!((slice.nx, slice.ny), (150, 150));
+    assert_eq!(slice.z_voxel, 10);
+    let (ix, iy) = (15 + 75, 75); // x = 3.1 m, y = 0.1 m
+    let cell = slice.cell(ix, iy).expect("in slice");
+    assert_eq!(cell.state, VoxelState::Occupied);
+    assert!(cell.inflated);
+    assert!((slice.cell_center_m(ix, iy) - DVec2::new(3.1, 0.1)).length() < 1e-9);
+    assert_eq!(slice.cell(75, 75).map(|c| c.state), Some(VoxelState::Free));
+    assert!(slice.cell(150, 0).is_none());
+    assert!(map.slice_z(9.0).is_none());
+}
+
+// ----- distance --------------------------------------------------------------
+
+fn filled_small_map(seed: u64) -> OccupancyMap {
+    let mut map = small_map();
+    for i in 0..4u64 {
+        let sensor = DVec3::new(0.7 * i as f64 - 1.0, -0.5, 0.1);
+        map.insert_scan(&scattered_scan(seed + i, 80, 3.0), &pose(sensor, 0.2), i as i64)
+            .expect("monotonic");
+    }
+    map
+}
+
+#[test]
+fn distance_matches_brute_force() {
+    let map = filled_small_map(11);
+    let centres = occupied_centres(&map);
+    assert!(!centres.is_empty());
+    let (lo, hi) = map.window_bounds_m();
+    let cap = 1.5;
+    let mut n_capped = 0;
+    for i in 0..400 {
+        let t = DVec3::new(
+            (f64::from(i) * 0.618_034).fract(),
+            (f64::from(i) * 0.754_877).fract(),
+            (f64::from(i) * 0.569_840).fract(),
+        );
+        // Also probe a margin outside the window.
+        let p = lo - DVec3::splat(0.5) + (hi - lo + DVec3::splat(1.0)) * t;
+        let brute = centres
+            .iter()
+            .map(|c| (p - *c).length())
+            .fold(cap, f64::min);
+        let got = map.distance_to_obstacle(p, cap);
+        assert!((got - brute).abs() < 1e-9, "at {p}: got {got}, brute force {brute}");
+        n_capped += usize::from(brute == cap);
+        if got <= R_INFLATE && map.contains(p) {
+            assert!(map.is_inflated_occupied(p), "distance {got} but not inflated");
+        }
+        match map.nearest_obstacle(p, cap) {
+            Some((c, d)) => {
+                assert!((d - got).abs() < 1e-9 && ((p - c).length() - d).abs() < 1e-9);
+                assert!(map.is_occupied(c));
+            }
+            None => assert_eq!(got, cap),
+        }
+    }
+    assert!(n_capped < 400, "some queries must see an obstacle");
+}
+
+#[test]
+fn distance_to_non_free_counts_unknown_and_outside() {
+    let map = filled_small_map(5);
+    let cap = 1.0;
+    let margin = (cap / map.voxel_size_m()) as i32 + 1;
+    let mut candidates = Vec::new();
+    map.window.expanded(margin).for_each(|w| {
+        if map.voxel_state(w) != VoxelState::Free {
+            candidates.push(map.voxel_center(w));
+        }
+    });
+    let mut checked = 0;
+    for i in 0..300 {
+        let p = DVec3::new(
+            -2.9 + 5.8 * (f64::from(i) * 0.618_034).fract(),
+            -2.9 + 5.8 * (f64::from(i) * 0.754_877).fract(),
+            -1.9 + 3.8 * (f64::from(i) * 0.569_840).fract(),
+        );
+        let brute = candidates.iter().map(|c| (p - *c).length()).fold(cap, f64::min);
+        let got = map.distance_to_non_free(p, cap);
+        assert!((got - brute).abs() < 1e-9, "at {p}: got {got}, brute force {brute}");
+        checked += usize::from(got > 0.0);
+    }
+    assert!(checked > 0);
+    assert_eq!(map.distance_to_non_free(DVec3::new(10.0, 0.0, 0.0), cap), 0.0);
+}
+
+// ----- properties ------------------------------------------------------------
+
+#[derive(Debug, Clone)]
+enum Op {
+    Scan { sensor: DVec3, yaw: f64, seed: u64, n: usize },
+    Recenter(DVec3),
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        3 => (
+            (-3.5f64..3.5, -3.5f64..3.5, -2.5f64..2.5),
+            -3.2f64..3.2,
+            any::<u64>(),
+            1usize..120,
+        )
+            .prop_map(|((x, y, z), yaw, seed, n)| Op::Scan {
+                sensor: DVec3::new(x, y, z),
+                yaw,
+                seed,
+                n,
+            }),
+        1 => (-2.0f64..2.0, -2.0f64..2.0, -1.0f64..1.0)
+            .prop_map(|(x, y, z)| Op::Recenter(DVec3::new(x, y, z))),
+    ]
+}
+
+fn run_ops(ops: &[Op]) -> OccupancyMap {
+    let mut map = small_map();
+    for (stamp, op) in ops.iter().enumerate() {
+        match op {
+            Op::Scan { sensor, yaw, seed, n } => {
+                let scan = scattered_scan(*seed, *n, 3.0);
+                map.insert_scan(&scan, &pose(*sensor, *yaw), stamp as i64)
+                    .expect("monotonic stamps");
+            }
+            Op::Recenter(c) => {
+                map.recenter(*c).expect("finite centre");
+            }
+        }
+    }
+    map
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    /// Goal projection's safety rule: a navigable point is known free and no
+    /// occupied voxel centre lies within the inflation radius of it.
+    #[test]
+    fn navigable_implies_free_and_clear_of_obstacles(
+        ops in proptest::collection::vec(op(), 1..8),
+        probes in proptest::collection::vec((0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0), 200),
+    ) {
+        let map = run_ops(&ops);
+        let centres = occupied_centres(&map);
+        let (lo, hi) = map.window_bounds_m();
+        for (u, v, w) in probes {
+            let p = lo + (hi - lo) * DVec3::new(u, v, w);
+            let nearest = centres.iter().map(|c| (p - *c).length()).fold(f64::INFINITY, f64::min);
+            if map.is_navigable(p) {
+                prop_assert_eq!(map.state(p), VoxelState::Free);
+                prop_assert!(nearest > R_INFLATE, "navigable {} is {} m from an obstacle", p, nearest);
+            }
+            if nearest <= R_INFLATE {
+                prop_assert!(map.is_inflated_occupied(p));
+            }
+        }
+    }
+
+    /// The incrementally maintained inflation counters always equal a
+    /// from-scratch recomputation, through scans and recentres.
+    #[test]
+    fn inflation_counters_match_recomputation(ops in proptest::collection::vec(op(), 1..10)) {
+        let map = run_ops(&ops);
+        prop_assert_eq!(&map.inflation, &brute_inflation(&map));
+        prop_assert_eq!(map.occupied_count(), map.occupied_voxels().count());
+        prop_assert!(map.marks.is_clear());
+    }
+}
