@@ -20,6 +20,14 @@ for component in rustfmt clippy; do
   fi
 done
 
+# Python clients for the cross-language tests, in a venv outside the clone.
+export FLY0_VENV="${FLY0_VENV:-$HOME/.cache/fly0-venv}"
+if [[ ! -x "$FLY0_VENV/bin/python" ]]; then
+  python3 -m venv "$FLY0_VENV"
+fi
+"$FLY0_VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r tools/python-requirements.txt
+export FLY0_PYTHON="$FLY0_VENV/bin/python"
+
 step "format"
 cargo fmt --all -- --check
 
