@@ -13,6 +13,7 @@ use crate::anchor::{Anchor, AnchorDecision, AnchorMemory, Candidate};
 use crate::config::CoreConfig;
 use crate::goal::{raw_target, GoalConfig, GoalRejection, RawTarget, RelationFrame};
 use crate::lift::{lift, Capture, LiftConfig, LiftRejection, Lifted, RoiScratch};
+use crate::mission::{ReplyOutcome, SemanticEvent};
 use crate::projection::{FreeSpace, Projector};
 use crate::time::Nanos;
 
@@ -128,6 +129,30 @@ impl UpdateOutcome {
                 | RejectReason::Goal(_)
                 | RejectReason::MissingSecondGrounding => Some(true),
             },
+        }
+    }
+}
+
+impl UpdateOutcome {
+    /// What this update tells the mission state machine. A reply in which the
+    /// model answered proves the semantic service is up, whatever happened to
+    /// the answer on the edge; a cloud that could not reach or could not use
+    /// its model (model error, deadline, overload, a query it refused) does
+    /// not.
+    pub fn semantic_event(&self) -> SemanticEvent {
+        match self {
+            UpdateOutcome::Anchor(AnchorDecision::Tentative { .. }) => {
+                SemanticEvent::Reply(ReplyOutcome::Tentative)
+            }
+            UpdateOutcome::Anchor(_) => SemanticEvent::Reply(ReplyOutcome::Accepted),
+            UpdateOutcome::Rejected(RejectReason::Cloud { reason, .. })
+                if *reason != RejectionReason::InvalidOutput =>
+            {
+                SemanticEvent::ServiceError
+            }
+            UpdateOutcome::Rejected(_) => SemanticEvent::Reply(ReplyOutcome::Rejected {
+                target_visible: self.target_visible().unwrap_or(true),
+            }),
         }
     }
 }
