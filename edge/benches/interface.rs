@@ -4,7 +4,7 @@
 //! of individually timed updates, since the target is a P95.
 
 use criterion::{BatchSize, Criterion};
-use fly0_edge::camera::{GroundingFraming, Intrinsics};
+use fly0_edge::camera::{forward_camera_mount, GroundingFraming, Intrinsics};
 use fly0_edge::config::CoreConfig;
 use fly0_edge::geometry::Pose;
 use fly0_edge::interface::InterfaceCore;
@@ -12,7 +12,7 @@ use fly0_edge::lift::{roi_statistics, Capture, DepthFrame, LiftConfig, PixelRect
 use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
 use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::{Grounding, ImageSize, Relation};
-use glam::{DMat3, DQuat, DVec3};
+use glam::{DQuat, DVec3};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -110,11 +110,6 @@ fn slab(min: DVec3, max: DVec3, origin: DVec3, dir: DVec3) -> f64 {
 }
 
 fn capture(depth: &DepthFrame) -> Capture<'_> {
-    let rotation = DQuat::from_mat3(&DMat3::from_cols(
-        DVec3::new(0.0, -1.0, 0.0),
-        DVec3::new(0.0, 0.0, -1.0),
-        DVec3::new(1.0, 0.0, 0.0),
-    ));
     Capture {
         depth,
         intrinsics: Intrinsics {
@@ -130,7 +125,7 @@ fn capture(depth: &DepthFrame) -> Capture<'_> {
             height: W,
         })
         .expect("non-empty"),
-        body_from_camera: Pose::new(DVec3::ZERO, rotation).expect("unit quaternion"),
+        body_from_camera: forward_camera_mount(DVec3::ZERO).expect("unit quaternion"),
         world_from_body: Pose::from_position_yaw(UAV, 0.0).expect("finite"),
         stamp: 10,
     }

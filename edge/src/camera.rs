@@ -13,8 +13,10 @@
 //! ZED 2i's aligned depth and the simulator's camera provide.
 
 use fly0_proto::{ImageSize, PixelPoint};
-use glam::DVec3;
+use glam::{DMat3, DQuat, DVec3};
 use thiserror::Error;
+
+use crate::geometry::Pose;
 
 /// Why intrinsics or a frame are unusable.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -108,6 +110,16 @@ impl Intrinsics {
             y: self.fy * point_in_camera.y / point_in_camera.z + self.cy,
         })
     }
+}
+
+/// The camera-to-body extrinsic `body_from_camera` of a camera looking
+/// straight ahead: optical z along body x (forward), optical x along body −y
+/// (right), optical y along body −z (down), its centre at `translation_in_body`.
+pub fn forward_camera_mount(
+    translation_in_body: DVec3,
+) -> Result<Pose, crate::geometry::PoseError> {
+    let rotation = DQuat::from_mat3(&DMat3::from_cols(-DVec3::Y, -DVec3::Z, DVec3::X));
+    Pose::new(translation_in_body, rotation)
 }
 
 /// The letterbox map between a camera image and the square grounding image.
@@ -312,6 +324,17 @@ mod tests {
         let pixel = k.project(p).unwrap();
         assert!((pixel.x - 600.0).abs() < 1e-9 && (pixel.y - 300.0).abs() < 1e-9);
         assert!(k.project(DVec3::new(0.0, 0.0, -1.0)).is_none());
+    }
+
+    #[test]
+    fn the_forward_mount_looks_along_body_x() {
+        let mount = forward_camera_mount(DVec3::new(0.1, 0.0, 0.05)).unwrap();
+        // A point 5 m down the optical axis is 5 m ahead of the camera.
+        let ahead = mount.transform_point(DVec3::new(0.0, 0.0, 5.0));
+        assert!((ahead - DVec3::new(5.1, 0.0, 0.05)).length() < 1e-12);
+        // Image right is body right (−y), image down is body down (−z).
+        assert!((mount.transform_vector(DVec3::X) + DVec3::Y).length() < 1e-12);
+        assert!((mount.transform_vector(DVec3::Y) + DVec3::Z).length() < 1e-12);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
-use fly0_edge::camera::{GroundingFraming, Intrinsics};
+use fly0_edge::camera::{forward_camera_mount, GroundingFraming, Intrinsics};
 use fly0_edge::clause::Instruction;
 use fly0_edge::config::CoreConfig;
 use fly0_edge::geometry::Pose;
@@ -16,7 +16,7 @@ use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
 use fly0_edge::time::{secs, Nanos};
 use fly0_proto::cloud_to_edge::{Outcome, RejectionReason};
 use fly0_proto::{Grounding, ImageSize, Relation};
-use glam::{DMat3, DQuat, DVec3, Vec3};
+use glam::{DQuat, DVec3, Vec3};
 
 const W: u32 = 896;
 const FLYING: DVec3 = DVec3::new(0.0, 0.0, 2.5);
@@ -53,11 +53,6 @@ fn map() -> OccupancyMap {
 }
 
 fn capture(depth: &DepthFrame, stamp: Nanos) -> Capture<'_> {
-    let rotation = DQuat::from_mat3(&DMat3::from_cols(
-        DVec3::new(0.0, -1.0, 0.0),
-        DVec3::new(0.0, 0.0, -1.0),
-        DVec3::new(1.0, 0.0, 0.0),
-    ));
     Capture {
         depth,
         intrinsics: Intrinsics {
@@ -73,7 +68,7 @@ fn capture(depth: &DepthFrame, stamp: Nanos) -> Capture<'_> {
             height: W,
         })
         .unwrap(),
-        body_from_camera: Pose::new(DVec3::ZERO, rotation).unwrap(),
+        body_from_camera: forward_camera_mount(DVec3::ZERO).unwrap(),
         world_from_body: Pose::from_position_yaw(FLYING, 0.0).unwrap(),
         stamp,
     }

@@ -80,7 +80,7 @@ mod tests;
 
 pub use tracker::{ClauseAdvance, ClauseTracker, ClauseTrackerConfig, TrackerConfigError};
 
-use std::fmt;
+use fly0_proto::Relation;
 
 /// The longest instruction accepted, in characters. Operators speak
 /// sentences, not essays; anything longer is a producer bug.
@@ -103,78 +103,6 @@ pub enum ClauseError {
     },
 }
 
-/// The relation a clause asks for, detected from its wording. The eleven
-/// tokens and their order mirror `fly0_proto::Relation`, so the mapping is
-/// `hint.as_str().parse::<Relation>()`.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum RelationHint {
-    /// "the front of", "in front of", "before".
-    Front,
-    /// "behind", "the back of", "the far side of".
-    Behind,
-    /// "left of", "to the left side of".
-    Left,
-    /// "right of", "to the right side of".
-    Right,
-    /// "above", "over", "on top of".
-    Above,
-    /// "below", "under", "beneath".
-    Below,
-    /// "near", "next to", "beside", "by"; also the verb "approach".
-    Near,
-    /// "around"; also the verbs "circle" and "orbit".
-    Around,
-    /// "inside", "into", "in", "through", "the middle of"; also "enter".
-    Inside,
-    /// "between X and Y".
-    Between,
-    /// No relation phrase: the object itself.
-    None,
-}
-
-impl RelationHint {
-    /// Every hint, in the paper's order.
-    pub const ALL: [RelationHint; 11] = [
-        RelationHint::Front,
-        RelationHint::Behind,
-        RelationHint::Left,
-        RelationHint::Right,
-        RelationHint::Above,
-        RelationHint::Below,
-        RelationHint::Near,
-        RelationHint::Around,
-        RelationHint::Inside,
-        RelationHint::Between,
-        RelationHint::None,
-    ];
-
-    /// The contract's token for this relation.
-    pub const fn as_str(self) -> &'static str {
-        match self {
-            RelationHint::Front => "front",
-            RelationHint::Behind => "behind",
-            RelationHint::Left => "left",
-            RelationHint::Right => "right",
-            RelationHint::Above => "above",
-            RelationHint::Below => "below",
-            RelationHint::Near => "near",
-            RelationHint::Around => "around",
-            RelationHint::Inside => "inside",
-            RelationHint::Between => "between",
-            RelationHint::None => "none",
-        }
-    }
-}
-
-impl fmt::Display for RelationHint {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
-
 /// The object a [`ClauseKind::Goto`] clause flies to.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Target {
@@ -186,7 +114,7 @@ pub struct Target {
     /// referent.
     pub head: String,
     /// Relation hint read from the clause.
-    pub relation: RelationHint,
+    pub relation: Relation,
     /// For `between`, the two referent phrases when both were found.
     pub between: Option<[String; 2]>,
 }
@@ -238,8 +166,8 @@ impl Clause {
     }
 
     /// The relation hint; `None` for clauses without a target.
-    pub fn relation(&self) -> RelationHint {
-        self.target().map_or(RelationHint::None, |t| t.relation)
+    pub fn relation(&self) -> Relation {
+        self.target().map_or(Relation::None, |t| t.relation)
     }
 
     /// True when the clause needs semantic grounding.

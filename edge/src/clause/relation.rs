@@ -1,57 +1,57 @@
 //! Relation phrases: which words name which of the eleven relations.
 
-use super::RelationHint;
+use super::Relation;
 
 /// Relation phrases matched as a whole, longest first.
-const RELATION_PHRASES: &[(&[&str], RelationHint)] = &[
-    (&["right", "next", "to"], RelationHint::Near),
-    (&["up", "close", "to"], RelationHint::Near),
-    (&["next", "to"], RelationHint::Near),
-    (&["close", "to"], RelationHint::Near),
-    (&["near", "to"], RelationHint::Near),
-    (&["close", "by"], RelationHint::Near),
-    (&["in", "between"], RelationHint::Between),
-    (&["all", "around"], RelationHint::Around),
-    (&["directly", "above"], RelationHint::Above),
-    (&["directly", "over"], RelationHint::Above),
-    (&["right", "above"], RelationHint::Above),
-    (&["right", "over"], RelationHint::Above),
-    (&["directly", "below"], RelationHint::Below),
-    (&["directly", "under"], RelationHint::Below),
-    (&["in", "back", "of"], RelationHint::Behind),
-    (&["behind"], RelationHint::Behind),
-    (&["beyond"], RelationHint::Behind),
-    (&["above"], RelationHint::Above),
-    (&["over"], RelationHint::Above),
-    (&["atop"], RelationHint::Above),
-    (&["below"], RelationHint::Below),
-    (&["under"], RelationHint::Below),
-    (&["underneath"], RelationHint::Below),
-    (&["beneath"], RelationHint::Below),
-    (&["near"], RelationHint::Near),
-    (&["nearby"], RelationHint::Near),
-    (&["beside"], RelationHint::Near),
-    (&["besides"], RelationHint::Near),
-    (&["by"], RelationHint::Near),
-    (&["alongside"], RelationHint::Near),
-    (&["around"], RelationHint::Around),
-    (&["round"], RelationHint::Around),
-    (&["inside"], RelationHint::Inside),
-    (&["into"], RelationHint::Inside),
-    (&["in"], RelationHint::Inside),
-    (&["within"], RelationHint::Inside),
-    (&["through"], RelationHint::Inside),
-    (&["between"], RelationHint::Between),
-    (&["before"], RelationHint::Front),
+const RELATION_PHRASES: &[(&[&str], Relation)] = &[
+    (&["right", "next", "to"], Relation::Near),
+    (&["up", "close", "to"], Relation::Near),
+    (&["next", "to"], Relation::Near),
+    (&["close", "to"], Relation::Near),
+    (&["near", "to"], Relation::Near),
+    (&["close", "by"], Relation::Near),
+    (&["in", "between"], Relation::Between),
+    (&["all", "around"], Relation::Around),
+    (&["directly", "above"], Relation::Above),
+    (&["directly", "over"], Relation::Above),
+    (&["right", "above"], Relation::Above),
+    (&["right", "over"], Relation::Above),
+    (&["directly", "below"], Relation::Below),
+    (&["directly", "under"], Relation::Below),
+    (&["in", "back", "of"], Relation::Behind),
+    (&["behind"], Relation::Behind),
+    (&["beyond"], Relation::Behind),
+    (&["above"], Relation::Above),
+    (&["over"], Relation::Above),
+    (&["atop"], Relation::Above),
+    (&["below"], Relation::Below),
+    (&["under"], Relation::Below),
+    (&["underneath"], Relation::Below),
+    (&["beneath"], Relation::Below),
+    (&["near"], Relation::Near),
+    (&["nearby"], Relation::Near),
+    (&["beside"], Relation::Near),
+    (&["besides"], Relation::Near),
+    (&["by"], Relation::Near),
+    (&["alongside"], Relation::Near),
+    (&["around"], Relation::Around),
+    (&["round"], Relation::Around),
+    (&["inside"], Relation::Inside),
+    (&["into"], Relation::Inside),
+    (&["in"], Relation::Inside),
+    (&["within"], Relation::Inside),
+    (&["through"], Relation::Inside),
+    (&["between"], Relation::Between),
+    (&["before"], Relation::Front),
 ];
 
 /// The relation named by a "side" noun in `the <core> of` ("front side",
 /// "left-hand side", "top"), with the number of words it spans.
-fn relation_core(words: &[&str]) -> Option<(RelationHint, usize)> {
+fn relation_core(words: &[&str]) -> Option<(Relation, usize)> {
     let first = *words.first()?;
     let second = words.get(1).copied();
     let third = words.get(2).copied();
-    let with_side = |rel: RelationHint| {
+    let with_side = |rel: Relation| {
         if second == Some("side") {
             Some((rel, 2))
         } else {
@@ -59,14 +59,14 @@ fn relation_core(words: &[&str]) -> Option<(RelationHint, usize)> {
         }
     };
     match first {
-        "front" => with_side(RelationHint::Front),
-        "back" | "rear" | "backside" => with_side(RelationHint::Behind),
-        "far" | "other" if second == Some("side") => Some((RelationHint::Behind, 2)),
+        "front" => with_side(Relation::Front),
+        "back" | "rear" | "backside" => with_side(Relation::Behind),
+        "far" | "other" if second == Some("side") => Some((Relation::Behind, 2)),
         "left" | "right" => {
             let rel = if first == "left" {
-                RelationHint::Left
+                Relation::Left
             } else {
-                RelationHint::Right
+                Relation::Right
             };
             if second == Some("hand") && third == Some("side") {
                 Some((rel, 3))
@@ -74,19 +74,19 @@ fn relation_core(words: &[&str]) -> Option<(RelationHint, usize)> {
                 with_side(rel)
             }
         }
-        "left-hand" if second == Some("side") => Some((RelationHint::Left, 2)),
-        "right-hand" if second == Some("side") => Some((RelationHint::Right, 2)),
-        "top" => Some((RelationHint::Above, 1)),
-        "bottom" | "underside" => Some((RelationHint::Below, 1)),
-        "side" => Some((RelationHint::Near, 1)),
-        "middle" | "center" | "centre" | "interior" => Some((RelationHint::Inside, 1)),
+        "left-hand" if second == Some("side") => Some((Relation::Left, 2)),
+        "right-hand" if second == Some("side") => Some((Relation::Right, 2)),
+        "top" => Some((Relation::Above, 1)),
+        "bottom" | "underside" => Some((Relation::Below, 1)),
+        "side" => Some((Relation::Near, 1)),
+        "middle" | "center" | "centre" | "interior" => Some((Relation::Inside, 1)),
         _ => None,
     }
 }
 
 /// Matches a relation phrase at the start of `words`: first the family
 /// `[to|at|on|in|toward] [the] <core> of`, then the fixed phrases.
-pub(super) fn match_relation(words: &[&str]) -> Option<(RelationHint, usize)> {
+pub(super) fn match_relation(words: &[&str]) -> Option<(Relation, usize)> {
     let mut k = 0;
     if words.first().is_some_and(|w| {
         matches!(
@@ -111,14 +111,14 @@ pub(super) fn match_relation(words: &[&str]) -> Option<(RelationHint, usize)> {
 }
 
 /// The relation named by the noun after a possessive ("car's front").
-pub(super) fn possessive_core(word: &str) -> Option<RelationHint> {
+pub(super) fn possessive_core(word: &str) -> Option<Relation> {
     match word {
-        "front" => Some(RelationHint::Front),
-        "back" | "rear" => Some(RelationHint::Behind),
-        "left" => Some(RelationHint::Left),
-        "right" => Some(RelationHint::Right),
-        "top" | "roof" => Some(RelationHint::Above),
-        "side" => Some(RelationHint::Near),
+        "front" => Some(Relation::Front),
+        "back" | "rear" => Some(Relation::Behind),
+        "left" => Some(Relation::Left),
+        "right" => Some(Relation::Right),
+        "top" | "roof" => Some(Relation::Above),
+        "side" => Some(Relation::Near),
         _ => None,
     }
 }

@@ -10,7 +10,7 @@ use super::lexicon::{
 };
 use super::relation::{match_relation, possessive_core};
 use super::split::{starts_clause, subordinator, Token};
-use super::{Clause, ClauseKind, RelationHint, Target};
+use super::{Clause, ClauseKind, Relation, Target};
 
 /// Verbs whose clause without an object means "hold position".
 const HOVER_VERBS: &[&str] = &[
@@ -65,7 +65,7 @@ const HOLD_WORDS: &[&str] = &[
 struct NounPhrase<'a> {
     words: Vec<&'a str>,
     end: usize,
-    possessive: Option<RelationHint>,
+    possessive: Option<Relation>,
 }
 
 fn collect_np<'a>(words: &[&'a str], start: usize) -> NounPhrase<'a> {
@@ -113,7 +113,7 @@ fn is_object(np: &[&str]) -> bool {
 /// Reads the target of a motion clause from the words after the verb.
 pub(super) fn extract_target(words: &[&str], verb: Option<&str>, depth: usize) -> Option<Target> {
     let mut i = 0;
-    let mut relation = RelationHint::None;
+    let mut relation = Relation::None;
     let mut on_path = verb.is_some_and(|v| PATH_VERBS.contains(&v));
     let mut past_verb_group = false;
     while let Some(&w) = words.get(i) {
@@ -176,17 +176,17 @@ pub(super) fn extract_target(words: &[&str], verb: Option<&str>, depth: usize) -
             }
         }
     }
-    if relation == RelationHint::None {
+    if relation == Relation::None {
         relation = match verb {
-            Some("circle" | "orbit") => RelationHint::Around,
-            Some("approach") => RelationHint::Near,
-            Some("enter") => RelationHint::Inside,
-            _ => RelationHint::None,
+            Some("circle" | "orbit") => Relation::Around,
+            Some("approach") => Relation::Near,
+            Some("enter") => Relation::Inside,
+            _ => Relation::None,
         };
     }
     let head = np.words.join(" ");
     let mut between = None;
-    if relation == RelationHint::Between {
+    if relation == Relation::Between {
         let mut j = np.end;
         while words
             .get(j)

@@ -8,7 +8,7 @@ use super::*;
 #[derive(Debug, Clone, PartialEq)]
 enum C {
     /// Goto: head noun, relation.
-    Go(&'static str, RelationHint),
+    Go(&'static str, Relation),
     /// Goto between two referents.
     Between(&'static str, &'static str),
     Hover(Option<f64>),
@@ -64,7 +64,7 @@ fn check(text: &str, want: &[C]) {
     assert_eq!(parse(text), want, "instruction: {text:?}");
 }
 
-use RelationHint as R;
+use Relation as R;
 
 #[test]
 fn paper_example() {
@@ -238,7 +238,7 @@ fn between_keeps_its_and() {
 
 #[test]
 fn head_noun_heuristic() {
-    let cases: &[(&str, &str, RelationHint)] = &[
+    let cases: &[(&str, &str, Relation)] = &[
         ("fly to the front of the red car", "red car", R::Front),
         ("hover above the bushes", "bushes", R::Above),
         ("go to the tree left of the fountain", "tree", R::None),
@@ -476,7 +476,7 @@ fn empty_and_oversized_instructions_are_typed_errors() {
 
 #[test]
 fn relation_hints_map_to_contract_tokens() {
-    let tokens: Vec<&str> = RelationHint::ALL.iter().map(|r| r.as_str()).collect();
+    let tokens: Vec<&str> = Relation::ALL.iter().map(|r| r.as_str()).collect();
     assert_eq!(
         tokens,
         [
@@ -484,7 +484,7 @@ fn relation_hints_map_to_contract_tokens() {
             "between", "none"
         ]
     );
-    assert_eq!(RelationHint::Front.to_string(), "front");
+    assert_eq!(Relation::Front.to_string(), "front");
 }
 
 // ---------------------------------------------------------------- tracker

@@ -1,11 +1,12 @@
 use super::*;
+use crate::camera::forward_camera_mount;
 use crate::camera::{GroundingFraming, Intrinsics};
 use crate::config::CoreConfig;
 use crate::geometry::Pose;
 use crate::lift::DepthFrame;
 use crate::occupancy::{OccupancyConfig, OccupancyMap, VoxelState};
 use fly0_proto::ImageSize;
-use glam::{DMat3, DQuat, Vec3};
+use glam::{DQuat, Vec3};
 use proptest::prelude::*;
 
 const W: u32 = 896;
@@ -87,12 +88,7 @@ fn intrinsics() -> Intrinsics {
 
 /// Forward-looking camera at the body origin.
 fn body_from_camera() -> Pose {
-    let rotation = DQuat::from_mat3(&DMat3::from_cols(
-        DVec3::new(0.0, -1.0, 0.0),
-        DVec3::new(0.0, 0.0, -1.0),
-        DVec3::new(1.0, 0.0, 0.0),
-    ));
-    Pose::new(DVec3::ZERO, rotation).unwrap()
+    forward_camera_mount(DVec3::ZERO).unwrap()
 }
 
 fn plane(depth_m: f32) -> DepthFrame {

@@ -1,6 +1,6 @@
 use super::*;
+use crate::camera::forward_camera_mount;
 use fly0_proto::{ImageSize, Relation};
-use glam::{DMat3, DQuat};
 use std::f64::consts::FRAC_PI_2;
 
 const W: u32 = 896;
@@ -23,12 +23,7 @@ fn intrinsics() -> Intrinsics {
 /// Camera looking along body +x: optical z = body x, optical x = body −y,
 /// optical y = body −z; mounted 0.1 m ahead of the body origin.
 fn body_from_camera() -> Pose {
-    let rotation = DQuat::from_mat3(&DMat3::from_cols(
-        DVec3::new(0.0, -1.0, 0.0),
-        DVec3::new(0.0, 0.0, -1.0),
-        DVec3::new(1.0, 0.0, 0.0),
-    ));
-    Pose::new(DVec3::new(0.1, 0.0, 0.0), rotation).unwrap()
+    forward_camera_mount(DVec3::new(0.1, 0.0, 0.0)).unwrap()
 }
 
 fn plane(depth_m: f32) -> DepthFrame {
