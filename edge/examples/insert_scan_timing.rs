@@ -6,7 +6,8 @@
 //!   inflated; the worst case, and what OctoMap's fresh-tree case does);
 //! * `steady`: into a map that already holds the scan (the 10 Hz steady state).
 //!
-//! Usage: `cargo run --release -p fly0-edge --example insert_scan_timing -- SCAN.bin [RUNS]`
+//! Usage: `cargo run --release -p fly0-edge --example insert_scan_timing -- SCAN.bin [RUNS] [THREADS]`
+//! (`THREADS` sets `OccupancyConfig::trace_threads`, default 1).
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -34,8 +35,11 @@ fn stats(mut ms: Vec<f64>) -> Stats {
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let path = args.next().ok_or("usage: insert_scan_timing SCAN.bin [RUNS]")?;
+    let path = args
+        .next()
+        .ok_or("usage: insert_scan_timing SCAN.bin [RUNS] [THREADS]")?;
     let runs: usize = args.next().map_or(Ok(50), |s| s.parse())?;
+    let threads: usize = args.next().map_or(Ok(1), |s| s.parse())?;
     if runs == 0 {
         return Err("RUNS must be at least 1".into());
     }
@@ -43,15 +47,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let config = OccupancyConfig {
         voxel_size_m: file.voxel_size_m,
         max_range_m: file.max_range_m,
+        trace_threads: threads,
         ..OccupancyConfig::default()
     };
     let mut map = OccupancyMap::new(config)?;
     let pose = file.scan.world_from_lidar;
-    let mut sorted = file.scan.points_in_lidar.clone();
-    if std::env::var("SORT").is_ok() {
-        sorted.sort_by(|a, b| a.y.atan2(a.x).total_cmp(&b.y.atan2(b.x)));
-    }
-    let points = &sorted;
+    let points = &file.scan.points_in_lidar;
     map.recenter(pose.translation())?;
     if map.window_bounds_m() != file.window_m {
         return Err("the map's window differs from the one stored in the scan file".into());
@@ -79,7 +80,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         report = map.insert_scan(points, &pose, stamp)?;
         steady.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    println!("scan: {path}, {} points, {runs} runs per case", points.len());
+    println!(
+        "scan: {path}, {} points, {runs} runs per case, trace_threads {threads}",
+        points.len()
+    );
     println!("fresh-map report:  {first:?}");
     println!("steady report:     {report:?}");
     println!("occupied voxels: {}", map.occupied_count());
@@ -91,7 +95,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     println!(
-        "RESULT rust_fresh_median_ms={:.4} rust_fresh_p95_ms={:.4} rust_steady_median_ms={:.4} rust_steady_p95_ms={:.4}",
+        "RESULT threads={threads} rust_fresh_median_ms={:.4} rust_fresh_p95_ms={:.4} rust_steady_median_ms={:.4} rust_steady_p95_ms={:.4}",
         f.median_ms, f.p95_ms, s.median_ms, s.p95_ms
     );
     Ok(())

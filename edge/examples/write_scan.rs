@@ -10,7 +10,9 @@ use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let out = args.next().ok_or("usage: write_scan OUT.bin [POINTS] [SEED]")?;
+    let out = args
+        .next()
+        .ok_or("usage: write_scan OUT.bin [POINTS] [SEED]")?;
     let n: usize = args.next().map_or(Ok(20_000), |s| s.parse())?;
     let seed: u64 = args.next().map_or(Ok(1), |s| s.parse())?;
     let scan = livox_like_scan(n, seed)?;
@@ -19,7 +21,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     map.recenter(scan.world_from_lidar.translation())?;
     let ranges: Vec<f32> = scan.points_in_lidar.iter().map(|p| p.length()).collect();
     let mean = ranges.iter().sum::<f32>() / ranges.len().max(1) as f32;
-    let beyond = ranges.iter().filter(|&&r| r as f64 > config.max_range_m).count();
+    let beyond = ranges
+        .iter()
+        .filter(|&&r| r as f64 > config.max_range_m)
+        .count();
     let file = ScanFile {
         scan,
         window_m: map.window_bounds_m(),

@@ -24,5 +24,9 @@ pub mod interface;
 pub mod lift;
 pub mod mission;
 pub mod occupancy;
+pub mod planner;
 pub mod projection;
 pub mod schedule;
+
+// Adapters (the only I/O).
+pub mod px4;

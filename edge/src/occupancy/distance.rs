@@ -77,7 +77,10 @@ mod tests {
     fn table_is_sorted_and_complete() {
         let t = OffsetTable::new(3.0);
         assert_eq!(t.offsets()[0].d, IVec3::ZERO);
-        assert!(t.offsets().windows(2).all(|w| w[0].bound_sq <= w[1].bound_sq));
+        assert!(t
+            .offsets()
+            .windows(2)
+            .all(|w| w[0].bound_sq <= w[1].bound_sq));
         assert!(t.offsets().iter().any(|o| o.d == IVec3::new(3, 0, 0)));
         assert!(!t.offsets().iter().any(|o| o.d == IVec3::new(4, 0, 0)));
     }

@@ -125,8 +125,7 @@ impl Kernel {
         for row in &self.rows {
             let ly = centre.y + row.dy;
             let lz = centre.z + row.dz;
-            if ly < region.min.y || ly >= region.max.y || lz < region.min.z || lz >= region.max.z
-            {
+            if ly < region.min.y || ly >= region.max.y || lz < region.min.z || lz >= region.max.z {
                 continue;
             }
             let Some(base) = ring.yz_base(ly, lz) else {

@@ -17,7 +17,7 @@
 //!   stored in slot `w mod dims` (per axis, Euclidean). Recentring only moves
 //!   the window's bounds; the slabs that scroll out are reset to unknown (and
 //!   their inflation withdrawn), the voxels that stay are not touched
-//!   ([`ring`]).
+//!   (`ring.rs`).
 //! * **Window placement.** Horizontally the window is centred on the UAV
 //!   (to the nearest voxel boundary). Vertically it is centred on the UAV too
 //!   — the planner needs room above *and* below the vehicle whatever its
@@ -44,6 +44,15 @@
 //!   (as in OctoMap), so rays that graze a thin pole on their way past it in
 //!   the same sweep do not erase it. Log-odds are stored as `i8` in units of
 //!   1/32 ([`LOGODDS_UNITS_PER_NAT`]), with `i8::MIN` meaning unknown.
+//! * **Ray casting** (`raycast.rs`). The voxels of the Amanatides–Woo 3D
+//!   DDA, walked slab by slab along the ray's major axis with fixed-point
+//!   minor coordinates, so the inner loop has no data-dependent branch. A
+//!   scan is first traced into a scratch byte per voxel (a plain store per
+//!   voxel visited, nothing read from the map), then applied in one
+//!   vectorised pass that updates each touched voxel exactly once.
+//!   [`OccupancyConfig::trace_threads`] splits the rays (each thread with
+//!   its own scratch, merged as a union) and then the update pass over
+//!   threads; the result is the same for any thread count.
 //! * **Max range.** Default 30 m. Points further away are cast as free up to
 //!   30 m and leave no endpoint (OctoMap's `maxrange` semantics). 30 m exceeds
 //!   the window's half-diagonal (≈ 22.7 m), so the range limit never hides a
@@ -56,9 +65,9 @@
 //!   counters of the voxels within the inflation radius change by ±1, so
 //!   [`OccupancyMap::is_inflated_occupied`] is one load. The geometry is
 //!   conservative for the query point: a point within 0.45 m of an occupied
-//!   voxel's centre is always inflated ([`inflation`] has the exact rule).
+//!   voxel's centre is always inflated (`inflation.rs` has the exact rule).
 //! * **Distance** is a nearest-occupied-voxel-centre search over a
-//!   precomputed distance-sorted offset table with early exit ([`distance`]);
+//!   precomputed distance-sorted offset table with early exit (`distance.rs`);
 //!   unknown voxels do *not* count as obstacles for it (the planner must be
 //!   able to plan through space it has not seen yet, as Ego-Planner does, and
 //!   replans at 50 Hz as the map fills in); [`OccupancyMap::distance_to_non_free`]
@@ -102,7 +111,7 @@ use crate::time::Nanos;
 
 use distance::OffsetTable;
 use inflation::Kernel;
-use raycast::{clip_segment, RayTracer, ScanMarks, FREE_MARK, HIT_MARK};
+use raycast::{clip_segment, RayTracer, ScanMarks, HIT_MARK};
 use ring::{RingAddress, VoxelBox};
 
 /// Stored log-odds units per unit (natural-log) log-odds: values are kept as
@@ -115,13 +124,16 @@ const UNKNOWN: i8 = i8::MIN;
 /// Largest number of voxels a window may have (≈ 67 M, ~270 MB of state).
 pub const MAX_WINDOW_VOXELS: u64 = 1 << 26;
 
-/// Largest number of voxels along one window axis (keeps the exact integer
-/// ray traversal of [`raycast`] below 2^63).
+/// Largest number of voxels along one window axis (keeps the fixed-point
+/// ray traversal far from integer overflow).
 pub const MAX_WINDOW_AXIS_VOXELS: i32 = 1024;
 
 /// Largest `|coordinate| / voxel_size` accepted for a window centre or floor,
 /// keeping all voxel arithmetic far from `i32` overflow.
 const MAX_ABS_VOXEL_COORD: f64 = (1u64 << 29) as f64;
+
+/// Largest accepted [`OccupancyConfig::trace_threads`].
+pub const MAX_TRACE_THREADS: usize = 8;
 
 /// Largest inflation radius and distance-search radius, in voxels.
 const MAX_KERNEL_RADIUS_VOX: f64 = 16.0;
@@ -161,6 +173,14 @@ pub struct OccupancyConfig {
     /// Largest distance the distance queries resolve, metres; larger caps are
     /// reduced to it. Default 2.0 (the planner's clearance is 0.5 m).
     pub distance_search_radius_m: f64,
+    /// Threads that insert a scan (1 ..= 8): the rays are split between
+    /// them, each tracing into its own scratch, and the update pass splits
+    /// the window's z planes between them. The result does not depend on it
+    /// (the traced voxel sets are merged as a union, occupancy transitions
+    /// are applied afterwards in a fixed order), only the latency. Scans of
+    /// fewer than 2048 points per thread use fewer threads. Default 1: the
+    /// map update then never competes with the planner for a second core.
+    pub trace_threads: usize,
 }
 
 impl Default for OccupancyConfig {
@@ -178,6 +198,7 @@ impl Default for OccupancyConfig {
             clamp_max: 0.971,
             occupancy_threshold: 0.5,
             distance_search_radius_m: 2.0,
+            trace_threads: 1,
         }
     }
 }
@@ -226,6 +247,12 @@ pub enum ConfigError {
         /// Voxels per axis.
         dims: IVec3,
     },
+    /// The window has fewer than two voxels along an axis.
+    #[error("window of {dims} voxels: every axis needs at least 2 voxels")]
+    WindowTooSmall {
+        /// Voxels per axis.
+        dims: IVec3,
+    },
     /// The inflation or distance-search radius spans too many voxels.
     #[error("{field} = {value} m spans more than {max_voxels} voxels")]
     RadiusTooLarge {
@@ -235,6 +262,12 @@ pub enum ConfigError {
         value: f64,
         /// The largest radius in voxels.
         max_voxels: f64,
+    },
+    /// `trace_threads` is 0 or more than [`MAX_TRACE_THREADS`].
+    #[error("trace_threads must be 1..={MAX_TRACE_THREADS}, got {value}")]
+    TraceThreads {
+        /// The value received.
+        value: usize,
     },
     /// A probability is not in the open interval (0, 1).
     #[error("{field} = {value} is not a probability in (0, 1)")]
@@ -395,23 +428,6 @@ impl LogOddsModel {
             VoxelState::Free
         }
     }
-
-    /// One scan's update; `stored` may be unknown (treated as p = 0.5).
-    #[inline]
-    fn update(&self, stored: i8, hit: bool) -> i8 {
-        let base = if stored == UNKNOWN {
-            0
-        } else {
-            i16::from(stored)
-        };
-        let next = if hit {
-            (base + self.hit).min(self.max)
-        } else {
-            (base + self.miss).max(self.min)
-        };
-        // In [min, max] ⊂ [-127, 127] by validation.
-        next as i8
-    }
 }
 
 fn logit(p: f64) -> f64 {
@@ -467,6 +483,9 @@ impl OccupancyConfig {
         // Round up, tolerating float noise such as 30 / 0.2 = 150.000…03.
         let dims = (per_axis - 1e-6).ceil().max(DVec3::ONE).as_ivec3();
         let voxels = dims.x as u64 * dims.y as u64 * dims.z as u64;
+        if dims.min_element() < 2 {
+            return Err(ConfigError::WindowTooSmall { dims });
+        }
         if voxels > MAX_WINDOW_VOXELS || dims.max_element() > MAX_WINDOW_AXIS_VOXELS {
             return Err(ConfigError::WindowTooLarge { dims });
         }
@@ -500,6 +519,11 @@ impl OccupancyConfig {
                 max_voxels: MAX_DISTANCE_RADIUS_VOX,
             });
         }
+        if !(1..=MAX_TRACE_THREADS).contains(&self.trace_threads) {
+            return Err(ConfigError::TraceThreads {
+                value: self.trace_threads,
+            });
+        }
         let model = self.model()?;
         Ok(Derived {
             dims,
@@ -526,8 +550,7 @@ impl OccupancyConfig {
         if self.prob_hit <= 0.5 || self.prob_miss >= 0.5 {
             return bad("prob_miss < 0.5 < prob_hit is required");
         }
-        if !(self.clamp_min < self.occupancy_threshold
-            && self.occupancy_threshold < self.clamp_max)
+        if !(self.clamp_min < self.occupancy_threshold && self.occupancy_threshold < self.clamp_max)
         {
             return bad("clamp_min < occupancy_threshold < clamp_max is required");
         }
@@ -587,8 +610,11 @@ pub struct OccupancyMap {
     inflation: Vec<u16>,
     /// Per-scan scratch marks, all zero between scans.
     marks: ScanMarks,
-    /// Per-row scratch of the update pass (occupancy transitions).
-    row_scratch: Vec<u8>,
+    /// Scratch of the extra tracing threads (`trace_threads - 1`).
+    extra_marks: Vec<ScanMarks>,
+    /// Endpoint lists of the tracing threads (`trace_threads` of them), empty
+    /// between scans.
+    hit_lists: Vec<Vec<u32>>,
     occupied: usize,
     last_stamp: Option<Nanos>,
 }
@@ -618,7 +644,10 @@ impl OccupancyMap {
             log_odds: vec![UNKNOWN; n],
             inflation: vec![0; n],
             marks: ScanMarks::new(dims.to_array()),
-            row_scratch: vec![0; dims.x as usize],
+            extra_marks: (1..config.trace_threads)
+                .map(|_| ScanMarks::new(dims.to_array()))
+                .collect(),
+            hit_lists: vec![Vec::new(); config.trace_threads],
             occupied: 0,
             last_stamp: None,
             config,
@@ -733,7 +762,7 @@ impl OccupancyMap {
 
     /// Whether `p_world` is within the inflation radius of an occupied voxel
     /// (true for every point within `inflation_radius_m` of an occupied
-    /// voxel's centre; see [`inflation`] for the exact rule). False outside
+    /// voxel's centre; `inflation.rs` has the exact rule). False outside
     /// the window, where nothing is known. O(1).
     pub fn is_inflated_occupied(&self, p_world: DVec3) -> bool {
         self.slot_of_point(p_world)
@@ -821,7 +850,9 @@ impl OccupancyMap {
     pub fn occupied_voxels(&self) -> impl Iterator<Item = IVec3> + '_ {
         let d = self.dims;
         (0..d.z)
-            .flat_map(move |z| (0..d.y).flat_map(move |y| (0..d.x).map(move |x| IVec3::new(x, y, z))))
+            .flat_map(move |z| {
+                (0..d.y).flat_map(move |y| (0..d.x).map(move |x| IVec3::new(x, y, z)))
+            })
             .filter(move |&l| {
                 self.ring
                     .slot(l)
@@ -871,6 +902,9 @@ impl OccupancyMap {
         self.log_odds.fill(UNKNOWN);
         self.inflation.fill(0);
         self.marks.clear();
+        for m in &mut self.extra_marks {
+            m.clear();
+        }
         self.occupied = 0;
     }
 
@@ -1010,9 +1044,14 @@ impl OccupancyMap {
         if points_in_lidar.is_empty() {
             return Ok(report);
         }
-        self.trace_scan(points_in_lidar, world_from_lidar, &mut report);
-        self.marks.stamp_hits();
-        self.apply_marks(&mut report);
+        let tracers = self.trace_scan(points_in_lidar, world_from_lidar, &mut report);
+        // All endpoints go into the main scratch; the other tracers' free
+        // marks are OR-ed in row by row during the update, and the hit bit
+        // wins over any free bit.
+        for hits in &mut self.hit_lists {
+            self.marks.stamp_hits(hits);
+        }
+        self.apply_marks(&mut report, tracers.saturating_sub(1));
         Ok(report)
     }
 
@@ -1106,150 +1145,370 @@ impl OccupancyMap {
             .map_or(VoxelState::Unknown, |&v| self.model.state(v))
     }
 
-    /// Pass 1: transform, classify and ray cast every point into `marks`.
-    fn trace_scan(&mut self, points: &[Vec3], world_from_lidar: &Pose, report: &mut ScanReport) {
+    /// Pass 1: transform, classify and ray cast every point into the scratch
+    /// marks, split over `trace_threads` threads (contiguous chunks of the
+    /// scan, each into its own scratch; merged afterwards).
+    /// Returns the number of tracers used.
+    fn trace_scan(
+        &mut self,
+        points: &[Vec3],
+        world_from_lidar: &Pose,
+        report: &mut ScanReport,
+    ) -> usize {
         let inv = self.inv_voxel;
-        // LiDAR frame (metres) → window-local voxel units, in f32.
-        let rot = (DMat3::from_quat(world_from_lidar.rotation()) * inv).as_mat3();
-        let origin = (world_from_lidar.translation() * inv - self.window_min_f).as_vec3();
-        let dims = self.dims.as_vec3();
-        let inside = |p: Vec3| p.cmpge(Vec3::ZERO).all() && p.cmplt(dims).all();
-        let origin_inside = inside(origin);
-        let max_range = self.config.max_range_m;
-        let max_range_sq = (max_range * max_range) as f32;
-        let min_range_sq = (self.config.min_range_m * self.config.min_range_m) as f32;
-        let mut tracer = RayTracer {
-            marks: &mut self.marks,
+        let frame = ScanFrame {
+            // LiDAR frame (metres) → window-local voxel units, in f32.
+            rot: (DMat3::from_quat(world_from_lidar.rotation()) * inv).as_mat3(),
+            origin: (world_from_lidar.translation() * inv - self.window_min_f).as_vec3(),
+            dims: self.dims.as_vec3(),
+            max_range_m: self.config.max_range_m,
+            min_range_m: self.config.min_range_m,
         };
-        for &p in points {
-            if !p.is_finite() {
-                report.skipped_non_finite += 1;
-                continue;
-            }
-            let range_sq = p.length_squared();
-            if range_sq < min_range_sq {
-                report.too_close += 1;
-                continue;
-            }
-            let (end, in_range) = if range_sq > max_range_sq {
-                // f64 so that huge finite points neither overflow nor lose direction.
-                let pd = p.as_dvec3();
-                let scaled = (pd * (max_range / pd.length())).as_vec3();
-                (rot * scaled + origin, false)
-            } else {
-                (rot * p + origin, true)
+        // Below this many points per extra thread, spawning costs more than it saves.
+        const MIN_POINTS_PER_THREAD: usize = 2048;
+        let threads = self
+            .hit_lists
+            .len()
+            .min(points.len() / MIN_POINTS_PER_THREAD)
+            .max(1);
+        let frame = &frame;
+        let chunk = points.len().div_ceil(threads).max(1);
+        let mut chunks = points.chunks(chunk);
+        let mut hit_lists = self.hit_lists.iter_mut();
+        let (Some(own_points), Some(own_hits)) = (chunks.next(), hit_lists.next()) else {
+            return 1;
+        };
+        let main = &mut self.marks;
+        let extra = &mut self.extra_marks;
+        let reports: Vec<ScanReport> = std::thread::scope(|scope| {
+            let handles: Vec<_> = chunks
+                .zip(extra.iter_mut())
+                .zip(hit_lists)
+                .map(|((pts, marks), hits)| {
+                    scope.spawn(move || {
+                        let mut r = ScanReport::default();
+                        trace_points(pts, frame, RayTracer { marks, hits }, &mut r);
+                        r
+                    })
+                })
+                .collect();
+            let mut own = ScanReport::default();
+            let tracer = RayTracer {
+                marks: main,
+                hits: own_hits,
             };
-            let end_inside = in_range && inside(end);
-            if end_inside {
-                report.inserted += 1;
-            } else if in_range {
-                report.out_of_window += 1;
-            } else {
-                report.beyond_max_range += 1;
-            }
-            if origin_inside && end_inside {
-                tracer.cast(origin, end, true);
-            } else if let Some((t0, t1)) = clip_segment(origin, end, dims) {
-                let d = end - origin;
-                let a = if t0 > 0.0 { origin + d * t0 } else { origin };
-                let b = if end_inside { end } else { origin + d * t1 };
-                tracer.cast(a, b, end_inside);
-            }
+            trace_points(own_points, frame, tracer, &mut own);
+            let mut all = vec![own];
+            // A panicking tracer (a bug) loses its part of the scan, not the map.
+            all.extend(handles.into_iter().filter_map(|h| h.join().ok()));
+            all
+        });
+        for r in reports {
+            report.inserted += r.inserted;
+            report.skipped_non_finite += r.skipped_non_finite;
+            report.too_close += r.too_close;
+            report.beyond_max_range += r.beyond_max_range;
+            report.out_of_window += r.out_of_window;
         }
+        threads
     }
 
-    /// Pass 2: one log-odds update per marked voxel (a hit for `HIT_MARK`, a
-    /// miss for `FREE_MARK`); inflation follows occupancy transitions; the
-    /// marks are cleared. Works a window row at a time: a row of the ring
-    /// storage is the local row rotated by the ring origin, i.e. two
+    /// Pass 2: one log-odds update per marked voxel (a hit where the hit bit
+    /// is set, a miss where only the free bit is); inflation follows
+    /// occupancy transitions; the marks are cleared. The first
+    /// `extra_tracers` extra scratches are OR-ed into each row first.
+    ///
+    /// Works a window row at a time: a row of the ring storage is the local
+    /// row rotated by the ring origin, i.e. two
     /// contiguous runs, each updated by a branch-free loop the compiler
     /// vectorises; the rare transitions are then handled voxel by voxel.
-    fn apply_marks(&mut self, report: &mut ScanReport) {
+    fn apply_marks(&mut self, report: &mut ScanReport, extra_tracers: usize) {
         let full = VoxelBox::new(IVec3::ZERO, self.dims);
-        let nx = self.dims.x as usize;
+        let (nx, ny, nz) = (
+            self.dims.x as usize,
+            self.dims.y as usize,
+            self.dims.z as usize,
+        );
+        let plane = nx * ny;
         let Self {
             marks,
+            extra_marks,
             log_odds,
             inflation,
             ring,
             kernel,
             model,
             occupied,
-            dims,
-            row_scratch,
             ..
         } = self;
         let ring: &RingAddress = ring;
         let model = *model;
-        let ox = ring.ring_origin().x as usize;
-        let split = nx - ox;
-        let transitions = &mut row_scratch[..];
-        for lz in 0..dims.z {
-            for ly in 0..dims.y {
-                let row_start = (ly as usize + lz as usize * dims.y as usize) * nx;
-                let Some(row) = marks.marks.get_mut(row_start..row_start + nx) else {
-                    continue;
-                };
-                if row.iter().fold(0u8, |acc, &m| acc | m) == 0 {
-                    continue;
-                }
-                let Some(yz) = ring.yz_base(ly, lz) else {
-                    continue;
-                };
-                let Some(stored) = log_odds.get_mut(yz..yz + nx) else {
-                    continue;
-                };
-                // Local [0, split) lives at ring [ox, nx); local [split, nx) at ring [0, ox).
-                let (low, high) = stored.split_at_mut(ox);
-                let (t1, t2) = transitions.split_at_mut(split);
-                update_run(&row[..split], high, t1, &model);
-                update_run(&row[split..], low, t2, &model);
-                report.voxels_updated += row.iter().filter(|&&m| m != 0).count();
-                row.fill(0);
-                if transitions.iter().fold(0u8, |acc, &t| acc | t) == 0 {
-                    continue;
-                }
-                for (lx, t) in transitions.iter_mut().enumerate() {
-                    if std::mem::take(t) == 0 {
-                        continue;
-                    }
-                    let slot = yz + if lx < split { lx + ox } else { lx - split };
-                    let now_occupied = log_odds.get(slot).is_some_and(|&v| model.is_occupied(v));
-                    let l = IVec3::new(lx as i32, ly, lz);
-                    if now_occupied {
-                        kernel.apply(inflation, ring, l, &full, 1);
-                        *occupied += 1;
-                        report.became_occupied += 1;
-                    } else {
-                        kernel.apply(inflation, ring, l, &full, u16::MAX);
-                        *occupied = occupied.saturating_sub(1);
-                        report.became_free += 1;
-                    }
+        let layout = PlaneLayout {
+            nx,
+            ring_origin_x: ring.ring_origin().x as usize,
+            y_table: ring.y_table(),
+        };
+        // One job per local z plane: its scratch plane(s) and its ring plane.
+        let mut ring_planes: Vec<Option<&mut [i8]>> =
+            log_odds.chunks_mut(plane).map(Some).collect();
+        let mut extra_planes: Vec<_> = extra_marks
+            .iter_mut()
+            .take(extra_tracers)
+            .map(|e| e.marks.chunks_mut(plane))
+            .collect();
+        let mut jobs = Vec::with_capacity(nz);
+        for (lz, marks_plane) in marks.marks.chunks_mut(plane).take(nz).enumerate() {
+            let extras = extra_planes.iter_mut().filter_map(Iterator::next).collect();
+            let ring_z = ring.z_table().get(lz).map_or(0, |z| z / plane);
+            let Some(stored) = ring_planes.get_mut(ring_z).and_then(Option::take) else {
+                continue;
+            };
+            jobs.push(PlaneJob {
+                lz: lz as i32,
+                marks: marks_plane,
+                extras,
+                stored,
+            });
+        }
+        // The planes are independent: split them over as many threads as
+        // traced the scan; occupancy transitions come back as a list.
+        let threads = extra_tracers + 1;
+        let per_thread = jobs.len().div_ceil(threads).max(1);
+        let layout = &layout;
+        let results: Vec<PlaneResult> = if threads == 1 {
+            vec![update_planes(jobs, layout, &model)]
+        } else {
+            let mut groups = Vec::with_capacity(threads);
+            while !jobs.is_empty() {
+                let rest = jobs.split_off(per_thread.min(jobs.len()));
+                groups.push(std::mem::replace(&mut jobs, rest));
+            }
+            let mut groups = groups.into_iter();
+            let own = groups.next().unwrap_or_default();
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = groups
+                    .map(|g| scope.spawn(move || update_planes(g, layout, &model)))
+                    .collect();
+                let mut all = vec![update_planes(own, layout, &model)];
+                all.extend(handles.into_iter().filter_map(|h| h.join().ok()));
+                all
+            })
+        };
+        for r in results {
+            report.voxels_updated += r.updated;
+            for (l, now_occupied) in r.transitions {
+                if now_occupied {
+                    kernel.apply(inflation, ring, l, &full, 1);
+                    *occupied += 1;
+                    report.became_occupied += 1;
+                } else {
+                    kernel.apply(inflation, ring, l, &full, u16::MAX);
+                    *occupied = occupied.saturating_sub(1);
+                    report.became_free += 1;
                 }
             }
         }
     }
 }
 
-/// Applies one scan's marks to a contiguous run of stored log-odds and flags
-/// the voxels whose occupancy flipped. Branch-free so that it vectorises.
-#[inline]
-fn update_run(marks: &[u8], stored: &mut [i8], transitions: &mut [u8], model: &LogOddsModel) {
-    for ((&m, v), t) in marks.iter().zip(stored.iter_mut()).zip(transitions.iter_mut()) {
-        let old = i16::from(*v);
-        let base = if *v == UNKNOWN { 0 } else { old };
-        let hit = (base + model.hit).min(model.max);
-        let miss = (base + model.miss).max(model.min);
-        let new = if m == HIT_MARK {
-            hit
-        } else if m == FREE_MARK {
-            miss
-        } else {
-            old
-        };
-        *v = new as i8;
-        *t = u8::from((old > model.threshold) != (new > model.threshold));
+/// Where a window row lives inside a ring z plane.
+struct PlaneLayout<'a> {
+    nx: usize,
+    /// Ring x of local x = 0: a local row is the ring row rotated by this.
+    ring_origin_x: usize,
+    /// Slot offset within a plane of each local y.
+    y_table: &'a [usize],
+}
+
+/// One local z plane for the update pass.
+struct PlaneJob<'a> {
+    lz: i32,
+    /// The main scratch plane (local layout).
+    marks: &'a mut [u8],
+    /// The same plane of the other tracers' scratch.
+    extras: Vec<&'a mut [u8]>,
+    /// The ring plane holding this local z.
+    stored: &'a mut [i8],
+}
+
+/// What [`update_planes`] found.
+#[derive(Default)]
+struct PlaneResult {
+    updated: usize,
+    /// Window-local voxel and whether it is now occupied.
+    transitions: Vec<(IVec3, bool)>,
+}
+
+/// The update pass over a set of z planes: OR in the other tracers' marks,
+/// update each marked voxel once, clear the marks, report the voxels whose
+/// occupancy flipped. A row of the ring plane is the local row rotated by the
+/// ring origin, i.e. two contiguous runs, each updated by [`update_run`].
+fn update_planes(
+    jobs: Vec<PlaneJob<'_>>,
+    layout: &PlaneLayout<'_>,
+    model: &LogOddsModel,
+) -> PlaneResult {
+    let PlaneLayout {
+        nx,
+        ring_origin_x: ox,
+        y_table,
+    } = *layout;
+    let split = nx - ox;
+    let mut result = PlaneResult::default();
+    let mut transitions = vec![0u8; nx];
+    for mut job in jobs {
+        for (ly, &ring_y) in y_table.iter().enumerate() {
+            let row_start = ly * nx;
+            let Some(row) = job.marks.get_mut(row_start..row_start + nx) else {
+                continue;
+            };
+            for other in job.extras.iter_mut() {
+                if let Some(other) = other.get_mut(row_start..row_start + nx) {
+                    for (m, o) in row.iter_mut().zip(other.iter_mut()) {
+                        *m |= std::mem::take(o);
+                    }
+                }
+            }
+            if row.iter().fold(0u8, |acc, &m| acc | m) == 0 {
+                continue;
+            }
+            let Some(stored) = job.stored.get_mut(ring_y..ring_y + nx) else {
+                continue;
+            };
+            // Local [0, split) lives at ring [ox, nx); local [split, nx) at ring [0, ox).
+            let (low, high) = stored.split_at_mut(ox);
+            let (t1, t2) = transitions.split_at_mut(split);
+            let (r1, r2) = row.split_at_mut(split);
+            result.updated += update_run(r1, high, t1, model);
+            result.updated += update_run(r2, low, t2, model);
+            if transitions.iter().fold(0u8, |acc, &t| acc | t) == 0 {
+                continue;
+            }
+            for (lx, t) in transitions.iter_mut().enumerate() {
+                if std::mem::take(t) == 0 {
+                    continue;
+                }
+                let ring_x = if lx < split { lx + ox } else { lx - split };
+                let now_occupied = stored.get(ring_x).is_some_and(|&v| model.is_occupied(v));
+                result
+                    .transitions
+                    .push((IVec3::new(lx as i32, ly as i32, job.lz), now_occupied));
+            }
+        }
     }
+    result
+}
+
+/// What the tracer needs to know about a scan's frame.
+struct ScanFrame {
+    /// `world_from_lidar` rotation scaled to voxel units.
+    rot: glam::Mat3,
+    /// Sensor origin, window-local voxel units.
+    origin: Vec3,
+    /// Window size, voxels.
+    dims: Vec3,
+    max_range_m: f64,
+    min_range_m: f64,
+}
+
+/// Transforms, classifies and casts `points` with `tracer`, counting them in
+/// `report` (all fields but the voxel counts).
+fn trace_points(
+    points: &[Vec3],
+    frame: &ScanFrame,
+    mut tracer: RayTracer<'_>,
+    report: &mut ScanReport,
+) {
+    let ScanFrame {
+        rot,
+        origin,
+        dims,
+        max_range_m,
+        min_range_m,
+    } = *frame;
+    let inside = |p: Vec3| p.cmpge(Vec3::ZERO).all() && p.cmplt(dims).all();
+    let origin_inside = inside(origin);
+    let max_range_sq = (max_range_m * max_range_m) as f32;
+    let min_range_sq = (min_range_m * min_range_m) as f32;
+    for &p in points {
+        if !p.is_finite() {
+            report.skipped_non_finite += 1;
+            continue;
+        }
+        let range_sq = p.length_squared();
+        if range_sq < min_range_sq {
+            report.too_close += 1;
+            continue;
+        }
+        let (end, in_range) = if range_sq > max_range_sq {
+            // f64 so that huge finite points neither overflow nor lose direction.
+            let pd = p.as_dvec3();
+            let scaled = (pd * (max_range_m / pd.length())).as_vec3();
+            (rot * scaled + origin, false)
+        } else {
+            (rot * p + origin, true)
+        };
+        let end_inside = in_range && inside(end);
+        if end_inside {
+            report.inserted += 1;
+        } else if in_range {
+            report.out_of_window += 1;
+        } else {
+            report.beyond_max_range += 1;
+        }
+        if origin_inside && end_inside {
+            tracer.cast(origin, end, true);
+        } else if let Some((t0, t1)) = clip_segment(origin, end, dims) {
+            let d = end - origin;
+            let a = if t0 > 0.0 { origin + d * t0 } else { origin };
+            let b = if end_inside { end } else { origin + d * t1 };
+            tracer.cast(a, b, end_inside);
+        }
+    }
+}
+
+/// Applies one scan's marks to a contiguous run of stored log-odds, clears
+/// the marks, flags the voxels whose occupancy flipped and returns how many
+/// voxels were marked. Branch-free so that it vectorises.
+#[inline]
+fn update_run(
+    marks: &mut [u8],
+    stored: &mut [i8],
+    transitions: &mut [u8],
+    model: &LogOddsModel,
+) -> usize {
+    let mut marked = 0usize;
+    // Chunks of 128 so that the marked count can be summed in a u8.
+    for ((marks, stored), transitions) in marks
+        .chunks_mut(128)
+        .zip(stored.chunks_mut(128))
+        .zip(transitions.chunks_mut(128))
+    {
+        let mut n = 0u8;
+        for ((m, v), t) in marks
+            .iter_mut()
+            .zip(stored.iter_mut())
+            .zip(transitions.iter_mut())
+        {
+            let m = std::mem::take(m);
+            let old = i16::from(*v);
+            let base = if *v == UNKNOWN { 0 } else { old };
+            let hit = (base + model.hit).min(model.max);
+            let miss = (base + model.miss).max(model.min);
+            let new = if m & HIT_MARK != 0 {
+                hit
+            } else if m != 0 {
+                miss
+            } else {
+                old
+            };
+            *v = new as i8;
+            *t = u8::from((old > model.threshold) != (new > model.threshold));
+            n += u8::from(m != 0);
+        }
+        marked += usize::from(n);
+    }
+    marked
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@
 //! from the world origin.
 //!
 //! A scan is cast in two passes. The traversal only stores `FREE_MARK` into a
-//! per-scan scratch byte for every voxel a ray passes through (a plain store:
+//! per-scan scratch byte (one scratch per tracing thread, merged afterwards) for every voxel a ray passes through (a plain store:
 //! no read, no branch on map state) and remembers endpoint voxels in a list;
 //! the endpoints are then stamped `HIT_MARK`, so a hit wins over every miss of
 //! the same scan (as in OctoMap's `insertPointCloud`) and rays grazing a thin
@@ -55,15 +55,13 @@ pub(crate) fn clip_segment(a: Vec3, b: Vec3, dims: Vec3) -> Option<(f32, f32)> {
     Some((t0, t1))
 }
 
-/// Per-scan scratch state (see the module docs). All marks are zero and the
-/// hit list is empty between scans.
+/// Per-scan scratch marks of one tracer (see the module docs). All zero
+/// between scans.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) struct ScanMarks {
     pub(crate) dims: [i32; 3],
-    /// One byte per window voxel, local layout.
+    /// One byte per window voxel, local layout (padded to a power of two).
     pub(crate) marks: Vec<u8>,
-    /// Local indices of the endpoint voxels of this scan (may repeat).
-    pub(crate) hits: Vec<u32>,
 }
 
 impl ScanMarks {
@@ -71,36 +69,38 @@ impl ScanMarks {
         let n = dims[0] as usize * dims[1] as usize * dims[2] as usize;
         ScanMarks {
             dims,
-            marks: vec![0; n],
-            hits: Vec::new(),
+            // A power of two, so that the traversal's stores index with a
+            // mask and need no bounds check; only the first `n` are used.
+            marks: vec![0; n.next_power_of_two()],
         }
     }
 
     #[cfg(test)]
     pub(crate) fn is_clear(&self) -> bool {
-        self.hits.is_empty() && self.marks.iter().all(|&m| m == 0)
+        self.marks.iter().all(|&m| m == 0)
     }
 
     pub(crate) fn clear(&mut self) {
         self.marks.fill(0);
-        self.hits.clear();
     }
 
-    /// Stamps the endpoints recorded by the traversal; called once per scan
-    /// after all rays, so that hits override the free marks.
-    pub(crate) fn stamp_hits(&mut self) {
-        for &h in &self.hits {
+    /// Stamps the endpoints recorded by a tracer; called once per scan after
+    /// all rays, so that hits override the free marks.
+    pub(crate) fn stamp_hits(&mut self, hits: &mut Vec<u32>) {
+        for &h in hits.iter() {
             if let Some(m) = self.marks.get_mut(h as usize) {
-                *m = HIT_MARK;
+                *m |= HIT_MARK;
             }
         }
-        self.hits.clear();
+        hits.clear();
     }
 }
 
-/// Traces segments into [`ScanMarks`].
+/// Traces segments into a [`ScanMarks`], collecting the endpoints.
 pub(crate) struct RayTracer<'a> {
     pub(crate) marks: &'a mut ScanMarks,
+    /// Local indices of the endpoint voxels traced so far (may repeat).
+    pub(crate) hits: &'a mut Vec<u32>,
 }
 
 impl RayTracer<'_> {
@@ -123,16 +123,17 @@ impl RayTracer<'_> {
     pub(crate) fn cast(&mut self, a: Vec3, b: Vec3, hit_end: bool) {
         let ad = (b - a).abs();
         let (a, b) = (a.to_array(), b.to_array());
-        let ScanMarks { dims, marks, hits } = &mut *self.marks;
+        let dims = self.marks.dims;
+        let marks = &mut self.marks.marks[..];
         let end = if ad.x >= ad.y && ad.x >= ad.z {
-            cast_along::<0, 1, 2>(marks, *dims, a, b)
+            cast_along::<0, 1, 2>(marks, dims, a, b)
         } else if ad.y >= ad.z {
-            cast_along::<1, 0, 2>(marks, *dims, a, b)
+            cast_along::<1, 0, 2>(marks, dims, a, b)
         } else {
-            cast_along::<2, 0, 1>(marks, *dims, a, b)
+            cast_along::<2, 0, 1>(marks, dims, a, b)
         };
         if hit_end {
-            hits.push(end as u32);
+            self.hits.push(end as u32);
         }
     }
 }
@@ -165,25 +166,29 @@ struct Minor {
 }
 
 impl Minor {
-    /// `first` is the major-axis distance from `a` to the first boundary.
+    /// `first` is the major-axis distance from `a` to the first boundary,
+    /// `inv_major_len` the inverse of the segment's major extent (0 when the
+    /// segment has none).
     ///
     /// `next` and `step` are rounded *down* by one fixed-point unit, so every
     /// interior boundary value stays at or below the exact one and therefore
     /// inside the window and below `end` without a per-slab clamp; the lag
     /// is at most two units per slab (< 1e-4 voxel over the longest ray).
     #[inline(always)]
-    fn new(a: f32, b: f32, dim: i32, stride: isize, major_len: f64, first: f64) -> Self {
+    fn new(a: f32, b: f32, dim: i32, stride: isize, inv_major_len: f64, first: f64) -> Self {
         let neg = b < a;
         let dim_f = f64::from(dim);
-        let mirror = |v: f32| if neg { dim_f - f64::from(v) } else { f64::from(v) };
+        let mirror = |v: f32| {
+            if neg {
+                dim_f - f64::from(v)
+            } else {
+                f64::from(v)
+            }
+        };
         let max = (i64::from(dim) << FIX_BITS) - 1;
         let fixed = |v: f64| ((v * FIX_ONE) as i64).clamp(0, max);
         let (ua, ub) = (mirror(a), mirror(b));
-        let slope = if major_len > 0.0 {
-            ((ub - ua) / major_len).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        let slope = ((ub - ua) * inv_major_len).clamp(0.0, 1.0);
         let start = fixed(ua);
         let end = fixed(ub).max(start);
         Minor {
@@ -197,15 +202,139 @@ impl Minor {
     }
 }
 
-/// All-ones when `b`, zero otherwise.
+/// Marks voxel `i` free. `marks.len()` is a power of two and `i` is always a
+/// window index, so the mask only serves to drop the bounds check.
 #[inline(always)]
-fn mask(b: bool) -> isize {
-    -(b as isize)
+fn store(marks: &mut [u8], mask: usize, i: isize) {
+    marks[i as usize & mask] = FREE_MARK;
+}
+
+/// One slab entered at mirrored minor coordinates `(pu_in, qu_in)` (entry
+/// voxel `entry`) and left at `(pu, qu)`; marks its voxels and returns the
+/// exit voxel. The general form, used for the first and the last slab.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn slab(
+    marks: &mut [u8],
+    mask: usize,
+    p: &Minor,
+    q: &Minor,
+    entry: isize,
+    pu_in: i64,
+    qu_in: i64,
+    pu: i64,
+    qu: i64,
+) -> isize {
+    let (cp_in, cq_in, cp, cq) = (
+        pu_in >> FIX_BITS,
+        qu_in >> FIX_BITS,
+        pu >> FIX_BITS,
+        qu >> FIX_BITS,
+    );
+    let exit = entry + (cp - cp_in) as isize * p.stride + (cq - cq_in) as isize * q.stride;
+    store(marks, mask, entry);
+    store(marks, mask, exit);
+    if (cp != cp_in) & (cq != cq_in) {
+        store(marks, mask, middle(p, q, entry, pu_in, qu_in, cp, cq));
+    }
+    exit
+}
+
+/// The middle voxel of a slab in which both minors cross a boundary: on the
+/// side of the boundary crossed first. Distances to the boundaries divided by
+/// the slopes, cross-multiplied (< 2^49).
+#[inline(always)]
+fn middle(p: &Minor, q: &Minor, entry: isize, pu_in: i64, qu_in: i64, cp: i64, cq: i64) -> isize {
+    let p_first = ((cp << FIX_BITS) - pu_in) * q.step < ((cq << FIX_BITS) - qu_in) * p.step;
+    entry + if p_first { p.stride } else { q.stride }
+}
+
+/// State of the interior slabs of one ray (all but the first and the last),
+/// where both ends of every slab lie on major-axis boundaries.
+struct Interior {
+    entry: isize,
+    base: isize,
+    base_end: isize,
+    step_m: isize,
+    pu: i64,
+    qu: i64,
+    step_p: i64,
+    step_q: i64,
+    stride_p: isize,
+    stride_q: isize,
+}
+
+/// [`middle`] for the hot loop, out of line: it is needed in few slabs, and
+/// inlined its temporaries would crowd the loop's registers.
+#[cold]
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn middle_of(
+    pu_in: i64,
+    qu_in: i64,
+    cp: i64,
+    cq: i64,
+    step_p: i64,
+    step_q: i64,
+    entry: isize,
+    stride_p: isize,
+    stride_q: isize,
+) -> isize {
+    let p_first = ((cp << FIX_BITS) - pu_in) * step_q < ((cq << FIX_BITS) - qu_in) * step_p;
+    entry + if p_first { stride_p } else { stride_q }
+}
+
+/// The hot loop: a small function of its own so that its dozen live values
+/// stay in registers. Per slab: two fixed-point adds, two shifts and
+/// multiplies for the exit voxel, two stores, one rarely taken branch for the
+/// middle voxel. Returns the last entry voxel and minor coordinates.
+#[inline(never)]
+fn interior_slabs(marks: &mut [u8], s: Interior) -> (isize, i64, i64) {
+    let mask = marks.len().wrapping_sub(1);
+    let Interior {
+        mut entry,
+        mut base,
+        base_end,
+        step_m,
+        mut pu,
+        mut qu,
+        step_p,
+        step_q,
+        stride_p,
+        stride_q,
+    } = s;
+    while base != base_end {
+        let (pu_in, qu_in) = (pu, qu);
+        pu += step_p;
+        qu += step_q;
+        let (cp, cq) = (pu >> FIX_BITS, qu >> FIX_BITS);
+        let exit = base + cp as isize * stride_p + cq as isize * stride_q;
+        store(marks, mask, entry);
+        store(marks, mask, exit);
+        // Cells advance by 0 or 1, and consecutive integers differ in bit 0:
+        // both minors changed exactly when both XORs have bit 0 set.
+        if ((cp ^ (pu_in >> FIX_BITS)) & (cq ^ (qu_in >> FIX_BITS)) & 1) != 0 {
+            let m = middle_of(
+                pu_in, qu_in, cp, cq, step_p, step_q, entry, stride_p, stride_q,
+            );
+            store(marks, mask, m);
+        }
+        entry = exit + step_m;
+        base += step_m;
+    }
+    (entry, pu, qu)
 }
 
 /// The slab traversal of [`RayTracer::cast`] with major axis `M` and minor
 /// axes `P`, `Q` fixed at compile time. Returns the local index of the end
 /// voxel.
+///
+/// The hot loop keeps only what each slab needs: the two fixed-point minor
+/// coordinates, the slab base index and the entry voxel. A slab's exit voxel
+/// is `base + cell_p * stride_p + cell_q * stride_q`; the next entry is the
+/// exit moved one major step; both minors changed exactly when the exit is
+/// `stride_p + stride_q` away from the entry (the strides are distinct and
+/// non-zero because every window axis has at least two voxels).
 #[inline(always)]
 fn cast_along<const M: usize, const P: usize, const Q: usize>(
     marks: &mut [u8],
@@ -213,58 +342,60 @@ fn cast_along<const M: usize, const P: usize, const Q: usize>(
     a: [f32; 3],
     b: [f32; 3],
 ) -> isize {
-    let strides = [1isize, dims[0] as isize, dims[0] as isize * dims[1] as isize];
+    let mask = marks.len().wrapping_sub(1);
+    let strides = [
+        1isize,
+        dims[0] as isize,
+        dims[0] as isize * dims[1] as isize,
+    ];
     let m0 = cell(a[M], dims[M]);
     let m1 = cell(b[M], dims[M]);
     let dir = if m1 >= m0 { 1 } else { -1 };
     let major_len = (f64::from(b[M]) - f64::from(a[M])).abs();
+    let inv_major_len = if major_len > 0.0 {
+        1.0 / major_len
+    } else {
+        0.0
+    };
     let first = if dir > 0 {
         f64::from(m0 + 1) - f64::from(a[M])
     } else {
         f64::from(a[M]) - f64::from(m0)
     };
-    let p = Minor::new(a[P], b[P], dims[P], strides[P], major_len, first);
-    let q = Minor::new(a[Q], b[Q], dims[Q], strides[Q], major_len, first);
-    let (sp, sq) = (p.stride, q.stride);
+    let p = Minor::new(a[P], b[P], dims[P], strides[P], inv_major_len, first);
+    let q = Minor::new(a[Q], b[Q], dims[Q], strides[Q], inv_major_len, first);
     let step_m = dir as isize * strides[M];
-    // Local index of the current slab's entry voxel.
-    let mut idx = m0 as isize * strides[M]
-        + p.offset
-        + (p.start >> FIX_BITS) as isize * sp
-        + q.offset
-        + (q.start >> FIX_BITS) as isize * sq;
-    let mut store = |i: isize| {
-        if let Some(m) = marks.get_mut(i as usize) {
-            *m = FREE_MARK;
-        }
-    };
-    // One slab entered at minor coordinates (pu_in, qu_in) and left at
-    // (pu, qu); returns the index of its exit voxel.
-    let mut slab = |idx: isize, pu_in: i64, qu_in: i64, pu: i64, qu: i64| {
-        let (cp_in, cq_in, cp, cq) = (pu_in >> FIX_BITS, qu_in >> FIX_BITS, pu >> FIX_BITS, qu >> FIX_BITS);
-        // Each minor advances by 0 or 1 cell per slab.
-        let (dp, dq) = (cp - cp_in, cq - cq_in);
-        store(idx);
-        if dp * dq != 0 {
-            // Both minors cross a boundary in this slab: the middle voxel is
-            // on the side of the one crossed first (distances to the
-            // boundaries divided by the slopes, cross-multiplied; < 2^49).
-            let p_first = ((cp << FIX_BITS) - pu_in) * q.step < ((cq << FIX_BITS) - qu_in) * p.step;
-            store(idx + if p_first { sp } else { sq });
-        }
-        let exit = idx + (sp & mask(dp != 0)) + (sq & mask(dq != 0));
-        store(exit);
-        exit
-    };
-    let (mut pu_in, mut qu_in) = (p.start, q.start);
-    let (mut pu, mut qu) = (p.next, q.next);
-    for _ in 0..(m1 - m0).unsigned_abs() {
-        idx = slab(idx, pu_in, qu_in, pu, qu) + step_m;
-        (pu_in, qu_in) = (pu, qu);
-        pu += p.step;
-        qu += q.step;
+    let mut base = m0 as isize * strides[M] + p.offset + q.offset;
+    let cell_index = |u: i64, minor: &Minor| (u >> FIX_BITS) as isize * minor.stride;
+    let entry = base + cell_index(p.start, &p) + cell_index(q.start, &q);
+    let n = (m1 - m0).unsigned_abs();
+    if n == 0 {
+        return slab(marks, mask, &p, &q, entry, p.start, q.start, p.end, q.end);
     }
-    slab(idx, pu_in, qu_in, p.end, q.end)
+    // First slab: entered at the segment's start.
+    let (pu, qu) = (p.next, q.next);
+    let mut entry = slab(marks, mask, &p, &q, entry, p.start, q.start, pu, qu) + step_m;
+    base += step_m;
+    let (mut pu, mut qu) = (pu, qu);
+    if n > 1 {
+        (entry, pu, qu) = interior_slabs(
+            marks,
+            Interior {
+                entry,
+                base,
+                base_end: base + (n as isize - 1) * step_m,
+                step_m,
+                pu,
+                qu,
+                step_p: p.step,
+                step_q: q.step,
+                stride_p: p.stride,
+                stride_q: q.stride,
+            },
+        );
+    }
+    // Last slab: left at the segment's end.
+    slab(marks, mask, &p, &q, entry, pu, qu, p.end, q.end)
 }
 
 #[cfg(test)]
@@ -276,13 +407,21 @@ mod tests {
     /// their marks.
     fn trace(a: Vec3, b: Vec3, dims: IVec3) -> Vec<(IVec3, u8)> {
         let mut marks = ScanMarks::new(dims.to_array());
-        RayTracer { marks: &mut marks }.cast(a, b, true);
-        marks.stamp_hits();
+        let mut hits = Vec::new();
+        RayTracer {
+            marks: &mut marks,
+            hits: &mut hits,
+        }
+        .cast(a, b, true);
+        marks.stamp_hits(&mut hits);
         let mut out = Vec::new();
         for (i, &m) in marks.marks.iter().enumerate() {
             if m != 0 {
                 let i = i as i32;
-                out.push((IVec3::new(i % dims.x, (i / dims.x) % dims.y, i / (dims.x * dims.y)), m));
+                out.push((
+                    IVec3::new(i % dims.x, (i / dims.x) % dims.y, i / (dims.x * dims.y)),
+                    m,
+                ));
             }
         }
         out
@@ -311,7 +450,11 @@ mod tests {
             assert_eq!(marked.len(), n_expected, "one voxel per step");
             for (v, m) in &marked {
                 assert!(segment_touches_voxel(a, b, *v), "{v} is off the segment");
-                let want = if *v == end { HIT_MARK } else { FREE_MARK };
+                let want = if *v == end {
+                    HIT_MARK | FREE_MARK
+                } else {
+                    FREE_MARK
+                };
                 assert_eq!(*m, want, "voxel {v}");
             }
         }
@@ -321,8 +464,8 @@ mod tests {
     fn clip_rejects_misses_and_clips_crossings() {
         let dims = Vec3::new(10.0, 10.0, 4.0);
         assert!(clip_segment(Vec3::new(-5.0, 1.0, 1.0), Vec3::new(-1.0, 2.0, 1.0), dims).is_none());
-        let (t0, t1) =
-            clip_segment(Vec3::new(-5.0, 5.0, 2.0), Vec3::new(15.0, 5.0, 2.0), dims).unwrap_or_default();
+        let (t0, t1) = clip_segment(Vec3::new(-5.0, 5.0, 2.0), Vec3::new(15.0, 5.0, 2.0), dims)
+            .unwrap_or_default();
         assert!((t0 - 0.25).abs() < 1e-6 && (t1 - 0.75).abs() < 1e-6);
         let nan = Vec3::new(f32::NAN, 1.0, 1.0);
         assert!(clip_segment(nan, Vec3::ONE, dims).is_none());

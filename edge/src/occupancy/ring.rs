@@ -1,10 +1,10 @@
 //! Window geometry and ring-buffer addressing.
 //!
 //! A world voxel `w` (integer coordinates, `floor(p / voxel_size)`) lives in
-//! storage slot `ring(w) = (w mod dims).x + dims.x * ((w mod dims).y + dims.y
-//! * (w mod dims).z)` (Euclidean modulo). The slot of a voxel therefore never
-//! depends on where the window is: moving the window changes which world voxels
-//! are *valid*, not where any of them is stored, so recentring copies nothing.
+//! storage slot `r.x + dims.x * (r.y + dims.y * r.z)` with `r = w mod dims`
+//! (Euclidean modulo, per axis). The slot of a voxel therefore never depends
+//! on where the window is: moving the window changes which world voxels are
+//! *valid*, not where any of them is stored, so recentring copies nothing.
 //!
 //! Inside the hot loops we avoid the three divisions of the modulo by working
 //! in *window-local* coordinates `l = w - window.min` (each in `[0, dims)`) and
@@ -154,6 +154,18 @@ impl RingAddress {
     #[inline]
     pub(crate) fn x_table(&self) -> &[usize] {
         &self.x
+    }
+
+    /// Slot share (within a z plane) of each local y coordinate.
+    #[inline]
+    pub(crate) fn y_table(&self) -> &[usize] {
+        &self.y
+    }
+
+    /// Ring z plane of each local z coordinate, as a slot offset.
+    #[inline]
+    pub(crate) fn z_table(&self) -> &[usize] {
+        &self.z
     }
 
     /// Slot share of local `(y, z)`; `None` when outside the window.

@@ -348,7 +348,10 @@ mod tests {
         let bytes = file.to_bytes();
         assert_eq!(bytes.len(), 136 + 1200);
         assert_eq!(ScanFile::from_bytes(&bytes), Ok(file.clone()));
-        assert_eq!(ScanFile::from_bytes(&bytes[..10]), Err(ScanFileError::TooShort(10)));
+        assert_eq!(
+            ScanFile::from_bytes(&bytes[..10]),
+            Err(ScanFileError::TooShort(10))
+        );
         let mut long = bytes.clone();
         long.push(0);
         assert!(matches!(
@@ -373,7 +376,11 @@ mod tests {
             assert!((-7.01..=52.01).contains(&el), "elevation {el}");
         }
         // Some returns beyond the 30 m default max range, most well inside it.
-        let far = a.points_in_lidar.iter().filter(|p| p.length() > 30.0).count();
+        let far = a
+            .points_in_lidar
+            .iter()
+            .filter(|p| p.length() > 30.0)
+            .count();
         assert!(far > 0 && far < 1000, "far returns {far}");
     }
 }

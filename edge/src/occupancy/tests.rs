@@ -61,7 +61,11 @@ fn brute_inflation(map: &OccupancyMap) -> Vec<u16> {
 }
 
 fn assert_inflation_consistent(map: &OccupancyMap) {
-    assert_eq!(map.inflation, brute_inflation(map), "inflation counters drifted");
+    assert_eq!(
+        map.inflation,
+        brute_inflation(map),
+        "inflation counters drifted"
+    );
     assert_eq!(map.occupied_count(), map.occupied_voxels().count());
 }
 
@@ -94,7 +98,12 @@ fn default_config_has_the_papers_constants() {
     let map = default_map();
     assert_eq!(map.voxel_size_m(), 0.2);
     assert_eq!(map.dims(), IVec3::new(150, 150, 40));
-    assert!((map.window_size_m() - DVec3::new(30.0, 30.0, 8.0)).abs().max_element() < 1e-9);
+    assert!(
+        (map.window_size_m() - DVec3::new(30.0, 30.0, 8.0))
+            .abs()
+            .max_element()
+            < 1e-9
+    );
     assert_eq!(map.inflation_kernel_len(), 117);
     assert_eq!(map.occupied_count(), 0);
     assert_eq!(map.last_stamp(), None);
@@ -109,23 +118,38 @@ fn config_validation_names_the_bad_field() {
     };
     assert!(matches!(
         with(|c| c.voxel_size_m = 0.0),
-        Some(ConfigError::NotPositive { field: "voxel_size_m", .. })
+        Some(ConfigError::NotPositive {
+            field: "voxel_size_m",
+            ..
+        })
     ));
     assert!(matches!(
         with(|c| c.voxel_size_m = -0.2),
-        Some(ConfigError::NotPositive { field: "voxel_size_m", .. })
+        Some(ConfigError::NotPositive {
+            field: "voxel_size_m",
+            ..
+        })
     ));
     assert!(matches!(
         with(|c| c.voxel_size_m = f64::NAN),
-        Some(ConfigError::NotPositive { field: "voxel_size_m", .. })
+        Some(ConfigError::NotPositive {
+            field: "voxel_size_m",
+            ..
+        })
     ));
     assert!(matches!(
         with(|c| c.window_size_m.z = f64::INFINITY),
-        Some(ConfigError::NotPositive { field: "window_size_m.z", .. })
+        Some(ConfigError::NotPositive {
+            field: "window_size_m.z",
+            ..
+        })
     ));
     assert!(matches!(
         with(|c| c.inflation_radius_m = -0.1),
-        Some(ConfigError::Negative { field: "inflation_radius_m", .. })
+        Some(ConfigError::Negative {
+            field: "inflation_radius_m",
+            ..
+        })
     ));
     assert!(matches!(
         with(|c| c.min_range_m = 40.0),
@@ -137,15 +161,24 @@ fn config_validation_names_the_bad_field() {
     ));
     assert!(matches!(
         with(|c| c.inflation_radius_m = 5.0),
-        Some(ConfigError::RadiusTooLarge { field: "inflation_radius_m", .. })
+        Some(ConfigError::RadiusTooLarge {
+            field: "inflation_radius_m",
+            ..
+        })
     ));
     assert!(matches!(
         with(|c| c.window_floor_z_m = Some(f64::NAN)),
-        Some(ConfigError::OutOfRange { field: "window_floor_z_m", .. })
+        Some(ConfigError::OutOfRange {
+            field: "window_floor_z_m",
+            ..
+        })
     ));
     assert!(matches!(
         with(|c| c.prob_hit = 1.0),
-        Some(ConfigError::NotAProbability { field: "prob_hit", .. })
+        Some(ConfigError::NotAProbability {
+            field: "prob_hit",
+            ..
+        })
     ));
     assert!(matches!(
         with(|c| c.prob_hit = 0.45),
@@ -170,7 +203,10 @@ fn config_deserializes_with_defaults_and_rejects_unknown_fields() {
     let c = OccupancyConfig::deserialize(partial).expect("known fields parse");
     assert_eq!(c.voxel_size_m, 0.1);
     assert_eq!(c.max_range_m, 25.0);
-    assert_eq!(c.inflation_radius_m, 0.45, "missing fields take the defaults");
+    assert_eq!(
+        c.inflation_radius_m, 0.45,
+        "missing fields take the defaults"
+    );
     let unknown: MapDeserializer<'_, _, DeError> =
         MapDeserializer::new(vec![("voxel_size", 0.1f64)].into_iter());
     assert!(OccupancyConfig::deserialize(unknown).is_err());
@@ -181,16 +217,24 @@ fn config_deserializes_with_defaults_and_rejects_unknown_fields() {
 #[test]
 fn window_is_centred_horizontally_and_clamped_at_the_floor() {
     let mut map = default_map();
-    map.recenter(DVec3::new(10.05, -3.0, 2.0)).expect("finite centre");
+    map.recenter(DVec3::new(10.05, -3.0, 2.0))
+        .expect("finite centre");
     let (lo, hi) = map.window_bounds_m();
-    assert!((lo - DVec3::new(-5.0, -18.0, -0.4)).abs().max_element() < 1e-9, "{lo}");
-    assert!((hi - DVec3::new(25.0, 12.0, 7.6)).abs().max_element() < 1e-9, "{hi}");
+    assert!(
+        (lo - DVec3::new(-5.0, -18.0, -0.4)).abs().max_element() < 1e-9,
+        "{lo}"
+    );
+    assert!(
+        (hi - DVec3::new(25.0, 12.0, 7.6)).abs().max_element() < 1e-9,
+        "{hi}"
+    );
     assert_eq!(map.center(), DVec3::new(10.05, -3.0, 2.0));
     assert!(map.contains(lo) && !map.contains(hi));
     assert!(!map.contains(DVec3::new(0.0, 0.0, -0.5)), "below the floor");
 
     // Above 3.6 m the window follows the UAV: ±4 m.
-    map.recenter(DVec3::new(10.05, -3.0, 6.0)).expect("finite centre");
+    map.recenter(DVec3::new(10.05, -3.0, 6.0))
+        .expect("finite centre");
     let (lo, hi) = map.window_bounds_m();
     assert!((lo.z - 2.0).abs() < 1e-9 && (hi.z - 10.0).abs() < 1e-9);
 
@@ -200,13 +244,18 @@ fn window_is_centred_horizontally_and_clamped_at_the_floor() {
         ..OccupancyConfig::default()
     })
     .expect("valid");
-    free.recenter(DVec3::new(0.0, 0.0, 2.0)).expect("finite centre");
+    free.recenter(DVec3::new(0.0, 0.0, 2.0))
+        .expect("finite centre");
     let (lo, hi) = free.window_bounds_m();
     assert!((lo.z + 2.0).abs() < 1e-9 && (hi.z - 6.0).abs() < 1e-9);
 
     assert!(map.recenter(DVec3::new(f64::NAN, 0.0, 0.0)).is_err());
     assert!(map.recenter(DVec3::new(1e300, 0.0, 0.0)).is_err());
-    assert_eq!(map.center(), DVec3::new(10.05, -3.0, 6.0), "refused centre changes nothing");
+    assert_eq!(
+        map.center(),
+        DVec3::new(10.05, -3.0, 6.0),
+        "refused centre changes nothing"
+    );
 }
 
 #[test]
@@ -214,15 +263,21 @@ fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
     let mut map = small_map();
     for (i, seed) in (0..6u64).enumerate() {
         let sensor = DVec3::new(0.5 * i as f64 - 1.0, 0.3, 0.1);
-        map.insert_scan(&scattered_scan(seed, 300, 3.5), &pose(sensor, 0.4), i as i64)
-            .expect("monotonic stamps");
+        map.insert_scan(
+            &scattered_scan(seed, 300, 3.5),
+            &pose(sensor, 0.4),
+            i as i64,
+        )
+        .expect("monotonic stamps");
     }
     assert!(map.occupied_count() > 100);
     let before = raw_window(&map);
     let old = map.window;
 
     // Shift by (+5, -2, +1) voxels.
-    let report = map.recenter(DVec3::new(1.0, -0.4, 0.2)).expect("finite centre");
+    let report = map
+        .recenter(DVec3::new(1.0, -0.4, 0.2))
+        .expect("finite centre");
     assert_eq!(report.shift_voxels, IVec3::new(5, -2, 1));
     let new = map.window;
     let stay = old.intersection(&new);
@@ -230,12 +285,19 @@ fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
     for &(w, stored, _) in &before {
         if stay.contains(w) {
             let slot = map.slot_of_voxel(w).expect("still inside");
-            assert_eq!(map.log_odds[slot], stored, "voxel {w} that stayed was touched");
+            assert_eq!(
+                map.log_odds[slot], stored,
+                "voxel {w} that stayed was touched"
+            );
         }
     }
     new.for_each(|w| {
         if !old.contains(w) {
-            assert_eq!(map.voxel_state(w), VoxelState::Unknown, "scrolled-in voxel {w}");
+            assert_eq!(
+                map.voxel_state(w),
+                VoxelState::Unknown,
+                "scrolled-in voxel {w}"
+            );
         }
     });
     assert_inflation_consistent(&map);
@@ -248,17 +310,24 @@ fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
         if stay.contains(w) {
             assert_eq!(map.log_odds[slot], stored);
         } else {
-            assert_eq!(map.log_odds[slot], UNKNOWN, "voxel {w} scrolled out and back");
+            assert_eq!(
+                map.log_odds[slot], UNKNOWN,
+                "voxel {w} scrolled out and back"
+            );
         }
     }
     assert_inflation_consistent(&map);
 
     // Sub-voxel moves change nothing; a jump beyond the window clears all.
     let snapshot = raw_window(&map);
-    let report = map.recenter(DVec3::new(0.05, -0.05, 0.0)).expect("finite centre");
+    let report = map
+        .recenter(DVec3::new(0.05, -0.05, 0.0))
+        .expect("finite centre");
     assert_eq!(report, RecenterReport::default());
     assert_eq!(raw_window(&map), snapshot);
-    let report = map.recenter(DVec3::new(100.0, 0.0, 0.0)).expect("finite centre");
+    let report = map
+        .recenter(DVec3::new(100.0, 0.0, 0.0))
+        .expect("finite centre");
     assert_eq!(report.voxels_cleared, old.volume());
     assert_eq!(map.occupied_count(), 0);
     assert!(map.inflation.iter().all(|&c| c == 0));
@@ -298,9 +367,15 @@ fn single_ray_marks_path_free_and_endpoint_occupied() {
     // Beyond the endpoint and beside the ray nothing is known.
     let dir = (end - sensor).normalize();
     assert_eq!(map.state(end + dir * 0.5), VoxelState::Unknown);
-    assert_eq!(map.state(sensor.lerp(end, 0.5) + DVec3::Z * 0.6), VoxelState::Unknown);
+    assert_eq!(
+        map.state(sensor.lerp(end, 0.5) + DVec3::Z * 0.6),
+        VoxelState::Unknown
+    );
     let p = map.occupancy_probability(end).expect("observed");
-    assert!((p - 0.7).abs() < 0.01, "one hit from unknown gives ~prob_hit, got {p}");
+    assert!(
+        (p - 0.7).abs() < 0.01,
+        "one hit from unknown gives ~prob_hit, got {p}"
+    );
 }
 
 #[test]
@@ -332,7 +407,11 @@ fn ray_leaving_the_window_is_clipped_to_it() {
     assert_eq!(report.out_of_window, 1);
     assert_eq!(map.occupied_count(), 0);
     assert_eq!(map.state(DVec3::new(14.9, 0.1, 2.1)), VoxelState::Free);
-    assert_eq!(map.state(DVec3::new(15.1, 0.1, 2.1)), VoxelState::Unknown, "outside");
+    assert_eq!(
+        map.state(DVec3::new(15.1, 0.1, 2.1)),
+        VoxelState::Unknown,
+        "outside"
+    );
     // Straight up: clipped at the window's top (7.6 m).
     let report = map
         .insert_scan(&[Vec3::new(0.0, 0.0, 12.0)], &pose(sensor, 0.0), 1)
@@ -370,30 +449,47 @@ fn hit_wins_over_miss_within_a_scan_and_clamps_bound_memory() {
     let near = Vec3::new(2.0, 0.0, 0.0); // ends in voxel V
     let far = Vec3::new(4.0, 0.0, 0.0); // passes through V
     let v = sensor + DVec3::X * 2.0;
-    map.insert_scan(&[far, near], &world_from_lidar, 0).expect("scan");
-    assert_eq!(map.state(v), VoxelState::Occupied, "hit beats the miss of the far ray");
+    map.insert_scan(&[far, near], &world_from_lidar, 0)
+        .expect("scan");
+    assert_eq!(
+        map.state(v),
+        VoxelState::Occupied,
+        "hit beats the miss of the far ray"
+    );
 
     // Clamping: after many hits, exactly 9 miss scans free the voxel
     // (112 -> 112 - 13k <= 0), and after many misses 3 hit scans re-occupy it.
     let mut stamp = 1;
     for _ in 0..50 {
-        map.insert_scan(&[near], &world_from_lidar, stamp).expect("scan");
+        map.insert_scan(&[near], &world_from_lidar, stamp)
+            .expect("scan");
         stamp += 1;
     }
     for k in 1..=9 {
-        map.insert_scan(&[far], &world_from_lidar, stamp).expect("scan");
+        map.insert_scan(&[far], &world_from_lidar, stamp)
+            .expect("scan");
         stamp += 1;
-        let want = if k < 9 { VoxelState::Occupied } else { VoxelState::Free };
+        let want = if k < 9 {
+            VoxelState::Occupied
+        } else {
+            VoxelState::Free
+        };
         assert_eq!(map.state(v), want, "after {k} miss scans");
     }
     for _ in 0..50 {
-        map.insert_scan(&[far], &world_from_lidar, stamp).expect("scan");
+        map.insert_scan(&[far], &world_from_lidar, stamp)
+            .expect("scan");
         stamp += 1;
     }
     for k in 1..=3 {
-        map.insert_scan(&[near], &world_from_lidar, stamp).expect("scan");
+        map.insert_scan(&[near], &world_from_lidar, stamp)
+            .expect("scan");
         stamp += 1;
-        let want = if k < 3 { VoxelState::Free } else { VoxelState::Occupied };
+        let want = if k < 3 {
+            VoxelState::Free
+        } else {
+            VoxelState::Occupied
+        };
         assert_eq!(map.state(v), want, "after {k} hit scans");
     }
     assert_inflation_consistent(&map);
@@ -405,7 +501,9 @@ fn hit_wins_over_miss_within_a_scan_and_clamps_bound_memory() {
 fn empty_and_non_finite_input_is_counted_not_fatal() {
     let mut map = small_map();
     let world_from_lidar = pose(DVec3::new(0.1, 0.1, 0.1), 0.0);
-    let report = map.insert_scan(&[], &world_from_lidar, 5).expect("empty is fine");
+    let report = map
+        .insert_scan(&[], &world_from_lidar, 5)
+        .expect("empty is fine");
     assert_eq!(report, ScanReport::default());
     assert_eq!(map.last_stamp(), Some(5));
 
@@ -417,7 +515,9 @@ fn empty_and_non_finite_input_is_counted_not_fatal() {
         Vec3::new(1.0e30, 1.0e30, 0.0), // finite but absurd
         Vec3::new(1.5, 0.0, 0.0),
     ];
-    let report = map.insert_scan(&points, &world_from_lidar, 6).expect("scan");
+    let report = map
+        .insert_scan(&points, &world_from_lidar, 6)
+        .expect("scan");
     assert_eq!(report.points, 6);
     assert_eq!(report.skipped_non_finite, 3);
     assert_eq!(report.too_close, 1);
@@ -473,7 +573,10 @@ fn queries_do_not_panic_on_non_finite_input() {
     assert_eq!(map.distance_to_obstacle(DVec3::ZERO, f64::NAN), 0.0);
     assert_eq!(map.distance_to_obstacle(DVec3::ZERO, -1.0), 0.0);
     let capped = map.distance_to_obstacle(DVec3::ZERO, 50.0);
-    assert!((capped - 2.0).abs() < 1e-12, "capped at the table radius, got {capped}");
+    assert!(
+        (capped - 2.0).abs() < 1e-12,
+        "capped at the table radius, got {capped}"
+    );
     assert!(map.slice_z(f64::NAN).is_none());
 }
 
@@ -483,20 +586,39 @@ fn queries_do_not_panic_on_non_finite_input() {
 fn unknown_is_never_navigable() {
     let mut map = default_map();
     let sensor = DVec3::new(0.1, 0.1, 2.1);
-    for p in [sensor, DVec3::new(3.0, -4.0, 1.0), DVec3::new(100.0, 0.0, 2.0)] {
+    for p in [
+        sensor,
+        DVec3::new(3.0, -4.0, 1.0),
+        DVec3::new(100.0, 0.0, 2.0),
+    ] {
         assert_eq!(map.state(p), VoxelState::Unknown);
         assert!(!map.is_navigable(p), "unknown {p} must not be navigable");
     }
     map.insert_scan(&[Vec3::new(5.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
         .expect("scan");
     let obstacle = sensor + DVec3::X * 5.0;
-    assert!(map.is_navigable(sensor + DVec3::X * 2.0), "known free, clear");
+    assert!(
+        map.is_navigable(sensor + DVec3::X * 2.0),
+        "known free, clear"
+    );
     assert!(!map.is_navigable(obstacle), "occupied");
-    assert!(!map.is_navigable(obstacle - DVec3::X * 0.4), "free but inflated");
+    assert!(
+        !map.is_navigable(obstacle - DVec3::X * 0.4),
+        "free but inflated"
+    );
     assert_eq!(map.state(obstacle + DVec3::X * 1.0), VoxelState::Unknown);
-    assert!(!map.is_navigable(obstacle + DVec3::X * 1.0), "shadow is unknown");
-    assert!(!map.is_navigable(sensor + DVec3::new(2.0, 1.0, 0.0)), "beside the ray");
-    assert!(!map.is_navigable(DVec3::new(40.0, 0.0, 2.0)), "outside the window");
+    assert!(
+        !map.is_navigable(obstacle + DVec3::X * 1.0),
+        "shadow is unknown"
+    );
+    assert!(
+        !map.is_navigable(sensor + DVec3::new(2.0, 1.0, 0.0)),
+        "beside the ray"
+    );
+    assert!(
+        !map.is_navigable(DVec3::new(40.0, 0.0, 2.0)),
+        "outside the window"
+    );
 }
 
 #[test]
@@ -511,8 +633,14 @@ fn inflation_radius_is_0_45_m_from_occupied_voxel_centres() {
     assert!((centres[0] - c).length() < 1e-9);
 
     for dir in [DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Z] {
-        assert!(map.is_inflated_occupied(c + dir * 0.40), "0.40 m along {dir}");
-        assert!(!map.is_inflated_occupied(c + dir * 0.60), "0.60 m along {dir}");
+        assert!(
+            map.is_inflated_occupied(c + dir * 0.40),
+            "0.40 m along {dir}"
+        );
+        assert!(
+            !map.is_inflated_occupied(c + dir * 0.60),
+            "0.60 m along {dir}"
+        );
     }
     assert!(map.is_inflated_occupied(c + DVec3::ONE.normalize() * 0.44));
     assert!(map.is_inflated_occupied(c));
@@ -568,8 +696,12 @@ fn filled_small_map(seed: u64) -> OccupancyMap {
     let mut map = small_map();
     for i in 0..4u64 {
         let sensor = DVec3::new(0.7 * i as f64 - 1.0, -0.5, 0.1);
-        map.insert_scan(&scattered_scan(seed + i, 80, 3.0), &pose(sensor, 0.2), i as i64)
-            .expect("monotonic");
+        map.insert_scan(
+            &scattered_scan(seed + i, 80, 3.0),
+            &pose(sensor, 0.2),
+            i as i64,
+        )
+        .expect("monotonic");
     }
     map
 }
@@ -595,10 +727,16 @@ fn distance_matches_brute_force() {
             .map(|c| (p - *c).length())
             .fold(cap, f64::min);
         let got = map.distance_to_obstacle(p, cap);
-        assert!((got - brute).abs() < 1e-9, "at {p}: got {got}, brute force {brute}");
+        assert!(
+            (got - brute).abs() < 1e-9,
+            "at {p}: got {got}, brute force {brute}"
+        );
         n_capped += usize::from(brute == cap);
         if got <= R_INFLATE && map.contains(p) {
-            assert!(map.is_inflated_occupied(p), "distance {got} but not inflated");
+            assert!(
+                map.is_inflated_occupied(p),
+                "distance {got} but not inflated"
+            );
         }
         match map.nearest_obstacle(p, cap) {
             Some((c, d)) => {
@@ -629,20 +767,34 @@ fn distance_to_non_free_counts_unknown_and_outside() {
             -2.9 + 5.8 * (f64::from(i) * 0.754_877).fract(),
             -1.9 + 3.8 * (f64::from(i) * 0.569_840).fract(),
         );
-        let brute = candidates.iter().map(|c| (p - *c).length()).fold(cap, f64::min);
+        let brute = candidates
+            .iter()
+            .map(|c| (p - *c).length())
+            .fold(cap, f64::min);
         let got = map.distance_to_non_free(p, cap);
-        assert!((got - brute).abs() < 1e-9, "at {p}: got {got}, brute force {brute}");
+        assert!(
+            (got - brute).abs() < 1e-9,
+            "at {p}: got {got}, brute force {brute}"
+        );
         checked += usize::from(got > 0.0);
     }
     assert!(checked > 0);
-    assert_eq!(map.distance_to_non_free(DVec3::new(10.0, 0.0, 0.0), cap), 0.0);
+    assert_eq!(
+        map.distance_to_non_free(DVec3::new(10.0, 0.0, 0.0), cap),
+        0.0
+    );
 }
 
 // ----- properties ------------------------------------------------------------
 
 #[derive(Debug, Clone)]
 enum Op {
-    Scan { sensor: DVec3, yaw: f64, seed: u64, n: usize },
+    Scan {
+        sensor: DVec3,
+        yaw: f64,
+        seed: u64,
+        n: usize,
+    },
     Recenter(DVec3),
 }
 
@@ -669,7 +821,12 @@ fn run_ops(ops: &[Op]) -> OccupancyMap {
     let mut map = small_map();
     for (stamp, op) in ops.iter().enumerate() {
         match op {
-            Op::Scan { sensor, yaw, seed, n } => {
+            Op::Scan {
+                sensor,
+                yaw,
+                seed,
+                n,
+            } => {
                 let scan = scattered_scan(*seed, *n, 3.0);
                 map.insert_scan(&scan, &pose(*sensor, *yaw), stamp as i64)
                     .expect("monotonic stamps");
@@ -717,4 +874,36 @@ proptest! {
         prop_assert_eq!(map.occupied_count(), map.occupied_voxels().count());
         prop_assert!(map.marks.is_clear());
     }
+}
+
+#[test]
+fn tracing_threads_do_not_change_the_result() {
+    let scan = synthetic::livox_like_scan(12_000, 4).expect("valid pose");
+    let run = |threads: usize| {
+        let mut map = OccupancyMap::new(OccupancyConfig {
+            trace_threads: threads,
+            ..OccupancyConfig::default()
+        })
+        .expect("valid");
+        map.recenter(scan.world_from_lidar.translation())
+            .expect("finite centre");
+        let mut reports = Vec::new();
+        for stamp in 0..3 {
+            reports.push(
+                map.insert_scan(&scan.points_in_lidar, &scan.world_from_lidar, stamp)
+                    .expect("monotonic"),
+            );
+        }
+        assert!(map.marks.is_clear() && map.extra_marks.iter().all(|m| m.is_clear()));
+        (raw_window(&map), reports)
+    };
+    let single = run(1);
+    assert!(single.1[0].became_occupied > 100);
+    assert_eq!(run(2), single);
+    assert_eq!(run(3), single);
+    assert!(OccupancyMap::new(OccupancyConfig {
+        trace_threads: 0,
+        ..OccupancyConfig::default()
+    })
+    .is_err());
 }
