@@ -40,8 +40,8 @@
 //! `d(p)` is the exact Euclidean distance to the nearest occupied voxel
 //! centre minus the inflation radius ([`field`]), gathered lazily from the
 //! map in 0.8 m bins. The comparison with Ego-Planner's ESDF-free
-//! `{p, v}` pairs and the measurements that chose it are in `README.md`
-//! beside this file.
+//! `{p, v}` pairs and the measurements that chose it are in the crate README
+//! (`edge/README.md`, *Planner*).
 //!
 //! # Triggers and failures
 //!

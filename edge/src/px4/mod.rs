@@ -16,8 +16,9 @@
 //!   link-loss timer). Time is an input.
 //! * [`link`]: [`Px4Link`], the only I/O: a `UdpSocket` pump thread.
 //!
-//! See `README.md` beside this file for connection strings, ids, the type
-//! mask, the command sequence, state decoding and the link-loss rule.
+//! See the crate README (`edge/README.md`, *PX4 offboard link*) for
+//! connection strings, ids, the type mask, the command sequence, state
+//! decoding and the link-loss rule.
 
 pub mod address;
 pub mod command;
