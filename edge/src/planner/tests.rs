@@ -53,22 +53,55 @@ struct Flight {
     final_position: DVec3,
 }
 
-/// Flies `request` following the setpoints ideally (state = setpoint),
-/// stepping at 50 Hz and sampling setpoints at 100 Hz. With `rescan`, a scan
-/// from the current position is inserted at 10 Hz and reported. Every
-/// setpoint is checked against the map of its moment: not inflated (after
-/// leaving an inflated start), speed and acceleration within the limits.
-#[allow(clippy::too_many_arguments)]
-fn fly(
-    planner: &mut Planner,
-    map: &mut OccupancyMap,
-    scene: &Scene,
+/// One flight of [`fly`]: from `start`, executing `request`, until the
+/// vehicle rests at `goal` or `max_s` seconds have passed.
+struct Trip {
     start: DVec3,
     request: TrajectoryRequest,
     goal: DVec3,
     max_s: f64,
     rescan: Option<ScanPattern>,
-) -> Flight {
+}
+
+impl Trip {
+    /// `request` from `start`, resting at `goal`, on the initial map.
+    fn new(start: DVec3, request: TrajectoryRequest, goal: DVec3, max_s: f64) -> Self {
+        Trip {
+            start,
+            request,
+            goal,
+            max_s,
+            rescan: None,
+        }
+    }
+
+    /// Tracking `goal` from [`START`].
+    fn to(goal: DVec3, max_s: f64) -> Self {
+        Trip::new(START, track(goal), goal, max_s)
+    }
+
+    /// With a scan from the current position every 100 ms.
+    fn rescanning(self, pattern: ScanPattern) -> Self {
+        Trip {
+            rescan: Some(pattern),
+            ..self
+        }
+    }
+}
+
+/// Flies `request` following the setpoints ideally (state = setpoint),
+/// stepping at 50 Hz and sampling setpoints at 100 Hz. With `rescan`, a scan
+/// from the current position is inserted at 10 Hz and reported. Every
+/// setpoint is checked against the map of its moment: not inflated (after
+/// leaving an inflated start), speed and acceleration within the limits.
+fn fly(planner: &mut Planner, map: &mut OccupancyMap, scene: &Scene, trip: Trip) -> Flight {
+    let Trip {
+        start,
+        request,
+        goal,
+        max_s,
+        rescan,
+    } = trip;
     let mut flight = Flight::default();
     let mut state = state_at(start);
     let c = planner.config().clone();
@@ -443,16 +476,7 @@ fn wall_with_a_gap() {
     let mut map = map_of(&scene, &[START, DVec3::new(8.0, 0.0, 2.0)]);
     let goal = DVec3::new(8.0, 0.0, 2.0);
     let mut planner = static_planner();
-    let flight = fly(
-        &mut planner,
-        &mut map,
-        &scene,
-        START,
-        track(goal),
-        goal,
-        20.0,
-        None,
-    );
+    let flight = fly(&mut planner, &mut map, &scene, Trip::to(goal, 20.0));
     assert_reached(&flight, goal);
     // It went through the gap (y ∈ [0.8, 3.2] at x = 4.2).
     let crossing = flight
@@ -478,16 +502,7 @@ fn pillar_forest() {
             continue;
         }
         let mut planner = static_planner();
-        let flight = fly(
-            &mut planner,
-            &mut map,
-            &scene,
-            START,
-            track(goal),
-            goal,
-            25.0,
-            None,
-        );
+        let flight = fly(&mut planner, &mut map, &scene, Trip::to(goal, 25.0));
         assert_reached(&flight, goal);
     }
 }
@@ -499,16 +514,7 @@ fn narrow_corridor() {
     let mut map = map_of(&scene, &views);
     let goal = DVec3::new(11.0, 3.0, 2.0);
     let mut planner = static_planner();
-    let flight = fly(
-        &mut planner,
-        &mut map,
-        &scene,
-        START,
-        track(goal),
-        goal,
-        25.0,
-        None,
-    );
+    let flight = fly(&mut planner, &mut map, &scene, Trip::to(goal, 25.0));
     assert_reached(&flight, goal);
     // Through the corridor: |y| < 1 while inside it.
     for (_, s) in &flight.setpoints {
@@ -537,11 +543,7 @@ fn goal_behind_an_obstacle_with_live_scans() {
         &mut planner,
         &mut map,
         &scene,
-        START,
-        track(goal),
-        goal,
-        30.0,
-        Some(pattern),
+        Trip::to(goal, 30.0).rescanning(pattern),
     );
     assert_reached(&flight, goal);
     let first = flight.outcomes[0].goal.expect("goal resolved");
@@ -616,11 +618,7 @@ fn replans_when_an_obstacle_appears_ahead() {
             &mut planner,
             &mut map,
             &block,
-            state.position,
-            track(goal),
-            goal,
-            20.0,
-            None,
+            Trip::new(state.position, track(goal), goal, 20.0),
         );
         assert_reached(&flight, goal);
     }
@@ -875,11 +873,12 @@ fn hover_take_off_land_and_return_home_requests() {
         &mut planner,
         &mut map,
         &scene,
-        ground,
-        TrajectoryRequest::TakeOff { altitude_m: 2.5 },
-        climb,
-        15.0,
-        None,
+        Trip::new(
+            ground,
+            TrajectoryRequest::TakeOff { altitude_m: 2.5 },
+            climb,
+            15.0,
+        ),
     );
     assert_reached(&f, climb);
     let vz_max = f
@@ -902,11 +901,7 @@ fn hover_take_off_land_and_return_home_requests() {
         &mut planner,
         &mut map,
         &scene,
-        climb,
-        TrajectoryRequest::Hover { at },
-        at,
-        10.0,
-        None,
+        Trip::new(climb, TrajectoryRequest::Hover { at }, at, 10.0),
     );
     assert_reached(&f, at);
     let home = DVec3::new(0.0, 0.0, 0.0);
@@ -915,11 +910,7 @@ fn hover_take_off_land_and_return_home_requests() {
         &mut planner,
         &mut map,
         &scene,
-        at,
-        TrajectoryRequest::ReturnHome { home },
-        rth,
-        10.0,
-        None,
+        Trip::new(at, TrajectoryRequest::ReturnHome { home }, rth, 10.0),
     );
     assert_reached(&f, rth);
     let touchdown = DVec3::new(0.0, 0.0, 0.0);
