@@ -30,3 +30,4 @@ pub mod schedule;
 
 // Adapters (the only I/O).
 pub mod px4;
+pub mod recorder;
