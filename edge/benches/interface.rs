@@ -159,7 +159,7 @@ fn benches(c: &mut Criterion, depth: &DepthFrame, map: &OccupancyMap) {
     c.bench_function("roi_statistics_97x97", |b| {
         b.iter(|| roi_statistics(black_box(depth), rect, &config, &mut scratch))
     });
-    let core = InterfaceCore::new(&CoreConfig::default());
+    let core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     let capture = capture(depth);
     for relation in [Relation::Front, Relation::Behind, Relation::Around] {
         let outcome = reply(relation);
@@ -176,7 +176,7 @@ fn benches(c: &mut Criterion, depth: &DepthFrame, map: &OccupancyMap) {
 /// Times `n` individual updates and prints median and P95.
 fn percentiles(depth: &DepthFrame, map: &OccupancyMap) {
     let capture = capture(depth);
-    let base = InterfaceCore::new(&CoreConfig::default());
+    let base = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     for relation in [Relation::Front, Relation::Behind, Relation::Around] {
         let outcome = reply(relation);
         let mut samples: Vec<f64> = (0..2000)

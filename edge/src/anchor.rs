@@ -85,6 +85,11 @@ impl Anchor {
 pub struct Candidate {
     /// g_nav.
     pub position: DVec3,
+    /// The lifted object g_obj (the first referent's) that g_nav was derived
+    /// from: the repeated-object test compares objects, not goals, because a
+    /// relation goal such as `front` moves with the viewpoint while its
+    /// object stays put.
+    pub object: DVec3,
     /// Semantic-geometric confidence w.
     pub weight: f64,
     /// Model-reported confidence c.
@@ -144,7 +149,7 @@ struct Pending {
 
 #[derive(Debug, Clone, Copy)]
 struct CacheEntry {
-    position: DVec3,
+    object: DVec3,
     bbox: PixelBox,
     confidence: f64,
     stamp: Nanos,
@@ -291,7 +296,7 @@ impl AnchorMemory {
         if confident(candidate.confidence) {
             let competing = self.cache.iter().any(|entry| {
                 confident(entry.confidence)
-                    && ((entry.position - candidate.position).length()
+                    && ((entry.object - candidate.object).length()
                         > self.config.repeated_separation_m
                         || entry.bbox.iou(&candidate.bbox) < self.config.repeated_iou)
             });
@@ -301,7 +306,7 @@ impl AnchorMemory {
             self.cache.remove(0);
         }
         self.cache.push(CacheEntry {
-            position: candidate.position,
+            object: candidate.object,
             bbox: candidate.bbox,
             confidence: candidate.confidence,
             stamp: candidate.stamp,

@@ -10,7 +10,7 @@ use glam::DVec3;
 use thiserror::Error;
 
 use crate::anchor::{Anchor, AnchorDecision, AnchorMemory, Candidate};
-use crate::config::CoreConfig;
+use crate::config::{CoreConfig, CoreConfigError};
 use crate::goal::{raw_target, GoalConfig, GoalRejection, RawTarget, RelationFrame};
 use crate::lift::{lift, Capture, LiftConfig, LiftRejection, Lifted, RoiScratch};
 use crate::mission::{ReplyOutcome, SemanticEvent};
@@ -189,15 +189,19 @@ pub struct InterfaceCore {
 
 impl InterfaceCore {
     /// A core with no anchor, using the lifting, goal and anchor sections.
-    pub fn new(config: &CoreConfig) -> Self {
-        InterfaceCore {
+    /// The whole configuration is validated first: a value that cannot work
+    /// (an inverted patch range, a zero lattice step) is refused here rather
+    /// than failing later inside an update.
+    pub fn new(config: &CoreConfig) -> Result<Self, CoreConfigError> {
+        config.validate()?;
+        Ok(InterfaceCore {
             lift: config.lift.clone(),
             goal: config.goal.clone(),
             projector: Projector::new(&config.goal),
             memory: AnchorMemory::new(config.anchor.clone()),
             scratch: RoiScratch::new(),
             last_stamp: None,
-        }
+        })
     }
 
     /// The current anchor.
@@ -309,6 +313,7 @@ impl InterfaceCore {
         };
         Ok(self.memory.update(Candidate {
             position: goal,
+            object: first.object_world,
             weight,
             confidence,
             bbox: grounding.bbox(),

@@ -173,7 +173,8 @@ impl RoiScratch {
 
 /// Aggregates the depths of `rect`: valid ratio, median and the variance
 /// after trimming, from a histogram built in one pass. Returns `None` when
-/// no depth is valid.
+/// no depth is valid. Pixels of `rect` outside the frame count as missing
+/// depth (they lower η); an empty or inverted `rect` has no valid depth.
 pub fn roi_statistics(
     depth: &DepthFrame,
     rect: PixelRect,
@@ -190,10 +191,8 @@ pub fn roi_statistics(
     if counts.len() < bins {
         counts.resize(bins, 0);
     }
-    let (x0, x1) = (
-        rect.x0.min(depth.width) as usize,
-        rect.x1.min(depth.width) as usize,
-    );
+    let x1 = rect.x1.min(depth.width) as usize;
+    let x0 = (rect.x0.min(depth.width) as usize).min(x1);
     let (mut scanned, mut min_bin, mut max_bin) = (0usize, u32::MAX, 0u32);
     for row in rect.y0..rect.y1.min(depth.height) {
         let start = row as usize * depth.width as usize;

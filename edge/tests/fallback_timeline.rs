@@ -103,7 +103,7 @@ impl Flight {
         let instruction = Instruction::parse("fly to the front of the red car, then land").unwrap();
         Flight {
             mission: Mission::new(instruction, config.mission.clone()).unwrap(),
-            core: InterfaceCore::new(&config),
+            core: InterfaceCore::new(&config).expect("valid config"),
             map: map(),
             depth: DepthFrame::new(W, W, vec![9.0; (W * W) as usize]).unwrap(),
         }

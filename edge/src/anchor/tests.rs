@@ -13,8 +13,10 @@ fn bbox() -> PixelBox {
 }
 
 fn candidate(x: f64, weight: f64, confidence: f64, stamp: Nanos) -> Candidate {
+    // The object 2 m beyond its goal, as for `front`.
     Candidate {
         position: DVec3::new(x, 0.0, 2.0),
+        object: DVec3::new(x, 2.0, 2.0),
         weight,
         confidence,
         bbox: bbox(),
@@ -272,10 +274,67 @@ fn repeated_needs_both_confident_and_a_real_difference() {
 
 #[test]
 fn the_repeated_cache_rolls_over_ten_seconds() {
+    // 10.1 s later the first candidate has left the cache.
     let mut memory = memory_at(0.0);
-    // 11 s later the first candidate has left the cache.
-    memory.update(candidate(2.0, 0.9, 0.9, 11 * SEC));
+    memory.update(candidate(2.0, 0.9, 0.9, 10_100_000_000));
     assert!(!memory.repeated());
+    // 9.9 s later it is still there.
+    let mut memory = memory_at(0.0);
+    memory.update(candidate(2.0, 0.9, 0.9, 9_900_000_000));
+    assert!(memory.repeated());
+}
+
+#[test]
+fn repeated_thresholds_hold_on_both_sides() {
+    let config = AnchorConfig::default();
+    assert_eq!(config.repeated_separation_m, 1.5);
+    assert_eq!(config.repeated_iou, 0.3);
+    assert_eq!(config.repeated_min_confidence, 0.45);
+    assert_eq!(config.repeated_window_s, 10.0);
+    // Separation 1.5 m: 1.49 m is the same object, 1.51 m another.
+    for (dx, repeated) in [(1.49, false), (1.51, true)] {
+        let mut memory = memory_at(0.0);
+        memory.update(candidate(dx, 0.9, 0.9, SEC));
+        assert_eq!(memory.repeated(), repeated, "dx {dx}");
+    }
+    // Confidence floor 0.45 on the second candidate: 0.44 does not count,
+    // 0.46 does.
+    for (c, repeated) in [(0.44, false), (0.46, true)] {
+        let mut memory = memory_at(0.0);
+        memory.update(candidate(2.0, 0.9, c, SEC));
+        assert_eq!(memory.repeated(), repeated, "c {c}");
+    }
+    // IoU 0.3: boxes of 100 × 100 shifted by s overlap with
+    // IoU = (100 − s) / (100 + s); s = 53 gives 0.307, s = 55 gives 0.290.
+    for (shift, repeated) in [(53.0, false), (55.0, true)] {
+        let mut memory = memory_at(0.0);
+        let mut other = candidate(0.2, 0.9, 0.9, SEC);
+        other.bbox = PixelBox {
+            x1: 400.0 + shift,
+            y1: 400.0,
+            x2: 500.0 + shift,
+            y2: 500.0,
+        };
+        memory.update(other);
+        assert_eq!(memory.repeated(), repeated, "shift {shift}");
+    }
+}
+
+#[test]
+fn the_repeated_test_compares_objects_not_goals() {
+    // Goals 3 m apart (the viewpoint moved around a `front` target) but the
+    // same object: not repeated.
+    let mut memory = memory_at(0.0);
+    let mut moved = candidate(3.0, 0.9, 0.9, SEC);
+    moved.object = DVec3::new(0.0, 2.0, 2.0);
+    memory.update(moved);
+    assert!(!memory.repeated());
+    // Goals together but objects 2 m apart: repeated.
+    let mut memory = memory_at(0.0);
+    let mut other = candidate(0.0, 0.9, 0.9, SEC);
+    other.object = DVec3::new(2.0, 2.0, 2.0);
+    memory.update(other);
+    assert!(memory.repeated());
 }
 
 proptest! {

@@ -135,7 +135,7 @@ fn grounded(relation: Relation, centre: [f64; 2], confidence: f64) -> Outcome {
 fn front_of_an_object_is_accepted_at_the_hand_computed_goal() {
     let map = mapped(&[car()]);
     let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     let report = core.process(
         &grounded(Relation::Front, [448.0, 448.0], 0.9),
         &capture(&depth, 0),
@@ -159,7 +159,7 @@ fn front_of_an_object_is_accepted_at_the_hand_computed_goal() {
 fn behind_an_obstacle_is_projected_into_seen_free_space() {
     let map = mapped(&[car()]);
     let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     let report = core.process(
         &grounded(Relation::Behind, [448.0, 448.0], 0.9),
         &capture(&depth, 0),
@@ -182,7 +182,7 @@ fn behind_an_obstacle_is_projected_into_seen_free_space() {
 fn a_cloud_rejection_keeps_the_anchor() {
     let map = mapped(&[car()]);
     let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     let first = core.process(
         &grounded(Relation::Front, [448.0, 448.0], 0.9),
         &capture(&depth, 0),
@@ -201,7 +201,7 @@ fn a_cloud_rejection_keeps_the_anchor() {
 #[test]
 fn nan_depth_is_an_unreliable_update_that_asks_for_regrounding() {
     let map = mapped(&[car()]);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     let good = plane(9.0);
     let first = core.process(
         &grounded(Relation::Front, [448.0, 448.0], 0.9),
@@ -223,7 +223,7 @@ fn nan_depth_is_an_unreliable_update_that_asks_for_regrounding() {
 fn low_confidence_means_not_visible() {
     let map = mapped(&[car()]);
     let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     let report = core.process(
         &grounded(Relation::Front, [448.0, 448.0], 0.2),
         &capture(&depth, 0),
@@ -238,7 +238,7 @@ fn low_confidence_means_not_visible() {
 fn captures_going_backwards_are_refused() {
     let map = mapped(&[car()]);
     let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     core.process(
         &grounded(Relation::Front, [448.0, 448.0], 0.9),
         &capture(&depth, 10),
@@ -259,7 +259,7 @@ fn captures_going_backwards_are_refused() {
 fn between_needs_both_referents_and_flies_to_their_midpoint() {
     let map = mapped(&[]);
     let depth = plane(8.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     let Outcome::Grounded {
         grounding: left, ..
     } = grounded(Relation::Between, [248.0, 448.0], 0.9)
@@ -295,7 +295,7 @@ fn between_needs_both_referents_and_flies_to_their_midpoint() {
 fn a_reply_for_another_image_size_is_refused() {
     let map = mapped(&[]);
     let depth = plane(8.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     let Outcome::Grounded { grounding, .. } = grounded(Relation::None, [448.0, 448.0], 0.9) else {
         unreachable!()
     };
@@ -315,7 +315,7 @@ fn a_reply_for_another_image_size_is_refused() {
 fn reset_clause_forgets_the_anchor() {
     let map = mapped(&[car()]);
     let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default());
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     core.process(
         &grounded(Relation::Front, [448.0, 448.0], 0.9),
         &capture(&depth, 0),
@@ -363,7 +363,7 @@ proptest! {
     ) {
         let map = mapped(&blocks);
         let depth = plane(depth_m);
-        let mut core = InterfaceCore::new(&CoreConfig::default());
+        let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
         let report = core.process(&grounded(relation, [u, v], 0.9), &capture(&depth, 0), &map);
         if let Some(goal) = report.goal {
             prop_assert_eq!(map.state(goal), VoxelState::Free);
@@ -374,4 +374,15 @@ proptest! {
             prop_assert!(matches!(report.outcome, UpdateOutcome::Rejected(_)));
         }
     }
+}
+
+#[test]
+fn a_configuration_that_cannot_work_is_refused_at_construction() {
+    let mut config = CoreConfig::default();
+    config.lift.patch_min_px = 97.0;
+    config.lift.patch_max_px = 21.0;
+    assert!(InterfaceCore::new(&config).is_err());
+    let mut config = CoreConfig::default();
+    config.goal.lattice_m = 0.0;
+    assert!(InterfaceCore::new(&config).is_err());
 }

@@ -329,3 +329,25 @@ fn a_point_far_outside_its_box_has_no_support() {
     let g = grounding([100.0, 100.0], [500.0, 500.0, 600.0, 600.0], 0.9);
     assert_eq!(lift_with(&plane(5.0), &g), Err(LiftRejection::EmptySupport));
 }
+
+#[test]
+fn inverted_empty_and_overhanging_rects_do_not_panic() {
+    let depth = plane(10.0);
+    let config = LiftConfig::default();
+    let mut scratch = RoiScratch::new();
+    let rect = |x0, y0, x1, y1| PixelRect { x0, y0, x1, y1 };
+    // Inverted in x (inside the frame), inverted in y, empty: no valid depth.
+    for r in [rect(50, 10, 20, 40), rect(10, 40, 20, 10), rect(5, 5, 5, 5)] {
+        assert_eq!(
+            roi_statistics(&depth, r, &config, &mut scratch),
+            None,
+            "{r:?}"
+        );
+    }
+    // Half outside the frame: the outside half counts as missing depth.
+    let stats = roi_statistics(&depth, rect(W - 10, 0, W + 10, 20), &config, &mut scratch)
+        .expect("the inside half is valid");
+    assert_eq!((stats.valid, stats.total), (200, 400));
+    assert_eq!(stats.valid_ratio, 0.5);
+    assert!((stats.median_m - 10.0).abs() < 0.01);
+}

@@ -131,7 +131,20 @@ pub enum PlanError {
     /// The request's goal (or altitude) is not finite.
     #[error("request goal is not finite")]
     NonFiniteGoal,
+    /// The request's goal (or take-off altitude) is farther from the vehicle
+    /// than [`MAX_GOAL_DISTANCE_M`].
+    #[error("request goal is {distance_m:.0} m away, more than {MAX_GOAL_DISTANCE_M} m")]
+    GoalTooFar {
+        /// Distance from the vehicle, m.
+        distance_m: f64,
+    },
 }
+
+/// The farthest goal a request may name, metres from the vehicle. Fly0's
+/// goals come from a camera with a 35 m depth range or from a home point of
+/// a local flight; the bound keeps the guide path's line-of-sight sampling
+/// (one sample per 0.1 m, also beyond the map window) bounded.
+pub const MAX_GOAL_DISTANCE_M: f64 = 2_000.0;
 
 /// Why a replan produced no new trajectory.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -453,6 +466,18 @@ impl Planner {
         };
         if !finite {
             return Err(PlanError::NonFiniteGoal);
+        }
+        let p = state.position;
+        let goal = match *request {
+            TrajectoryRequest::Idle | TrajectoryRequest::Land => p,
+            TrajectoryRequest::TakeOff { altitude_m } => DVec3::new(p.x, p.y, altitude_m),
+            TrajectoryRequest::Track { goal } => goal,
+            TrajectoryRequest::Hover { at } => at,
+            TrajectoryRequest::ReturnHome { home } => home,
+        };
+        let distance_m = goal.distance(p);
+        if distance_m > MAX_GOAL_DISTANCE_M {
+            return Err(PlanError::GoalTooFar { distance_m });
         }
         Ok(())
     }

@@ -758,7 +758,29 @@ fn bad_input_is_refused_and_keeps_the_trajectory() {
         })
     );
     assert_eq!(planner.active(), Some(&before));
-    assert_eq!(planner.counters().rejected_inputs, 4);
+    // A goal 1e9 m away, or a take-off to 1e6 m: refused, not flown at.
+    let far = planner.step(
+        T0 + CYCLE,
+        &state_at(START),
+        &track(DVec3::new(1e9, 0.0, 2.0)),
+        &map,
+        true,
+    );
+    assert!(matches!(far, Err(PlanError::GoalTooFar { distance_m }) if distance_m > 1e8));
+    let high = planner.step(
+        T0 + CYCLE,
+        &state_at(START),
+        &TrajectoryRequest::TakeOff { altitude_m: 1e6 },
+        &map,
+        true,
+    );
+    assert!(matches!(high, Err(PlanError::GoalTooFar { .. })));
+    // Just inside the bound is accepted as input.
+    let edge = DVec3::new(START.x + MAX_GOAL_DISTANCE_M - 1.0, START.y, START.z);
+    assert!(planner
+        .step(T0 + CYCLE, &state_at(START), &track(edge), &map, true)
+        .is_ok());
+    assert_eq!(planner.counters().rejected_inputs, 6);
 }
 
 #[test]
