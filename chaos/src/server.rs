@@ -277,6 +277,7 @@ impl Chaos {
             clock: self.inner.clock,
             seed: Arc::clone(&e.seed),
             conn_counter: Arc::clone(&e.conn_counter),
+            dialing: AtomicU64::new(0),
         });
         let task = listener.spawn(rt);
         e.running = Some(Running { task, stop });

@@ -37,6 +37,9 @@ pub(crate) struct Runtime {
     pub clock: Clock,
     pub seed: Arc<AtomicU64>,
     pub conn_counter: Arc<AtomicU64>,
+    /// TCP connections accepted whose upstream dial is still in progress:
+    /// they hold a slot of the connection cap like open ones.
+    pub dialing: AtomicU64,
 }
 
 /// A bound listening socket.

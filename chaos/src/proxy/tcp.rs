@@ -62,6 +62,27 @@ enum End {
     Error,
 }
 
+/// One slot of the [`MAX_CONNECTIONS`] cap, held while dialling; released
+/// on drop (the connection then counts in `connections_active`).
+struct CapSlot<'a>(&'a Runtime);
+
+impl<'a> CapSlot<'a> {
+    fn take(rt: &'a Runtime) -> Option<Self> {
+        let dialing = rt.dialing.fetch_add(1, Relaxed);
+        if dialing + rt.metrics.connections_active.load(Relaxed) >= MAX_CONNECTIONS {
+            rt.dialing.fetch_sub(1, Relaxed);
+            return None;
+        }
+        Some(CapSlot(rt))
+    }
+}
+
+impl Drop for CapSlot<'_> {
+    fn drop(&mut self) {
+        self.0.dialing.fetch_sub(1, Relaxed);
+    }
+}
+
 fn reset_both(a: &TcpStream, b: &TcpStream) {
     let _ = a.set_zero_linger();
     let _ = b.set_zero_linger();
@@ -102,8 +123,12 @@ async fn connection(client: TcpStream, peer: SocketAddr, rt: Arc<Runtime>) {
         );
         return;
     }
-    if rt.metrics.connections_active.load(Relaxed) >= MAX_CONNECTIONS {
+    // The slot is held from here until the connection ends (dial included),
+    // so an upstream that never answers cannot pile up dialling sockets.
+    let slot = CapSlot::take(&rt);
+    if slot.is_none() {
         let _ = client.set_zero_linger();
+        rt.metrics.connections_refused.fetch_add(1, Relaxed);
         ev(
             EventKind::ConnectionRefused,
             format!("conn {id} from {peer}: too many connections"),
@@ -144,6 +169,7 @@ async fn connection(client: TcpStream, peer: SocketAddr, rt: Arc<Runtime>) {
     let _ = server.set_nodelay(true);
     rt.metrics.connections_total.fetch_add(1, Relaxed);
     rt.metrics.connections_active.fetch_add(1, Relaxed);
+    drop(slot);
     ev(
         EventKind::ConnectionOpened,
         format!("conn {id} from {peer} to {}", rt.upstream),
