@@ -173,13 +173,43 @@ fn benches(c: &mut Criterion, depth: &DepthFrame, map: &OccupancyMap) {
     }
 }
 
-/// Times `n` individual updates and prints median and P95.
+/// Median and P95 of timed samples, µs.
+fn median_p95(mut samples: Vec<f64>) -> (f64, f64) {
+    samples.sort_by(f64::total_cmp);
+    let at = |q: f64| samples[((samples.len() - 1) as f64 * q) as usize];
+    (at(0.5), at(0.95))
+}
+
+/// Times individual ROI aggregations and updates and prints median and P95.
 fn percentiles(depth: &DepthFrame, map: &OccupancyMap) {
+    let config = LiftConfig::default();
+    let rect = PixelRect {
+        x0: 400,
+        y0: 400,
+        x1: 497,
+        y1: 497,
+    };
+    let mut scratch = RoiScratch::new();
+    let roi: Vec<f64> = (0..2000)
+        .map(|_| {
+            let start = Instant::now();
+            black_box(roi_statistics(
+                black_box(depth),
+                rect,
+                &config,
+                &mut scratch,
+            ));
+            start.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    let n = roi.len();
+    let (median, p95) = median_p95(roi);
+    println!("roi_statistics_97x97: median {median:.1} µs, P95 {p95:.1} µs over {n} runs");
     let capture = capture(depth);
     let base = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
     for relation in [Relation::Front, Relation::Behind, Relation::Around] {
         let outcome = reply(relation);
-        let mut samples: Vec<f64> = (0..2000)
+        let samples: Vec<f64> = (0..2000)
             .map(|_| {
                 let mut core = base.clone();
                 let start = Instant::now();
@@ -189,14 +219,11 @@ fn percentiles(depth: &DepthFrame, map: &OccupancyMap) {
                 elapsed
             })
             .collect();
-        samples.sort_by(f64::total_cmp);
-        let at = |q: f64| samples[((samples.len() - 1) as f64 * q) as usize];
+        let n = samples.len();
+        let (median, p95) = median_p95(samples);
         let kind = base.clone().process(&outcome, &capture, map).outcome.kind();
         println!(
-            "semantic_update_{relation} ({kind}): median {:.1} µs, P95 {:.1} µs over {} runs",
-            at(0.5),
-            at(0.95),
-            samples.len()
+            "semantic_update_{relation} ({kind}): median {median:.1} µs, P95 {p95:.1} µs over {n} runs"
         );
     }
 }
