@@ -286,7 +286,10 @@ fn assert_stream_conforms(report: &Value) {
 #[test]
 fn accept_all_takeoff_offboard_rtl_land() {
     let link = open("udpin:127.0.0.1:0".to_owned());
-    let vehicle = Vehicle::spawn("accept", &Wiring::ConnectTo(link.local_addr()));
+    let vehicle = Vehicle::spawn(
+        "accept",
+        &Wiring::ConnectTo(link.local_addr().expect("a UDP link")),
+    );
     let mut seen = Vec::new();
     wait_for(&link, &mut seen, STARTUP, "the first heartbeat", |e| {
         *e == Event::LinkEstablished
@@ -487,7 +490,10 @@ fn denied_arming_is_typed_and_stops_the_sequence_over_udpout() {
 #[test]
 fn silent_vehicle_gets_retries_with_increasing_confirmation_then_timeout() {
     let link = open("udpin:127.0.0.1:0".to_owned());
-    let vehicle = Vehicle::spawn("silent-arm", &Wiring::ConnectTo(link.local_addr()));
+    let vehicle = Vehicle::spawn(
+        "silent-arm",
+        &Wiring::ConnectTo(link.local_addr().expect("a UDP link")),
+    );
     let mut seen = Vec::new();
     wait_for(&link, &mut seen, STARTUP, "the first heartbeat", |e| {
         *e == Event::LinkEstablished
@@ -521,7 +527,10 @@ fn silent_vehicle_gets_retries_with_increasing_confirmation_then_timeout() {
 #[test]
 fn link_loss_and_recovery_are_reported() {
     let link = open("udpin:127.0.0.1:0".to_owned());
-    let vehicle = Vehicle::spawn("link-gap", &Wiring::ConnectTo(link.local_addr()));
+    let vehicle = Vehicle::spawn(
+        "link-gap",
+        &Wiring::ConnectTo(link.local_addr().expect("a UDP link")),
+    );
     let mut seen = Vec::new();
     wait_for(&link, &mut seen, STARTUP, "the first heartbeat", |e| {
         *e == Event::LinkEstablished

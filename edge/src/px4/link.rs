@@ -1,24 +1,26 @@
-//! The socket pump: one thread owns a blocking `UdpSocket` (with a read
-//! timeout) and drives an [`OffboardSession`] with the wall clock.
+//! The I/O pump: one thread owns the transport — a blocking `UdpSocket`
+//! or a serial port, each with a read timeout — and drives an
+//! [`OffboardSession`] with the wall clock.
 //!
 //! ```text
 //!  caller thread ──lock──▶ Mutex<OffboardSession> ◀──lock── pump thread
 //!   set_setpoint,                                    loop {
-//!   send_command,                                      recv_from (timeout ≤ 5 ms,
+//!   send_command,                                      receive (timeout ≤ 5 ms,
 //!   vehicle_state …                                      until the session's next deadline)
-//!                                                      → handle_datagram(now)
-//!  next_event(timeout) ◀── Condvar ── events ◀──       poll(now) → encode → send_to(peer)
+//!                                                      → handle_datagram / handle_decoded(now)
+//!  next_event(timeout) ◀── Condvar ── events ◀──       poll(now) → encode → send
 //!                                                    }
 //! ```
 //!
 //! The pump never blocks on the caller: the session lock is held only to
-//! feed or poll, never across socket I/O. `udpin` replies to the sender of
-//! the last datagram; until one arrives, outgoing messages are counted as
-//! `unsent_no_peer` and dropped. Dropping the [`Px4Link`] stops and joins
-//! the thread.
+//! feed or poll, never across I/O. `udpin` replies to the sender of the
+//! last datagram; until one arrives, outgoing messages are counted as
+//! `unsent_no_peer` and dropped. A serial line is a byte stream: a
+//! [`StreamDecoder`] reassembles frames split across reads. Dropping the
+//! [`Px4Link`] stops and joins the thread.
 
 use std::collections::VecDeque;
-use std::io::ErrorKind;
+use std::io::{ErrorKind, Read, Write};
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, ToSocketAddrs, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock, PoisonError};
@@ -36,7 +38,7 @@ use super::session::{
 };
 use super::setpoint::{Setpoint, SetpointError};
 use super::state::VehicleState;
-use super::wire::Encoder;
+use super::wire::{Encoder, StreamDecoder};
 use crate::time::Nanos;
 
 /// Longest the pump sleeps in `recv_from` before polling the session.
@@ -57,16 +59,15 @@ pub enum LinkError {
     /// The connection string does not parse.
     #[error(transparent)]
     Address(#[from] AddressError),
-    /// Serial connection strings parse, but this build has no serial
-    /// transport (bridge with mavlink-router or MAVProxy to UDP).
-    #[error(
-        "serial {device} at {baud} baud: serial is not supported in this build, use udpin/udpout"
-    )]
-    SerialUnsupported {
+    /// The serial device cannot be opened or configured.
+    #[error("cannot open serial {device} at {baud} baud: {source}")]
+    Serial {
         /// Device path.
         device: String,
         /// Baud rate.
         baud: u32,
+        /// The driver's error.
+        source: serialport::Error,
     },
     /// The host does not resolve.
     #[error("cannot resolve {address}: {source}")]
@@ -89,18 +90,19 @@ pub enum LinkError {
     Spawn(std::io::Error),
 }
 
-/// Socket-level counters (the session counts protocol-level ones).
+/// Transport-level counters (the session counts protocol-level ones).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct IoCounters {
-    /// Datagrams received.
+    /// Datagrams received (serial: reads that returned bytes).
     pub datagrams_in: u64,
-    /// Datagrams sent.
+    /// Datagrams sent (serial: frames written).
     pub datagrams_out: u64,
     /// Messages dropped because no peer is known yet (`udpin`).
     pub unsent_no_peer: u64,
-    /// `send_to` failures.
+    /// Send failures.
     pub send_errors: u64,
-    /// `recv_from` failures other than timeouts (e.g. ICMP port unreachable).
+    /// Receive failures other than timeouts (e.g. ICMP port unreachable, a
+    /// serial device unplugged).
     pub recv_errors: u64,
     /// Events dropped because nobody read them.
     pub events_dropped: u64,
@@ -128,11 +130,11 @@ fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
     mutex.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
-/// A running PX4 offboard link over UDP.
+/// A running PX4 offboard link over UDP or a serial line.
 pub struct Px4Link {
     shared: Arc<Shared>,
     thread: Option<JoinHandle<()>>,
-    local_addr: SocketAddr,
+    local_addr: Option<SocketAddr>,
     address: ConnectionAddress,
 }
 
@@ -172,29 +174,8 @@ impl Px4Link {
     pub fn open(config: Px4Config) -> Result<Self, LinkError> {
         let address: ConnectionAddress = config.connection.parse()?;
         let session = OffboardSession::new(config.clone())?;
-        let (socket, fixed_peer) = match &address {
-            ConnectionAddress::Serial { device, baud } => {
-                return Err(LinkError::SerialUnsupported {
-                    device: device.clone(),
-                    baud: *baud,
-                });
-            }
-            ConnectionAddress::UdpIn { host, port } => (bind(resolve(host, *port)?)?, None),
-            ConnectionAddress::UdpOut { host, port } => {
-                let target = resolve(host, *port)?;
-                let any: IpAddr = match (target.ip().is_loopback(), target.is_ipv4()) {
-                    (true, true) => Ipv4Addr::LOCALHOST.into(),
-                    (true, false) => Ipv6Addr::LOCALHOST.into(),
-                    (false, true) => Ipv4Addr::UNSPECIFIED.into(),
-                    (false, false) => Ipv6Addr::UNSPECIFIED.into(),
-                };
-                (bind(SocketAddr::new(any, 0))?, Some(target))
-            }
-        };
-        let local_addr = socket.local_addr().map_err(|source| LinkError::Bind {
-            address: address.to_string(),
-            source,
-        })?;
+        let transport = Transport::open(&address)?;
+        let local_addr = transport.local_addr(&address)?;
         let shared = Arc::new(Shared {
             session: Mutex::new(session),
             events: Mutex::new(VecDeque::new()),
@@ -206,7 +187,7 @@ impl Px4Link {
         let pump_shared = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
             .name("fly0-px4-link".to_owned())
-            .spawn(move || pump(&pump_shared, &socket, fixed_peer, encoder))
+            .spawn(move || pump(&pump_shared, transport, encoder))
             .map_err(LinkError::Spawn)?;
         Ok(Px4Link {
             shared,
@@ -216,8 +197,9 @@ impl Px4Link {
         })
     }
 
-    /// The local socket address (the actual port for `udpin:…:0`).
-    pub fn local_addr(&self) -> SocketAddr {
+    /// The local socket address (the actual port for `udpin:…:0`); `None`
+    /// on a serial line.
+    pub fn local_addr(&self) -> Option<SocketAddr> {
         self.local_addr
     }
 
@@ -326,9 +308,128 @@ fn is_timeout(kind: ErrorKind) -> bool {
     )
 }
 
-fn pump(shared: &Shared, socket: &UdpSocket, fixed_peer: Option<SocketAddr>, mut encoder: Encoder) {
+/// What the pump reads from and writes to.
+enum Transport {
+    /// A UDP socket; `peer` is fixed for `udpout`, learnt for `udpin`.
+    Udp {
+        socket: UdpSocket,
+        peer: Option<SocketAddr>,
+        fixed_peer: bool,
+    },
+    /// A serial line: a byte stream, frames reassembled across reads.
+    Serial {
+        port: Box<dyn serialport::SerialPort>,
+        decoder: StreamDecoder,
+    },
+}
+
+/// What one receive produced.
+enum Received {
+    /// A whole datagram.
+    Datagram(usize),
+    /// Bytes of a stream, decoded.
+    Stream(super::wire::Decoded),
+    /// Nothing within the wait.
+    Nothing,
+}
+
+impl Transport {
+    fn open(address: &ConnectionAddress) -> Result<Self, LinkError> {
+        let udp = |socket, peer: Option<SocketAddr>| Transport::Udp {
+            socket,
+            fixed_peer: peer.is_some(),
+            peer,
+        };
+        Ok(match address {
+            ConnectionAddress::Serial { device, baud } => {
+                let port = serialport::new(device.as_str(), *baud)
+                    .timeout(MAX_WAIT)
+                    .open()
+                    .map_err(|source| LinkError::Serial {
+                        device: device.clone(),
+                        baud: *baud,
+                        source,
+                    })?;
+                Transport::Serial {
+                    port,
+                    decoder: StreamDecoder::new(),
+                }
+            }
+            ConnectionAddress::UdpIn { host, port } => udp(bind(resolve(host, *port)?)?, None),
+            ConnectionAddress::UdpOut { host, port } => {
+                let target = resolve(host, *port)?;
+                let any: IpAddr = match (target.ip().is_loopback(), target.is_ipv4()) {
+                    (true, true) => Ipv4Addr::LOCALHOST.into(),
+                    (true, false) => Ipv6Addr::LOCALHOST.into(),
+                    (false, true) => Ipv4Addr::UNSPECIFIED.into(),
+                    (false, false) => Ipv6Addr::UNSPECIFIED.into(),
+                };
+                udp(bind(SocketAddr::new(any, 0))?, Some(target))
+            }
+        })
+    }
+
+    fn local_addr(&self, address: &ConnectionAddress) -> Result<Option<SocketAddr>, LinkError> {
+        match self {
+            Transport::Udp { socket, .. } => {
+                socket
+                    .local_addr()
+                    .map(Some)
+                    .map_err(|source| LinkError::Bind {
+                        address: address.to_string(),
+                        source,
+                    })
+            }
+            Transport::Serial { .. } => Ok(None),
+        }
+    }
+
+    /// Waits up to `wait` for input.
+    fn receive(&mut self, buffer: &mut [u8], wait: Duration) -> std::io::Result<Received> {
+        match self {
+            Transport::Udp {
+                socket,
+                peer,
+                fixed_peer,
+            } => {
+                socket.set_read_timeout(Some(wait))?;
+                match socket.recv_from(buffer) {
+                    Ok((len, from)) => {
+                        if !*fixed_peer {
+                            *peer = Some(from);
+                        }
+                        Ok(Received::Datagram(len))
+                    }
+                    Err(e) if is_timeout(e.kind()) => Ok(Received::Nothing),
+                    Err(e) => Err(e),
+                }
+            }
+            Transport::Serial { port, decoder } => {
+                port.set_timeout(wait)?;
+                match port.read(buffer) {
+                    Ok(0) => Ok(Received::Nothing),
+                    Ok(len) => Ok(Received::Stream(decoder.push(&buffer[..len]))),
+                    Err(e) if is_timeout(e.kind()) => Ok(Received::Nothing),
+                    Err(e) => Err(e),
+                }
+            }
+        }
+    }
+
+    /// Sends one frame; `Ok(false)` when there is nobody to send to yet.
+    fn send(&mut self, bytes: &[u8]) -> std::io::Result<bool> {
+        match self {
+            Transport::Udp { socket, peer, .. } => match peer {
+                None => Ok(false),
+                Some(to) => socket.send_to(bytes, *to).map(|_| true),
+            },
+            Transport::Serial { port, .. } => port.write_all(bytes).map(|()| true),
+        }
+    }
+}
+
+fn pump(shared: &Shared, mut transport: Transport, mut encoder: Encoder) {
     let mut buffer = vec![0u8; RECV_BUFFER];
-    let mut peer = fixed_peer;
     while !shared.stop.load(Ordering::Relaxed) {
         let now = monotonic_now();
         let deadline = lock(&shared.session).next_deadline();
@@ -336,20 +437,18 @@ fn pump(shared: &Shared, socket: &UdpSocket, fixed_peer: Option<SocketAddr>, mut
             .map(Duration::from_nanos)
             .unwrap_or(Duration::ZERO)
             .clamp(MIN_WAIT, MAX_WAIT);
-        let received = match socket.set_read_timeout(Some(wait)) {
-            Ok(()) => socket.recv_from(&mut buffer),
-            Err(error) => Err(error),
-        };
-        match received {
-            Ok((len, from)) => {
-                if fixed_peer.is_none() {
-                    peer = Some(from);
-                }
+        match transport.receive(&mut buffer, wait) {
+            Ok(Received::Datagram(len)) => {
                 lock(&shared.io).datagrams_in += 1;
                 let mut session = lock(&shared.session);
                 session.handle_datagram(monotonic_now(), &buffer[..len]);
             }
-            Err(error) if is_timeout(error.kind()) => {}
+            Ok(Received::Stream(decoded)) => {
+                lock(&shared.io).datagrams_in += 1;
+                let mut session = lock(&shared.session);
+                session.handle_decoded(monotonic_now(), decoded);
+            }
+            Ok(Received::Nothing) => {}
             Err(_) => {
                 lock(&shared.io).recv_errors += 1;
                 // Errors such as ICMP port-unreachable come one per packet;
@@ -364,13 +463,12 @@ fn pump(shared: &Shared, socket: &UdpSocket, fixed_peer: Option<SocketAddr>, mut
         };
         for message in &outgoing {
             let bytes = encoder.encode(message);
+            let sent = transport.send(&bytes);
             let mut io = lock(&shared.io);
-            match peer {
-                None => io.unsent_no_peer += 1,
-                Some(to) => match socket.send_to(&bytes, to) {
-                    Ok(_) => io.datagrams_out += 1,
-                    Err(_) => io.send_errors += 1,
-                },
+            match sent {
+                Ok(true) => io.datagrams_out += 1,
+                Ok(false) => io.unsent_no_peer += 1,
+                Err(_) => io.send_errors += 1,
             }
         }
         if !events.is_empty() {
@@ -391,17 +489,81 @@ mod tests {
     use super::*;
 
     #[test]
-    fn serial_is_a_typed_unsupported_error() {
+    fn a_serial_device_that_does_not_exist_is_a_typed_error() {
         let config = Px4Config {
-            connection: "serial:/dev/ttyACM0:921600".to_owned(),
+            connection: "serial:/dev/fly0-no-such-tty:921600".to_owned(),
             ..Default::default()
         };
         match Px4Link::open(config) {
-            Err(LinkError::SerialUnsupported { device, baud }) => {
-                assert_eq!((device.as_str(), baud), ("/dev/ttyACM0", 921_600));
+            Err(LinkError::Serial { device, baud, .. }) => {
+                assert_eq!((device.as_str(), baud), ("/dev/fly0-no-such-tty", 921_600));
             }
-            other => panic!("expected SerialUnsupported, got {other:?}"),
+            other => panic!("expected a serial error, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_serial_line_carries_frames_split_across_reads() {
+        use super::super::wire::decode;
+        use mavlink::dialects::common::{
+            MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
+        };
+        use serialport::{SerialPort, TTYPort};
+        // A pseudo-terminal pair: the link opens the slave by path, the test
+        // plays the autopilot on the master.
+        let (mut autopilot, slave) = TTYPort::pair().expect("a pty pair");
+        let device = slave.name().expect("the slave has a path");
+        let config = Px4Config {
+            connection: format!("serial:{device}:57600"),
+            ..Default::default()
+        };
+        let link = Px4Link::open(config).expect("opens the pty");
+        assert_eq!(link.local_addr(), None);
+        let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            system_status: MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        });
+        let bytes = Encoder::new(1, 1).encode(&heartbeat);
+        // The vehicle's heartbeat in three writes, 20 ms apart.
+        for part in [&bytes[..3], &bytes[3..9], &bytes[9..]] {
+            autopilot.write_all(part).expect("write");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let heard = (0..100).any(|_| {
+            std::thread::sleep(Duration::from_millis(10));
+            link.link_status() == LinkStatus::Up
+        });
+        assert!(
+            heard,
+            "status {:?}, counters {:?}",
+            link.link_status(),
+            link.counters()
+        );
+        // Our own heartbeat (1 Hz) comes back over the line.
+        autopilot
+            .set_timeout(Duration::from_millis(100))
+            .expect("timeout");
+        let mut received = Vec::new();
+        let mut chunk = [0u8; 512];
+        let ours = (0..30).any(|_| {
+            if let Ok(n) = autopilot.read(&mut chunk) {
+                received.extend_from_slice(&chunk[..n]);
+            }
+            decode(&received).frames.iter().any(|f| {
+                f.header.component_id == 191 && matches!(f.message, MavMessage::HEARTBEAT(_))
+            })
+        });
+        assert!(
+            ours,
+            "no heartbeat from the link in {} bytes",
+            received.len()
+        );
+        assert_eq!(link.counters().dropped(), 0);
+        drop(slave);
     }
 
     #[test]
@@ -426,8 +588,9 @@ mod tests {
             ..Default::default()
         };
         let link = Px4Link::open(config).unwrap();
-        assert!(link.local_addr().ip().is_loopback());
-        assert_ne!(link.local_addr().port(), 0);
+        let local = link.local_addr().expect("a UDP socket");
+        assert!(local.ip().is_loopback());
+        assert_ne!(local.port(), 0);
         assert_eq!(link.link_status(), LinkStatus::Waiting);
         // Nothing to answer yet: the heartbeat has no peer.
         assert_eq!(link.next_event(Duration::from_millis(50)), None);

@@ -48,7 +48,7 @@ use super::config::{Px4Config, Px4ConfigError, Timing};
 use super::mode::FlightMode;
 use super::setpoint::{Setpoint, SetpointError};
 use super::state::{StateTracker, VehicleState};
-use super::wire::{decode, FrameError};
+use super::wire::{decode, Decoded, FrameError};
 use crate::time::Nanos;
 
 /// Identifies one command sent through [`OffboardSession::send_command`].
@@ -325,7 +325,12 @@ impl OffboardSession {
 
     /// Decodes one received datagram and handles every frame in it.
     pub fn handle_datagram(&mut self, now: Nanos, bytes: &[u8]) {
-        let decoded = decode(bytes);
+        self.handle_decoded(now, decode(bytes));
+    }
+
+    /// Handles what a decoder found: counts every error, handles every frame
+    /// (a serial line's [`StreamDecoder`](super::wire::StreamDecoder) output).
+    pub fn handle_decoded(&mut self, now: Nanos, decoded: Decoded) {
         self.counters.garbage_bytes += decoded.garbage_bytes as u64;
         for error in decoded.errors {
             let counter = match error {

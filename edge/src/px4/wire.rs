@@ -12,7 +12,8 @@
 //! ```
 //!
 //! * bytes before a start marker are counted as garbage;
-//! * a frame that does not fit in what is left is `Truncated`;
+//! * a frame that does not fit in what is left is `Truncated` (in a
+//!   datagram; the [`StreamDecoder`] of a serial line waits for the rest);
 //! * a message id outside the `common` dialect is `UnknownMessage` (its CRC
 //!   cannot be checked: the CRC_EXTRA seed is per message);
 //! * a CRC mismatch is `BadCrc`, and the decoder resynchronises one byte on
@@ -120,20 +121,86 @@ pub struct Decoded {
 pub fn decode(bytes: &[u8]) -> Decoded {
     let mut out = Decoded::default();
     let mut at = 0;
-    while at < bytes.len() {
-        let Some(offset) = bytes[at..].iter().position(|&b| b == STX_V1 || b == STX_V2) else {
-            out.garbage_bytes += bytes.len() - at;
-            break;
-        };
-        out.garbage_bytes += offset;
-        at += offset;
+    while let Some(start) = next_marker(bytes, at, &mut out) {
+        at = start;
         match decode_one(&bytes[at..], &mut out) {
             Advance::By(len) => at += len,
             Advance::Resync => at += 1,
-            Advance::End => break,
+            // A datagram never continues: what does not fit is truncated.
+            Advance::Incomplete { header: true } => {
+                out.errors.push(FrameError::Truncated);
+                break;
+            }
+            Advance::Incomplete { header: false } => {
+                out.errors.push(FrameError::Truncated);
+                at += 1;
+            }
         }
     }
     out
+}
+
+/// The longest MAVLink frame: a v2 header, 255 payload bytes, CRC and
+/// signature.
+pub const MAX_FRAME_LEN: usize = 10 + 255 + 2 + SIGNATURE_LEN;
+
+/// Decodes a byte stream (a serial line) whose reads split frames anywhere:
+/// an incomplete frame at the end of what has arrived waits for the next
+/// bytes instead of being truncated. It keeps at most one frame's bytes
+/// ([`MAX_FRAME_LEN`]) between calls.
+#[derive(Debug, Clone, Default)]
+pub struct StreamDecoder {
+    pending: Vec<u8>,
+}
+
+impl StreamDecoder {
+    /// An empty decoder.
+    pub fn new() -> Self {
+        StreamDecoder::default()
+    }
+
+    /// Appends `bytes` and decodes every frame now complete.
+    pub fn push(&mut self, bytes: &[u8]) -> Decoded {
+        self.pending.extend_from_slice(bytes);
+        let mut out = Decoded::default();
+        let mut at = 0;
+        // Everything is consumed unless a frame waits for more bytes.
+        let mut keep_from = self.pending.len();
+        while let Some(start) = next_marker(&self.pending, at, &mut out) {
+            at = start;
+            match decode_one(&self.pending[at..], &mut out) {
+                Advance::By(len) => at += len,
+                Advance::Resync => at += 1,
+                Advance::Incomplete { .. } => {
+                    keep_from = at;
+                    break;
+                }
+            }
+        }
+        self.pending.drain(..keep_from);
+        out
+    }
+
+    /// Bytes held back as the start of an incomplete frame.
+    pub fn pending_len(&self) -> usize {
+        self.pending.len()
+    }
+}
+
+/// The next start marker at or after `at`, counting the bytes skipped as
+/// garbage; `None` at the end.
+fn next_marker(bytes: &[u8], at: usize, out: &mut Decoded) -> Option<usize> {
+    let rest = bytes.get(at..).filter(|r| !r.is_empty())?;
+    match rest.iter().position(|&b| b == STX_V1 || b == STX_V2) {
+        Some(offset) => {
+            out.garbage_bytes += offset;
+            Some(at + offset)
+        }
+        None => {
+            out.garbage_bytes += rest.len();
+            None
+        }
+    }
 }
 
 /// Where the decoder goes after one start marker.
@@ -142,8 +209,12 @@ enum Advance {
     By(usize),
     /// Not a usable frame: try again one byte on.
     Resync,
-    /// Nothing more can be decoded from this datagram.
-    End,
+    /// The frame does not fit in the bytes there are (`header`: not even its
+    /// header does).
+    Incomplete {
+        /// Whether the header itself is cut.
+        header: bool,
+    },
 }
 
 /// Decodes the frame starting at `bytes[0]` (a start marker) into `out`.
@@ -155,7 +226,7 @@ fn decode_one(bytes: &[u8], out: &mut Decoded) -> Advance {
     let v2 = bytes[0] == STX_V2;
     let header_len = if v2 { 10 } else { 6 };
     if bytes.len() < header_len + 2 {
-        return fail(out, FrameError::Truncated, Advance::End);
+        return Advance::Incomplete { header: true };
     }
     let payload_len = usize::from(bytes[1]);
     let (version, flags, sequence, system_id, component_id, message_id) = if v2 {
@@ -188,7 +259,7 @@ fn decode_one(bytes: &[u8], out: &mut Decoded) -> Advance {
     let crc_at = header_len + payload_len;
     let frame_len = crc_at + 2 + signature_len;
     if bytes.len() < frame_len {
-        return fail(out, FrameError::Truncated, Advance::Resync);
+        return Advance::Incomplete { header: false };
     }
     if MavMessage::default_message_from_id(message_id).is_none() {
         // Without the CRC seed the frame cannot be verified. Trust its length
@@ -435,7 +506,77 @@ mod tests {
         assert_eq!(decoded.frames.len(), 1, "{:?}", decoded.errors);
     }
 
+    /// Three frames with noise between them, as a serial line carries them.
+    fn serial_line() -> (Vec<u8>, Vec<MavMessage>) {
+        let messages = vec![heartbeat(), setpoint(), heartbeat()];
+        let mut encoder = Encoder::new(1, 1);
+        let mut bytes = vec![0x00, 0x55];
+        for m in &messages {
+            bytes.extend(encoder.encode(m));
+            bytes.push(0x42);
+        }
+        (bytes, messages)
+    }
+
+    fn stream_messages(decoder: &mut StreamDecoder, chunks: &[&[u8]]) -> Vec<MavMessage> {
+        chunks
+            .iter()
+            .flat_map(|c| decoder.push(c).frames)
+            .map(|f| f.message)
+            .collect()
+    }
+
+    #[test]
+    fn a_stream_split_anywhere_decodes_like_the_whole() {
+        let (bytes, messages) = serial_line();
+        let whole = decode(&bytes);
+        assert_eq!(whole.frames.len(), 3);
+        for cut in 0..=bytes.len() {
+            let mut decoder = StreamDecoder::new();
+            let got = stream_messages(&mut decoder, &[&bytes[..cut], &bytes[cut..]]);
+            assert_eq!(got, messages, "cut at {cut}");
+            assert_eq!(decoder.pending_len(), 0);
+        }
+        // Byte by byte.
+        let mut decoder = StreamDecoder::new();
+        let chunks: Vec<&[u8]> = bytes.chunks(1).collect();
+        assert_eq!(stream_messages(&mut decoder, &chunks), messages);
+    }
+
+    #[test]
+    fn a_stream_keeps_only_an_incomplete_frame() {
+        let frame = Encoder::new(1, 1).encode(&heartbeat());
+        let mut decoder = StreamDecoder::new();
+        let out = decoder.push(&frame[..frame.len() - 3]);
+        assert!(out.frames.is_empty() && out.errors.is_empty());
+        assert_eq!(decoder.pending_len(), frame.len() - 3);
+        assert_eq!(decoder.push(&frame[frame.len() - 3..]).frames.len(), 1);
+        // A stray marker claiming 255 payload bytes holds at most one frame,
+        // then fails its CRC and the real frame behind it still decodes.
+        let mut decoder = StreamDecoder::new();
+        let mut noise = vec![STX_V2, 255, 0, 0, 0, 1, 1, 0, 0, 0];
+        noise.extend(std::iter::repeat_n(0x11, 300));
+        let out = decoder.push(&noise);
+        assert!(decoder.pending_len() < MAX_FRAME_LEN);
+        assert!(out.errors.contains(&FrameError::BadCrc { message_id: 0 }));
+        assert_eq!(decoder.push(&frame).frames.len(), 1);
+        assert_eq!(decoder.pending_len(), 0);
+    }
+
     proptest! {
+        /// Any bytes in any chunks: no panic, and the held-back bytes never
+        /// exceed one frame.
+        #[test]
+        fn arbitrary_streams_never_panic_and_stay_bounded(
+            chunks in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..400), 0..8)
+        ) {
+            let mut decoder = StreamDecoder::new();
+            for chunk in &chunks {
+                decoder.push(chunk);
+                prop_assert!(decoder.pending_len() < MAX_FRAME_LEN);
+            }
+        }
+
         /// Any bytes at all: no panic, and every byte is accounted for as at
         /// most one of frame, error or garbage.
         #[test]
