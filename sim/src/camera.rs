@@ -1,0 +1,615 @@
+//! The RGB-D camera: a pinhole ray caster with ZED-2i-like intrinsics,
+//! rendering colour, aligned z-depth and an instance-id buffer.
+//!
+//! * **Intrinsics** (default): 896 × 896 px, f = 616.6 px (72° horizontal
+//!   and vertical field of view, the ZED 2i's 4 mm lens horizontally), the
+//!   principal point at the centre. Frames are rendered directly at the
+//!   grounding size, so the edge's letterbox framing is the identity.
+//! * **Mount**: optical axis along body x, 0.10 m forward and 0.05 m above
+//!   the body origin (`fly0_edge::camera::forward_camera_mount`).
+//! * **Colour**: the class colour of the surface hit, Lambert-shaded by a
+//!   fixed sun (ambient 0.45), fading into a sky gradient with distance
+//!   (fog, x/(1+x) of range/350 m); sky above the horizon. sRGB, 8 bits,
+//!   row-major, `[r, g, b]`.
+//! * **Depth**: z-depth in the optical frame (m, `f32`), what
+//!   `fly0_edge::lift::DepthFrame` expects. Stereo-like noise grows with
+//!   the square of the depth, `σ = k·z²` with `k = σ_d / (f·b)` =
+//!   0.1 px / (616.6 px · 0.12 m) ≈ 1.35e-3 m⁻¹ (0.14 m at 10 m, 1.65 m at
+//!   35 m), from a per-pixel hash so that a frame is the same however it is
+//!   split across threads (an Irwin–Hall approximation of the normal,
+//!   bounded at ±3.5 σ). Invalid (NaN): sky, beyond 35 m, nearer than
+//!   0.3 m, and at depth edges (a 4-neighbour whose true depth differs by
+//!   more than 8 % + 5 cm, or is sky).
+//! * **Instances**: `u32` per pixel, [`crate::scene::SKY_ID`],
+//!   [`crate::scene::GROUND_ID`] or the object id; for metrics only, never
+//!   sent to the edge or the MLLM.
+
+use std::io::BufWriter;
+use std::path::Path;
+
+use fly0_edge::camera::{forward_camera_mount, Intrinsics};
+use fly0_edge::geometry::Pose;
+use fly0_edge::time::Nanos;
+use glam::DVec3;
+use thiserror::Error;
+
+use crate::rng::hash_gaussian_fast;
+use crate::scene::SKY_ID;
+use crate::trace::{cone_half_angle, Snapshot};
+
+/// Why an image could not be written.
+#[derive(Debug, Error)]
+pub enum ImageError {
+    /// The file cannot be created.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The PNG encoder failed.
+    #[error("{path}: png: {message}")]
+    Png {
+        /// The file.
+        path: String,
+        /// The encoder's message.
+        message: String,
+    },
+    /// The buffer does not match the size.
+    #[error("buffer of {len} for {width}x{height}")]
+    Size {
+        /// Buffer length.
+        len: usize,
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+    },
+}
+
+/// Camera parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraConfig {
+    /// Pinhole intrinsics (also the image size).
+    pub intrinsics: Intrinsics,
+    /// The camera's optical frame in the body frame.
+    pub body_from_camera: Pose,
+    /// Nearest valid depth (m).
+    pub depth_min_m: f64,
+    /// Farthest valid depth (m): beyond it depth is invalid.
+    pub depth_max_m: f64,
+    /// `k` of the depth noise `σ = k·z²` (1/m); 0 for exact depth.
+    pub depth_noise_k: f64,
+    /// Relative depth jump that marks a depth edge (invalid), plus 5 cm.
+    pub edge_jump_fraction: f64,
+    /// Farthest surface drawn in colour (m).
+    pub render_range_m: f64,
+    /// Seed of the depth noise.
+    pub seed: u64,
+    /// Worker threads for rendering (1 = the calling thread only).
+    pub threads: usize,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        let f = 448.0 / 36f64.to_radians().tan();
+        CameraConfig {
+            intrinsics: Intrinsics {
+                fx: f,
+                fy: f,
+                cx: 448.0,
+                cy: 448.0,
+                width: 896,
+                height: 896,
+            },
+            body_from_camera: forward_camera_mount(DVec3::new(0.10, 0.0, 0.05))
+                .expect("a constant rotation matrix is a valid pose"),
+            depth_min_m: 0.3,
+            depth_max_m: 35.0,
+            depth_noise_k: 0.1 / (f * 0.12),
+            edge_jump_fraction: 0.08,
+            render_range_m: 400.0,
+            seed: 0,
+            threads: 1,
+        }
+    }
+}
+
+/// One rendered frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbdFrame {
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// sRGB, `[r, g, b]` per pixel, row-major.
+    pub rgb: Vec<u8>,
+    /// z-depth (m), NaN where invalid, row-major.
+    pub depth_m: Vec<f32>,
+    /// Instance id per pixel (metrics only).
+    pub instance: Vec<u32>,
+    /// Capture time.
+    pub stamp: Nanos,
+    /// The camera pose used (ground truth).
+    pub world_from_camera: Pose,
+}
+
+const SUN: DVec3 = DVec3::new(0.35, 0.25, 0.9);
+const SKY_HORIZON: [f64; 3] = [205.0, 222.0, 240.0];
+const SKY_ZENITH: [f64; 3] = [95.0, 150.0, 225.0];
+const FOG_RANGE_M: f64 = 350.0;
+/// Side of the pixel tiles that share one candidate list.
+const TILE: usize = 16;
+
+fn sky_color(dir: DVec3) -> [f64; 3] {
+    let f = dir.z.clamp(0.0, 1.0).sqrt();
+    [0, 1, 2].map(|i| SKY_HORIZON[i] + (SKY_ZENITH[i] - SKY_HORIZON[i]) * f)
+}
+
+struct Pixel {
+    rgb: [u8; 3],
+    true_depth: f32,
+    instance: u32,
+}
+
+/// Renders the scene snapshot from `world_from_body` at `stamp`.
+pub fn render(
+    config: &CameraConfig,
+    snapshot: &Snapshot<'_>,
+    world_from_body: &Pose,
+    stamp: Nanos,
+) -> RgbdFrame {
+    let k = config.intrinsics;
+    let width = k.width as usize;
+    let height = k.height as usize;
+    let world_from_camera = world_from_body.compose(&config.body_from_camera);
+    let origin = world_from_camera.translation();
+    let rotation = glam::DMat3::from_quat(world_from_camera.rotation());
+    let sun = SUN.normalize();
+    let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
+    let ray_cam =
+        |u: f64, v: f64| DVec3::new((u - k.cx) * inv_fx, (v - k.cy) * inv_fy, 1.0).normalize();
+    // Pixel-centre ray slopes, once per column and row.
+    let slope_u: Vec<f64> = (0..width)
+        .map(|u| (u as f64 + 0.5 - k.cx) * inv_fx)
+        .collect();
+    let slope_v: Vec<f64> = (0..height)
+        .map(|v| (v as f64 + 0.5 - k.cy) * inv_fy)
+        .collect();
+    // `cos_axis` is the cosine between the ray and the optical axis: z-depth
+    // = range · cos_axis.
+    let shade = |hit: Option<crate::trace::SurfaceHit>, dir: DVec3, cos_axis: f64| match hit {
+        None => Pixel {
+            rgb: sky_color(dir).map(|c| c as u8),
+            true_depth: f32::INFINITY,
+            instance: SKY_ID,
+        },
+        Some(hit) => {
+            let lambert = hit.normal.dot(sun).max(0.0);
+            let light = 0.45 + 0.55 * lambert;
+            // Fog x/(1+x) with x = range/350 m: the shape of 1 − e^(−x)
+            // without the exponential.
+            let x = hit.range_m / FOG_RANGE_M;
+            let fog = x / (1.0 + x);
+            // Fog takes the horizon colour.
+            let sky = SKY_HORIZON;
+            let rgb = [0, 1, 2].map(|i| {
+                let c = f64::from(hit.color[i]) * light;
+                // `as u8` saturates; + 0.5 rounds the non-negative value.
+                (c + (sky[i] - c) * fog + 0.5) as u8
+            });
+            Pixel {
+                rgb,
+                true_depth: (hit.range_m * cos_axis) as f32,
+                instance: hit.instance,
+            }
+        }
+    };
+    // One band of TILE rows: per TILE × TILE tile, the primitives its cone
+    // of rays may hit, then each pixel among those only.
+    let shade_band = |band: usize, out: &mut [Pixel]| {
+        let mut candidates = Vec::new();
+        let v0 = band * TILE;
+        let rows = out.len() / width.max(1);
+        for u0 in (0..width).step_by(TILE) {
+            let u1 = (u0 + TILE).min(width);
+            let v1 = v0 + rows;
+            let axis = rotation * ray_cam((u0 + u1) as f64 * 0.5, (v0 + v1) as f64 * 0.5);
+            let corners = [
+                (u0 as f64, v0 as f64),
+                (u1 as f64, v0 as f64),
+                (u0 as f64, v1 as f64),
+                (u1 as f64, v1 as f64),
+            ]
+            .map(|(u, v)| rotation * ray_cam(u, v));
+            let half = cone_half_angle(axis, corners) + 1e-6;
+            snapshot.cone_candidates(origin, axis, half, config.render_range_m, &mut candidates);
+            for r in 0..rows {
+                let sv = slope_v[v0 + r];
+                // R·(su, sv, 1) = su·R₀ + (sv·R₁ + R₂), normalised.
+                let row_base = sv * rotation.y_axis + rotation.z_axis;
+                for u in u0..u1 {
+                    let su = slope_u[u];
+                    let cos_axis = 1.0 / (su * su + sv * sv + 1.0).sqrt();
+                    let dir = (su * rotation.x_axis + row_base) * cos_axis;
+                    let hit = snapshot.cast_among(&candidates, origin, dir, config.render_range_m);
+                    out[r * width + u] = shade(hit, dir, cos_axis);
+                }
+            }
+        }
+    };
+    let blank = || Pixel {
+        rgb: [0; 3],
+        true_depth: f32::INFINITY,
+        instance: SKY_ID,
+    };
+    let mut pixels: Vec<Pixel> = (0..width * height).map(|_| blank()).collect();
+    let bands: Vec<(usize, &mut [Pixel])> = pixels
+        .chunks_mut((TILE * width).max(1))
+        .enumerate()
+        .collect();
+    let threads = config.threads.clamp(1, 64);
+    if threads == 1 || bands.len() < 2 {
+        for (band, chunk) in bands {
+            shade_band(band, chunk);
+        }
+    } else {
+        let per_thread = bands.len().div_ceil(threads);
+        let mut groups: Vec<Vec<(usize, &mut [Pixel])>> = Vec::new();
+        for (i, b) in bands.into_iter().enumerate() {
+            if i % per_thread == 0 {
+                groups.push(Vec::new());
+            }
+            if let Some(g) = groups.last_mut() {
+                g.push(b);
+            }
+        }
+        std::thread::scope(|scope| {
+            for group in groups {
+                let shade_band = &shade_band;
+                scope.spawn(move || {
+                    for (band, chunk) in group {
+                        shade_band(band, chunk);
+                    }
+                });
+            }
+        });
+    }
+    // Depth validity, edges and noise.
+    let n = width * height;
+    let mut rgb = vec![0u8; n * 3];
+    let mut depth_m = vec![f32::NAN; n];
+    let mut instance = vec![SKY_ID; n];
+    let jump = config.edge_jump_fraction as f32;
+    let (z_min, z_max) = (config.depth_min_m as f32, config.depth_max_m as f32);
+    let stamp_key = stamp as u64;
+    let is_edge = |z: f32, zn: f32| !zn.is_finite() || (z - zn).abs() > jump * z.min(zn) + 0.05;
+    for v in 0..height {
+        for u in 0..width {
+            let i = v * width + u;
+            let p = &pixels[i];
+            rgb[3 * i..3 * i + 3].copy_from_slice(&p.rgb);
+            instance[i] = p.instance;
+            let z = p.true_depth;
+            if !(z >= z_min && z <= z_max) {
+                continue;
+            }
+            let edge = (u > 0 && is_edge(z, pixels[i - 1].true_depth))
+                || (u + 1 < width && is_edge(z, pixels[i + 1].true_depth))
+                || (v > 0 && is_edge(z, pixels[i - width].true_depth))
+                || (v + 1 < height && is_edge(z, pixels[i + width].true_depth));
+            if edge {
+                continue;
+            }
+            let zd = f64::from(z);
+            let sigma = config.depth_noise_k * zd * zd;
+            let noisy = zd + sigma * hash_gaussian_fast(config.seed, stamp_key, u as u64, v as u64);
+            depth_m[i] = noisy.max(config.depth_min_m) as f32;
+        }
+    }
+    RgbdFrame {
+        width: k.width,
+        height: k.height,
+        rgb,
+        depth_m,
+        instance,
+        stamp,
+        world_from_camera,
+    }
+}
+
+impl RgbdFrame {
+    /// The depth as the edge's lifting input.
+    pub fn depth_frame(
+        &self,
+    ) -> Result<fly0_edge::lift::DepthFrame, fly0_edge::camera::CameraError> {
+        fly0_edge::lift::DepthFrame::new(self.width, self.height, self.depth_m.clone())
+    }
+
+    /// Fraction of pixels with valid depth.
+    pub fn valid_depth_fraction(&self) -> f64 {
+        let valid = self.depth_m.iter().filter(|d| d.is_finite()).count();
+        valid as f64 / self.depth_m.len().max(1) as f64
+    }
+}
+
+fn png_file(path: &Path) -> Result<BufWriter<std::fs::File>, ImageError> {
+    std::fs::File::create(path)
+        .map(BufWriter::new)
+        .map_err(|source| ImageError::Io {
+            path: path.display().to_string(),
+            source,
+        })
+}
+
+fn write_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Result<(), ImageError> {
+    let png_error = |e: png::EncodingError| ImageError::Png {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let mut encoder = png::Encoder::new(png_file(path)?, width, height);
+    encoder.set_color(color);
+    encoder.set_depth(depth);
+    let mut writer = encoder.write_header().map_err(png_error)?;
+    writer.write_image_data(data).map_err(png_error)?;
+    writer.finish().map_err(png_error)
+}
+
+/// Writes 8-bit sRGB as a PNG.
+pub fn write_rgb_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), ImageError> {
+    if rgb.len() != width as usize * height as usize * 3 {
+        return Err(ImageError::Size {
+            len: rgb.len(),
+            width,
+            height,
+        });
+    }
+    write_png(
+        path,
+        width,
+        height,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        rgb,
+    )
+}
+
+/// Writes depth as a 16-bit grey PNG in millimetres (0 = invalid), the
+/// usual depth-image convention (saturates at 65.535 m).
+pub fn write_depth_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    depth_m: &[f32],
+) -> Result<(), ImageError> {
+    if depth_m.len() != width as usize * height as usize {
+        return Err(ImageError::Size {
+            len: depth_m.len(),
+            width,
+            height,
+        });
+    }
+    let mut bytes = Vec::with_capacity(depth_m.len() * 2);
+    for d in depth_m {
+        let mm = if d.is_finite() && *d > 0.0 {
+            (f64::from(*d) * 1000.0).round().clamp(1.0, 65535.0) as u16
+        } else {
+            0
+        };
+        bytes.extend_from_slice(&mm.to_be_bytes());
+    }
+    write_png(
+        path,
+        width,
+        height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &bytes,
+    )
+}
+
+/// Writes the instance buffer as a 16-bit grey PNG (ids above 65535
+/// saturate).
+pub fn write_instance_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    instance: &[u32],
+) -> Result<(), ImageError> {
+    if instance.len() != width as usize * height as usize {
+        return Err(ImageError::Size {
+            len: instance.len(),
+            width,
+            height,
+        });
+    }
+    let mut bytes = Vec::with_capacity(instance.len() * 2);
+    for id in instance {
+        bytes.extend_from_slice(&u16::try_from(*id).unwrap_or(u16::MAX).to_be_bytes());
+    }
+    write_png(
+        path,
+        width,
+        height,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &bytes,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{object_id, Class, Scene, SceneKind, SceneObject, GROUND_ID};
+    use crate::trace::Tracer;
+
+    fn wall_scene(distance_m: f64) -> Scene {
+        // A 20 m wide, 20 m tall wall whose near face is `distance_m` ahead
+        // of the camera (the camera sits 0.10 m ahead of the body origin).
+        Scene {
+            name: "wall".into(),
+            kind: SceneKind::Custom,
+            seed: None,
+            extent_m: [100.0, 100.0],
+            objects: vec![SceneObject::new(
+                Class::Building,
+                [0.10 + distance_m + 1.0, 0.0, 0.0],
+                0.0,
+                [2.0, 20.0, 20.0],
+            )],
+        }
+    }
+
+    fn small(config: CameraConfig) -> CameraConfig {
+        let f = 64.0 / 36f64.to_radians().tan();
+        CameraConfig {
+            intrinsics: Intrinsics {
+                fx: f,
+                fy: f,
+                cx: 64.0,
+                cy: 64.0,
+                width: 128,
+                height: 128,
+            },
+            ..config
+        }
+    }
+
+    #[test]
+    fn known_box_at_known_distance_gives_known_depth() {
+        let scene = wall_scene(8.0);
+        let tracer = Tracer::new(&scene);
+        let config = small(CameraConfig {
+            depth_noise_k: 0.0,
+            ..CameraConfig::default()
+        });
+        // Body 9.95 m up, facing east; camera 10 m up: the wall fills the view.
+        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 9.95), 0.0).expect("pose");
+        let frame = render(&config, &tracer.at(0.0), &body, 0);
+        let centre = 64 * 128 + 64;
+        // z-depth is the same across a fronto-parallel wall.
+        for i in [centre, 10 * 128 + 10, 100 * 128 + 30] {
+            assert!(
+                (frame.depth_m[i] - 8.0).abs() < 1e-4,
+                "pixel {i}: {}",
+                frame.depth_m[i]
+            );
+            assert_eq!(frame.instance[i], object_id(0));
+        }
+        // Noise on: the mean stays at the true depth and the spread is k·z².
+        let noisy = small(CameraConfig::default());
+        let frame = render(&noisy, &tracer.at(0.0), &body, 7);
+        let vals: Vec<f64> = frame
+            .depth_m
+            .iter()
+            .filter(|d| d.is_finite())
+            .map(|d| f64::from(*d))
+            .collect();
+        let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+        let var = vals.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / vals.len() as f64;
+        let sigma = noisy.depth_noise_k * 64.0;
+        assert!((mean - 8.0).abs() < 0.01, "mean {mean}");
+        assert!(
+            (var.sqrt() - sigma).abs() < 0.2 * sigma,
+            "sd {} vs {sigma}",
+            var.sqrt()
+        );
+    }
+
+    #[test]
+    fn far_sky_and_edges_are_invalid() {
+        // Wall at 40 m: beyond the 35 m limit, still drawn in colour.
+        let scene = wall_scene(40.0);
+        let tracer = Tracer::new(&scene);
+        let config = small(CameraConfig::default());
+        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 10.0), 0.0).expect("pose");
+        let frame = render(&config, &tracer.at(0.0), &body, 0);
+        let centre = 64 * 128 + 64;
+        assert_eq!(frame.instance[centre], object_id(0));
+        assert!(frame.depth_m[centre].is_nan());
+        // Looking up: sky, invalid depth, sky id.
+        let up = Pose::new(
+            DVec3::new(0.0, 0.0, 2.0),
+            glam::DQuat::from_rotation_z(std::f64::consts::PI) * glam::DQuat::from_rotation_y(-1.2),
+        )
+        .expect("pose");
+        let frame = render(&config, &tracer.at(0.0), &up, 0);
+        assert_eq!(frame.instance[5 * 128 + 64], SKY_ID);
+        assert!(frame.depth_m[5 * 128 + 64].is_nan());
+        // A wall edge: the wall's side edge at 8 m leaves a column of holes.
+        let scene = Scene {
+            objects: vec![SceneObject::new(
+                Class::Building,
+                [9.1, 10.0, 0.0],
+                0.0,
+                [2.0, 20.0, 20.0],
+            )],
+            ..wall_scene(8.0)
+        };
+        let tracer = Tracer::new(&scene);
+        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 3.0), 0.0).expect("pose");
+        let frame = render(
+            &small(CameraConfig {
+                depth_noise_k: 0.0,
+                ..CameraConfig::default()
+            }),
+            &tracer.at(0.0),
+            &body,
+            0,
+        );
+        let row = 40 * 128;
+        let edge = (0..127)
+            .find(|&u| frame.instance[row + u] != frame.instance[row + u + 1])
+            .expect("an edge in the row");
+        assert!(frame.depth_m[row + edge].is_nan() || frame.depth_m[row + edge + 1].is_nan());
+        let ground = (0..128 * 128).find(|&i| frame.instance[i] == GROUND_ID);
+        assert!(ground.is_some());
+    }
+
+    #[test]
+    fn threads_do_not_change_the_frame() {
+        let scene = crate::scene::generate::generate(SceneKind::Street, 2).expect("gen");
+        let tracer = Tracer::new(&scene);
+        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 2.0), 0.3).expect("pose");
+        let one = render(&small(CameraConfig::default()), &tracer.at(1.0), &body, 5);
+        let two = render(
+            &small(CameraConfig {
+                threads: 3,
+                ..CameraConfig::default()
+            }),
+            &tracer.at(1.0),
+            &body,
+            5,
+        );
+        assert_eq!(one.rgb, two.rgb);
+        assert_eq!(one.instance, two.instance);
+        assert!(one
+            .depth_m
+            .iter()
+            .zip(&two.depth_m)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(one.depth_frame().is_ok());
+    }
+
+    #[test]
+    fn png_files_are_written() {
+        let dir = std::env::temp_dir().join(format!("fly0-sim-png-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let rgb = vec![10u8; 4 * 3 * 3];
+        write_rgb_png(&dir.join("rgb.png"), 4, 3, &rgb).expect("rgb");
+        write_depth_png(&dir.join("d.png"), 4, 3, &[1.5f32; 12]).expect("depth");
+        write_instance_png(&dir.join("i.png"), 4, 3, &[7u32; 12]).expect("ids");
+        assert!(write_rgb_png(&dir.join("bad.png"), 5, 3, &rgb).is_err());
+        let bytes = std::fs::read(dir.join("d.png")).expect("read");
+        assert_eq!(&bytes[1..4], b"PNG");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

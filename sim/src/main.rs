@@ -1,0 +1,258 @@
+//! `fly0-sim`: generate, render and fly simulated scenes.
+//!
+//! ```text
+//! fly0-sim generate --kind campus --seed 7 --out campus-7.toml
+//! fly0-sim render --scene campus-7.toml --out frames/ --z 3 --yaw-deg 90
+//! fly0-sim world --scene campus-7.toml            # MAVLink on 127.0.0.1:14580 → :14540
+//! ```
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use fly0_edge::geometry::Pose;
+use fly0_sim::autopilot::udp::UdpLink;
+use fly0_sim::camera::{render, write_depth_png, write_instance_png, write_rgb_png, CameraConfig};
+use fly0_sim::realtime::{run, RealtimeOptions};
+use fly0_sim::scene::file::{load, save};
+use fly0_sim::scene::generate::generate;
+use fly0_sim::scene::{Scene, SceneKind};
+use fly0_sim::trace::Tracer;
+use fly0_sim::world::{World, WorldConfig};
+use glam::DVec3;
+
+#[derive(Parser)]
+#[command(
+    name = "fly0-sim",
+    about = "Fly0 simulated world: scenes, sensors and a PX4-like vehicle",
+    allow_negative_numbers = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Kind {
+    Campus,
+    Park,
+    Street,
+}
+
+impl From<Kind> for SceneKind {
+    fn from(k: Kind) -> Self {
+        match k {
+            Kind::Campus => SceneKind::Campus,
+            Kind::Park => SceneKind::Park,
+            Kind::Street => SceneKind::Street,
+        }
+    }
+}
+
+#[derive(clap::Args)]
+struct SceneArgs {
+    /// Scene file (.toml or .json).
+    #[arg(long, conflicts_with = "kind")]
+    scene: Option<PathBuf>,
+    /// Generate a scene of this kind instead.
+    #[arg(long)]
+    kind: Option<Kind>,
+    /// Generator seed (with --kind).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+impl SceneArgs {
+    fn load(&self) -> Result<Scene> {
+        match (&self.scene, self.kind) {
+            (Some(path), _) => load(path).with_context(|| format!("loading {}", path.display())),
+            (None, Some(kind)) => Ok(generate(kind.into(), self.seed)?),
+            (None, None) => bail!("give --scene FILE or --kind KIND"),
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Generate a procedural scene and save it.
+    Generate {
+        /// campus, park or street.
+        #[arg(long)]
+        kind: Kind,
+        /// Generator seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output file (.toml or .json).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Render one RGB-D frame to PNG (rgb.png, depth.png in mm, instance.png).
+    #[command(allow_negative_numbers = true)]
+    Render {
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Body position east (m).
+        #[arg(long, default_value_t = 0.0)]
+        x: f64,
+        /// Body position north (m).
+        #[arg(long, default_value_t = 0.0)]
+        y: f64,
+        /// Body height (m).
+        #[arg(long, default_value_t = 3.0)]
+        z: f64,
+        /// Heading, degrees counter-clockwise from east.
+        #[arg(long, default_value_t = 90.0)]
+        yaw_deg: f64,
+        /// Scene time (s), for moving objects.
+        #[arg(long, default_value_t = 0.0)]
+        time_s: f64,
+        /// Render threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Run a scene in real time with the vehicle speaking MAVLink on UDP.
+    World {
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Local MAVLink address (PX4 SITL binds 14580).
+        #[arg(long, default_value = "127.0.0.1:14580")]
+        listen: SocketAddr,
+        /// Where to send until someone speaks (fly0-edge listens on 14540).
+        #[arg(long, default_value = "127.0.0.1:14540")]
+        remote: SocketAddr,
+        /// Virtual seconds per wall second.
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Stop after this many seconds (default: run until killed).
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Write camera frames (PNG) here.
+        #[arg(long)]
+        frames_dir: Option<PathBuf>,
+        /// Camera rate (Hz); 0 turns the camera off.
+        #[arg(long, default_value_t = 0.5)]
+        camera_hz: f64,
+        /// Noise seed.
+        #[arg(long, default_value_t = 0)]
+        noise_seed: u64,
+    },
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .init();
+    match Cli::parse().command {
+        Cmd::Generate { kind, seed, out } => {
+            let scene = generate(kind.into(), seed)?;
+            save(&scene, &out)?;
+            println!("{}: {} objects", out.display(), scene.objects.len());
+        }
+        Cmd::Render {
+            scene,
+            out,
+            x,
+            y,
+            z,
+            yaw_deg,
+            time_s,
+            threads,
+        } => {
+            let scene = scene.load()?;
+            let tracer = Tracer::new(&scene);
+            let threads = threads
+                .or_else(|| std::thread::available_parallelism().ok().map(|n| n.get()))
+                .unwrap_or(1);
+            let config = CameraConfig {
+                threads,
+                ..CameraConfig::default()
+            };
+            let body = Pose::from_position_yaw(DVec3::new(x, y, z), yaw_deg.to_radians())?;
+            let started = std::time::Instant::now();
+            let frame = render(
+                &config,
+                &tracer.at(time_s),
+                &body,
+                fly0_edge::time::secs(time_s),
+            );
+            let took = started.elapsed();
+            std::fs::create_dir_all(&out)?;
+            write_rgb_png(&out.join("rgb.png"), frame.width, frame.height, &frame.rgb)?;
+            write_depth_png(
+                &out.join("depth.png"),
+                frame.width,
+                frame.height,
+                &frame.depth_m,
+            )?;
+            write_instance_png(
+                &out.join("instance.png"),
+                frame.width,
+                frame.height,
+                &frame.instance,
+            )?;
+            let lidar = fly0_sim::lidar::LidarConfig::default();
+            let started = std::time::Instant::now();
+            let scan = fly0_sim::lidar::scan(&lidar, &tracer.at(time_s), &body, 0, 0);
+            let scan_took = started.elapsed();
+            println!(
+                "LiDAR scan: {} of {} beams returned in {:.1} ms (1 thread)",
+                scan.points_in_lidar.len(),
+                lidar.points_per_scan,
+                scan_took.as_secs_f64() * 1e3
+            );
+            println!(
+                "{}x{} frame in {:.1} ms ({threads} threads), {:.1}% valid depth → {}",
+                frame.width,
+                frame.height,
+                took.as_secs_f64() * 1e3,
+                100.0 * frame.valid_depth_fraction(),
+                out.display()
+            );
+        }
+        Cmd::World {
+            scene,
+            listen,
+            remote,
+            speed,
+            duration_s,
+            frames_dir,
+            camera_hz,
+            noise_seed,
+        } => {
+            let scene = scene.load()?;
+            let name = scene.name.clone();
+            let mut config = WorldConfig {
+                camera_rate_hz: camera_hz,
+                seed: noise_seed,
+                ..WorldConfig::default()
+            };
+            // A frame is rendered inside the loop: use every core so the
+            // physics steps it delays catch up quickly.
+            config.camera.threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let mut world = World::new(scene, config);
+            let mut link =
+                UdpLink::bind(listen, Some(remote)).with_context(|| format!("binding {listen}"))?;
+            tracing::info!("scene {name}: MAVLink on {listen}, sending to {remote}");
+            let report = run(
+                &mut world,
+                &mut link,
+                &RealtimeOptions {
+                    speed,
+                    duration_s,
+                    frames_dir,
+                    stop: None,
+                },
+            )?;
+            let m = world.metrics();
+            println!(
+                "{} steps ({} late), {} scans, {} frames; min clearance {:.2} m, {} collision steps",
+                report.steps, report.late_steps, report.scans, report.frames, m.min_clearance_m, m.collision_steps
+            );
+        }
+    }
+    Ok(())
+}
