@@ -390,30 +390,14 @@ pub fn write_depth_png(
     height: u32,
     depth_m: &[f32],
 ) -> Result<(), ImageError> {
-    if depth_m.len() != width as usize * height as usize {
-        return Err(ImageError::Size {
-            len: depth_m.len(),
-            width,
-            height,
-        });
-    }
-    let mut bytes = Vec::with_capacity(depth_m.len() * 2);
-    for d in depth_m {
-        let mm = if d.is_finite() && *d > 0.0 {
+    let mm = depth_m.iter().map(|d| {
+        if d.is_finite() && *d > 0.0 {
             (f64::from(*d) * 1000.0).round().clamp(1.0, 65535.0) as u16
         } else {
             0
-        };
-        bytes.extend_from_slice(&mm.to_be_bytes());
-    }
-    write_png(
-        path,
-        width,
-        height,
-        png::ColorType::Grayscale,
-        png::BitDepth::Sixteen,
-        &bytes,
-    )
+        }
+    });
+    write_grey16_png(path, width, height, depth_m.len(), mm)
 }
 
 /// Writes the instance buffer as a 16-bit grey PNG (ids above 65535
@@ -424,17 +408,24 @@ pub fn write_instance_png(
     height: u32,
     instance: &[u32],
 ) -> Result<(), ImageError> {
-    if instance.len() != width as usize * height as usize {
-        return Err(ImageError::Size {
-            len: instance.len(),
-            width,
-            height,
-        });
+    let ids = instance
+        .iter()
+        .map(|id| u16::try_from(*id).unwrap_or(u16::MAX));
+    write_grey16_png(path, width, height, instance.len(), ids)
+}
+
+/// A 16-bit grey PNG of `len` samples, which must be `width × height`.
+fn write_grey16_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    len: usize,
+    samples: impl Iterator<Item = u16>,
+) -> Result<(), ImageError> {
+    if len != width as usize * height as usize {
+        return Err(ImageError::Size { len, width, height });
     }
-    let mut bytes = Vec::with_capacity(instance.len() * 2);
-    for id in instance {
-        bytes.extend_from_slice(&u16::try_from(*id).unwrap_or(u16::MAX).to_be_bytes());
-    }
+    let bytes: Vec<u8> = samples.flat_map(u16::to_be_bytes).collect();
     write_png(
         path,
         width,

@@ -380,69 +380,93 @@ impl Tracer {
     }
 }
 
+/// The nearest surface found so far along one ray, and the range beyond
+/// which nothing can beat it.
+struct Nearest {
+    limit: f64,
+    best: Option<SurfaceHit>,
+}
+
+impl Nearest {
+    /// Starts a cast with the ground plane; `Err` with the hit when the
+    /// origin is at or below the ground.
+    fn ground(origin: DVec3, dir: DVec3, max_range_m: f64) -> Result<Self, SurfaceHit> {
+        let ground = |range_m| SurfaceHit {
+            range_m,
+            normal: DVec3::Z,
+            instance: GROUND_ID,
+            color: GROUND_COLOR,
+        };
+        if origin.z <= 0.0 {
+            return Err(ground(0.0));
+        }
+        let mut nearest = Nearest {
+            limit: max_range_m,
+            best: None,
+        };
+        if dir.z < 0.0 {
+            let t = -origin.z / dir.z;
+            if t <= nearest.limit {
+                nearest.limit = t;
+                nearest.best = Some(ground(t));
+            }
+        }
+        Ok(nearest)
+    }
+
+    /// Keeps `item`'s hit if it is the nearest so far.
+    #[inline]
+    fn offer(&mut self, item: &Item, origin: DVec3, dir: DVec3, inv: DVec3) {
+        if let Some(hit) = item.hit(origin, dir, inv, self.limit) {
+            if hit.t <= self.limit {
+                self.limit = hit.t;
+                self.best = Some(SurfaceHit {
+                    range_m: hit.t,
+                    normal: hit.normal,
+                    instance: item.instance,
+                    color: item.color,
+                });
+            }
+        }
+    }
+}
+
 impl Snapshot<'_> {
     /// The first surface along the unit ray within `max_range_m`: objects
     /// and the ground plane. `None` is sky (or nothing within range).
     pub fn cast(&self, origin: DVec3, dir: DVec3, max_range_m: f64) -> Option<SurfaceHit> {
-        let mut best: Option<SurfaceHit> = None;
-        let mut limit = max_range_m;
-        // Ground plane.
-        if origin.z <= 0.0 {
-            return Some(SurfaceHit {
-                range_m: 0.0,
-                normal: DVec3::Z,
-                instance: GROUND_ID,
-                color: GROUND_COLOR,
-            });
-        }
-        if dir.z < 0.0 {
-            let t = -origin.z / dir.z;
-            if t <= limit {
-                limit = t;
-                best = Some(SurfaceHit {
-                    range_m: t,
-                    normal: DVec3::Z,
-                    instance: GROUND_ID,
-                    color: GROUND_COLOR,
-                });
-            }
-        }
+        let mut nearest = match Nearest::ground(origin, dir, max_range_m) {
+            Ok(nearest) => nearest,
+            Err(underground) => return Some(underground),
+        };
         let inv = DVec3::ONE / dir;
         let tracer = self.tracer;
         if let Some(root) = tracer.nodes.first() {
             // Stack of (node, entry distance); a node is skipped when the
             // best hit so far is nearer than its entry.
             let mut stack: Vec<(u32, f64)> = Vec::with_capacity(64);
-            if let Some((enter, _)) = root.bounds.ray_interval(origin, inv, limit) {
+            if let Some((enter, _)) = root.bounds.ray_interval(origin, inv, nearest.limit) {
                 stack.push((0, enter));
             }
             while let Some((index, enter)) = stack.pop() {
-                if enter > limit {
+                if enter > nearest.limit {
                     continue;
                 }
                 let node = tracer.nodes[index as usize];
                 if node.count > 0 {
                     let first = node.first as usize;
                     for item in &tracer.items[first..first + node.count as usize] {
-                        if let Some(hit) = item.hit(origin, dir, inv, limit) {
-                            if hit.t <= limit {
-                                limit = hit.t;
-                                best = Some(SurfaceHit {
-                                    range_m: hit.t,
-                                    normal: hit.normal,
-                                    instance: item.instance,
-                                    color: item.color,
-                                });
-                            }
-                        }
+                        nearest.offer(item, origin, dir, inv);
                     }
                     continue;
                 }
                 let left = node.first as usize;
-                let a = tracer.nodes[left].bounds.ray_interval(origin, inv, limit);
+                let a = tracer.nodes[left]
+                    .bounds
+                    .ray_interval(origin, inv, nearest.limit);
                 let b = tracer.nodes[left + 1]
                     .bounds
-                    .ray_interval(origin, inv, limit);
+                    .ray_interval(origin, inv, nearest.limit);
                 let mut push = |child: usize, t: f64| stack.push((child as u32, t));
                 // The far child first, so that the near one is popped first.
                 match (a, b) {
@@ -464,24 +488,14 @@ impl Snapshot<'_> {
         if !self.moving.is_empty()
             && self
                 .moving_bounds
-                .ray_interval(origin, inv, limit)
+                .ray_interval(origin, inv, nearest.limit)
                 .is_some()
         {
             for item in &self.moving {
-                if let Some(hit) = item.hit(origin, dir, inv, limit) {
-                    if hit.t <= limit {
-                        limit = hit.t;
-                        best = Some(SurfaceHit {
-                            range_m: hit.t,
-                            normal: hit.normal,
-                            instance: item.instance,
-                            color: item.color,
-                        });
-                    }
-                }
+                nearest.offer(item, origin, dir, inv);
             }
         }
-        best
+        nearest.best
     }
 
     /// The primitives that rays inside a cone may hit: apex `origin`, unit
@@ -572,34 +586,16 @@ impl Snapshot<'_> {
         dir: DVec3,
         max_range_m: f64,
     ) -> Option<SurfaceHit> {
-        if origin.z <= 0.0 {
-            return Some(SurfaceHit {
-                range_m: 0.0,
-                normal: DVec3::Z,
-                instance: GROUND_ID,
-                color: GROUND_COLOR,
-            });
-        }
-        let mut best = None;
-        let mut limit = max_range_m;
-        if dir.z < 0.0 {
-            let t = -origin.z / dir.z;
-            if t <= limit {
-                limit = t;
-                best = Some(SurfaceHit {
-                    range_m: t,
-                    normal: DVec3::Z,
-                    instance: GROUND_ID,
-                    color: GROUND_COLOR,
-                });
-            }
-        }
-        if candidates.first().is_none_or(|c| c.near_m > limit) {
-            return best;
+        let mut nearest = match Nearest::ground(origin, dir, max_range_m) {
+            Ok(nearest) => nearest,
+            Err(underground) => return Some(underground),
+        };
+        if candidates.first().is_none_or(|c| c.near_m > nearest.limit) {
+            return nearest.best;
         }
         let inv = DVec3::ONE / dir;
         for c in candidates {
-            if c.near_m > limit {
+            if c.near_m > nearest.limit {
                 break;
             }
             let item = if c.moving {
@@ -607,19 +603,9 @@ impl Snapshot<'_> {
             } else {
                 &self.tracer.items[c.index as usize]
             };
-            if let Some(hit) = item.hit(origin, dir, inv, limit) {
-                if hit.t <= limit {
-                    limit = hit.t;
-                    best = Some(SurfaceHit {
-                        range_m: hit.t,
-                        normal: hit.normal,
-                        instance: item.instance,
-                        color: item.color,
-                    });
-                }
-            }
+            nearest.offer(item, origin, dir, inv);
         }
-        best
+        nearest.best
     }
 }
 
