@@ -28,6 +28,9 @@ pub mod planner;
 pub mod projection;
 pub mod schedule;
 
+// The flight loop that strings the core together (sans-I/O).
+pub mod pilot;
+
 // Adapters (the only I/O).
 pub mod px4;
 pub mod recorder;

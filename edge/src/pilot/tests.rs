@@ -1,0 +1,346 @@
+use super::*;
+use crate::camera::Intrinsics;
+use crate::lift::DepthFrame;
+use crate::px4::PositionSubMode;
+use fly0_proto::cloud_to_edge::{Outcome, RejectionReason, Timings};
+use fly0_proto::{Grounding, ImageSize, Relation};
+use glam::DVec3;
+
+const MS: Nanos = 1_000_000;
+const W: u32 = 896;
+const ALTITUDE: f64 = 2.5;
+
+fn uav() -> KeyId {
+    KeyId::new("test-uav").unwrap()
+}
+
+fn pilot(instruction: &str) -> Pilot {
+    Pilot::new(instruction, uav(), PilotConfig::default()).unwrap()
+}
+
+fn vehicle(position: DVec3, armed: bool, mode: FlightMode, stamp: Nanos) -> VehicleState {
+    VehicleState {
+        position_enu: position,
+        velocity_enu: DVec3::ZERO,
+        world_from_body: Pose::from_position_yaw(position, 0.0).unwrap(),
+        armed,
+        mode,
+        stamp,
+    }
+}
+
+fn flying(position: DVec3, stamp: Nanos) -> VehicleState {
+    vehicle(position, true, FlightMode::Offboard, stamp)
+}
+
+/// Rays in every direction from `center` to the ground or to a wall 20 m
+/// away: known free space all around the UAV, in a world-aligned frame.
+fn open_field(center: DVec3) -> Vec<Vec3> {
+    let mut points = Vec::new();
+    for el in -40..=30 {
+        for az in 0..180 {
+            let (el, az) = (f64::from(el).to_radians(), f64::from(az * 2).to_radians());
+            let dir = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let to_ground = (dir.z < 0.0).then(|| -center.z / dir.z);
+            let to_wall = 20.0 / el.cos();
+            let range = to_ground.map_or(to_wall, |g| g.min(to_wall));
+            points.push((dir * range).as_vec3());
+        }
+    }
+    points
+}
+
+fn frame(position: DVec3, stamp: Nanos, depth_m: f32) -> CameraFrame {
+    CameraFrame {
+        stamp,
+        rgb: vec![90; (W * W * 3) as usize],
+        depth: DepthFrame::new(W, W, vec![depth_m; (W * W) as usize]).unwrap(),
+        intrinsics: Intrinsics {
+            fx: 448.0,
+            fy: 448.0,
+            cx: 448.0,
+            cy: 448.0,
+            width: W,
+            height: W,
+        },
+        world_from_body: Pose::from_position_yaw(position, 0.0).unwrap(),
+    }
+}
+
+fn reply(request_id: u64, relation: Relation) -> GroundingReply {
+    let grounding = Grounding::new(
+        [448.0, 448.0],
+        [388.0, 388.0, 508.0, 508.0],
+        relation,
+        0.9,
+        ImageSize::GROUNDING,
+    )
+    .unwrap();
+    GroundingReply {
+        request_id,
+        model: "test".into(),
+        attempts: 1,
+        timings: Timings::default(),
+        outcome: Outcome::Grounded {
+            image: ImageSize::GROUNDING,
+            grounding,
+            second: None,
+        },
+    }
+}
+
+/// Ticks through start-up and take-off; returns the time of the last tick.
+fn take_off(p: &mut Pilot) -> Nanos {
+    take_off_tick(p).0
+}
+
+/// [`take_off`] with the tick that reached the altitude.
+fn take_off_tick(p: &mut Pilot) -> (Nanos, Tick) {
+    let ground = DVec3::ZERO;
+    let position_mode = FlightMode::Position(PositionSubMode::Position);
+    let t = p.tick(
+        0,
+        Some(&vehicle(ground, false, position_mode, 0)),
+        LinkStatus::Up,
+    );
+    assert_eq!(t.commands, vec![PilotCommand::StartOffboard]);
+    let hold = t.setpoint.expect("warm-up stream");
+    assert_eq!(hold.position_enu(), ground);
+    let t = p.tick(20 * MS, Some(&flying(ground, 20 * MS)), LinkStatus::Up);
+    assert_eq!(t.mission.unwrap().mode, Mode::TakingOff);
+    assert!(t.commands.is_empty(), "offboard is asked for once");
+    let up = DVec3::new(0.0, 0.0, ALTITUDE);
+    let t = p.tick(40 * MS, Some(&flying(up, 40 * MS)), LinkStatus::Up);
+    let out = t.mission.as_ref().unwrap();
+    assert!(!matches!(out.mode, Mode::Idle | Mode::TakingOff), "{out:?}");
+    (40 * MS, t)
+}
+
+#[test]
+fn nothing_is_sent_before_the_first_vehicle_state() {
+    let mut p = pilot("fly to the front of the car");
+    let t = p.tick(0, None, LinkStatus::Waiting);
+    assert_eq!(t, Tick::empty());
+    assert!(!p.capture_wanted(0));
+}
+
+#[test]
+fn a_query_carries_the_clause_and_its_reply_is_lifted_with_its_own_capture() {
+    let mut p = pilot("fly to the front of the car");
+    let mut now = take_off(&mut p);
+    assert_eq!(p.mode(), Mode::Hovering, "no anchor yet");
+    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let pose = Pose::from_position_yaw(here, 0.0).unwrap();
+    p.on_lidar(&open_field(here), &pose, now).unwrap();
+    assert!(p.capture_wanted(now));
+    p.on_camera(frame(here, now, 10.0)).unwrap();
+    now += 20 * MS;
+    let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
+    let query = t.query.expect("a query is due");
+    assert_eq!(query.clause(), "fly to the front of the car");
+    assert_eq!(query.image_size(), ImageSize::GROUNDING);
+    assert_eq!(query.capture_stamp_nanos(), now - 20 * MS);
+    assert_eq!(p.pending_request(), Some(query.request_id()));
+    assert!(!p.capture_wanted(now), "one query at a time");
+    // The UAV moves 5 m north and a newer frame arrives before the reply.
+    let moved = DVec3::new(0.0, 5.0, ALTITUDE);
+    now += 500 * MS;
+    p.on_camera(frame(moved, now, 10.0)).unwrap();
+    let handled = p.on_reply(now, &reply(query.request_id(), Relation::Front));
+    let ReplyHandling::Applied(report) = handled else {
+        panic!("{handled:?}");
+    };
+    // Lifted from the capture pose: camera 0.1 m ahead, 0.05 m up, 10 m deep.
+    let object = report.lifted[0].object_world;
+    assert!(
+        (object - DVec3::new(10.1, 0.0, 2.55)).length() < 0.05,
+        "{object}"
+    );
+    assert_eq!(report.outcome.kind(), "accepted");
+    // The mission tracks the anchor on the next tick.
+    now += 20 * MS;
+    let t = p.tick(now, Some(&flying(moved, now)), LinkStatus::Up);
+    let out = t.mission.unwrap();
+    assert_eq!(out.mode, Mode::Tracking);
+    assert!(matches!(out.request, TrajectoryRequest::Track { .. }));
+    assert!(t.setpoint.is_some());
+    assert_eq!(p.counters().replies, 1);
+}
+
+#[test]
+fn foreign_late_and_missing_replies_are_discarded_and_counted() {
+    let mut p = pilot("fly to the front of the car");
+    let mut now = take_off(&mut p);
+    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let pose = Pose::from_position_yaw(here, 0.0).unwrap();
+    p.on_lidar(&open_field(here), &pose, now).unwrap();
+    p.on_camera(frame(here, now, 10.0)).unwrap();
+    let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
+    let id = t.query.unwrap().request_id();
+    assert_eq!(
+        p.on_reply(now, &reply(id + 7, Relation::Front)),
+        ReplyHandling::Discarded(DiscardReason::WrongRequest {
+            expected: id,
+            got: id + 7
+        })
+    );
+    // Past the budget plus the link allowance the query is given up.
+    let wait = secs(2.1);
+    now += wait + MS;
+    let late = p.on_reply(now, &reply(id, Relation::Front));
+    assert_eq!(
+        late,
+        ReplyHandling::Discarded(DiscardReason::Late {
+            request_id: id,
+            by_nanos: MS
+        })
+    );
+    assert_eq!(p.pending_request(), None);
+    assert_eq!(
+        p.on_reply(now, &reply(id, Relation::Front)),
+        ReplyHandling::Discarded(DiscardReason::NotPending { request_id: id })
+    );
+    let c = p.counters();
+    assert_eq!(
+        (c.replies, c.replies_discarded, c.deadline_misses),
+        (0, 3, 1)
+    );
+    assert!(
+        p.core().anchor().is_none(),
+        "nothing discarded reached the anchor"
+    );
+}
+
+#[test]
+fn a_query_with_no_reply_times_out_and_the_mission_hears_of_it() {
+    let mut p = pilot("fly to the front of the car");
+    let mut now = take_off(&mut p);
+    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    p.on_camera(frame(here, now, 10.0)).unwrap();
+    let id = p
+        .tick(now, Some(&flying(here, now)), LinkStatus::Up)
+        .query
+        .unwrap()
+        .request_id();
+    now += secs(2.0);
+    let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
+    assert_eq!(t.deadline_missed, None, "2.0 s is within 1.8 s + 0.3 s");
+    now += secs(0.2);
+    let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
+    assert_eq!(t.deadline_missed, Some(id));
+    assert_eq!(p.counters().deadline_misses, 1);
+    // The miss asks for re-grounding: a fresh frame is wanted at once.
+    assert!(p.capture_wanted(now));
+}
+
+#[test]
+fn a_stale_frame_is_not_sent() {
+    let mut p = pilot("fly to the front of the car");
+    let mut now = take_off(&mut p);
+    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    p.on_camera(frame(here, now, 10.0)).unwrap();
+    now += secs(0.6);
+    let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
+    assert!(
+        t.query.is_none(),
+        "a 0.6 s old view is past max_capture_age_s"
+    );
+    assert!(p.capture_wanted(now));
+}
+
+#[test]
+fn bad_frames_are_refused_and_the_previous_capture_kept() {
+    let mut p = pilot("fly to the front of the car");
+    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    p.on_camera(frame(here, 100 * MS, 10.0)).unwrap();
+    let mut short = frame(here, 200 * MS, 10.0);
+    short.rgb.truncate(10);
+    assert!(matches!(p.on_camera(short), Err(CaptureError::Camera(_))));
+    assert!(matches!(
+        p.on_camera(frame(here, 50 * MS, 10.0)),
+        Err(CaptureError::OutOfOrder { .. })
+    ));
+    let mut mismatched = frame(here, 300 * MS, 10.0);
+    mismatched.depth = DepthFrame::new(4, 4, vec![1.0; 16]).unwrap();
+    assert!(matches!(
+        p.on_camera(mismatched),
+        Err(CaptureError::SizeMismatch { .. })
+    ));
+    assert_eq!(p.counters().frames, 1);
+    assert_eq!(p.counters().frames_refused, 3);
+}
+
+#[test]
+fn a_cloud_rejection_is_applied_as_a_reply_and_keeps_no_anchor() {
+    let mut p = pilot("fly to the front of the car");
+    let now = take_off(&mut p);
+    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    p.on_camera(frame(here, now, 10.0)).unwrap();
+    let id = p
+        .tick(now, Some(&flying(here, now)), LinkStatus::Up)
+        .query
+        .unwrap()
+        .request_id();
+    let mut rejected = reply(id, Relation::Front);
+    rejected.outcome = Outcome::Rejected {
+        reason: RejectionReason::InvalidOutput,
+        detail: "prose".into(),
+    };
+    let ReplyHandling::Applied(report) = p.on_reply(now + MS, &rejected) else {
+        panic!("a rejection is still a reply");
+    };
+    assert_eq!(report.outcome.kind(), "invalid_output");
+    assert!(p.core().anchor().is_none());
+    let status = p.status(now + MS);
+    assert_eq!(status.last_outcome.as_deref(), Some("invalid_output"));
+    let detail = status.last_detail.unwrap();
+    assert!(detail.contains("prose"), "{detail}");
+}
+
+#[test]
+fn a_land_request_goes_to_px4_once_and_stops_the_stream() {
+    let mut p = pilot("land");
+    let (mut now, first) = take_off_tick(&mut p);
+    assert_eq!(p.mode(), Mode::Landing);
+    assert_eq!(first.commands, vec![PilotCommand::Land]);
+    assert_eq!(first.setpoint, None);
+    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let mut lands = 1;
+    for _ in 0..5 {
+        now += 20 * MS;
+        let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
+        lands += t
+            .commands
+            .iter()
+            .filter(|c| **c == PilotCommand::Land)
+            .count();
+        if lands > 0 {
+            assert_eq!(t.setpoint, None);
+        }
+    }
+    assert_eq!(lands, 1);
+    // PX4 disarms on touch-down: the mission completes on the ground.
+    now += 20 * MS;
+    let ground = vehicle(DVec3::ZERO, false, FlightMode::Offboard, now);
+    let out = p.tick(now, Some(&ground), LinkStatus::Up).mission.unwrap();
+    assert_eq!(out.mode, Mode::MissionComplete);
+}
+
+#[test]
+fn an_instruction_with_no_clause_is_refused() {
+    assert!(matches!(
+        Pilot::new("", uav(), PilotConfig::default()),
+        Err(PilotError::Instruction(_))
+    ));
+    let config = PilotConfig {
+        jpeg_quality: 0,
+        ..PilotConfig::default()
+    };
+    assert!(matches!(
+        Pilot::new("land", uav(), config),
+        Err(PilotError::Config(PilotConfigError::Invalid {
+            field: "jpeg_quality",
+            ..
+        }))
+    ));
+}
