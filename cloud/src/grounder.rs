@@ -29,7 +29,7 @@ use crate::deadline::{nanos_to_us, Deadline, RetryPolicy};
 use crate::error::Result;
 use crate::json_mode::{classify, error_message, Failure, JsonMode, Negotiation};
 use crate::metrics::{CallResult, Metrics};
-use crate::mllm::{CallError, MllmClient};
+use crate::mllm::{CallError, ChatEndpoint, MllmClient};
 use crate::profile::CoordinateProfile;
 
 /// A reply and what a caller may want to know beyond it.
@@ -85,7 +85,7 @@ impl CallStats {
 /// endpoint, coordinate profile, retry policy and metrics.
 #[derive(Debug)]
 pub struct Grounder {
-    client: MllmClient,
+    client: Arc<dyn ChatEndpoint>,
     model: String,
     profile: CoordinateProfile,
     negotiation: Mutex<Negotiation>,
@@ -100,11 +100,23 @@ impl Grounder {
     /// A grounder for the configured endpoint.
     pub fn new(config: &Config, key: Option<ApiKey>, metrics: Arc<Metrics>) -> Result<Self> {
         config.validate()?;
+        let client = MllmClient::new(&config.mllm, key)?;
+        Self::with_endpoint(config, Arc::new(client), metrics)
+    }
+
+    /// A grounder that posts to `endpoint` instead of the configured URL
+    /// (an in-process model); everything else comes from `config`.
+    pub fn with_endpoint(
+        config: &Config,
+        endpoint: Arc<dyn ChatEndpoint>,
+        metrics: Arc<Metrics>,
+    ) -> Result<Self> {
+        config.validate()?;
         let mllm = &config.mllm;
         let negotiation = Negotiation::new(mllm.json_mode);
         metrics.set_json_mode(negotiation.mode());
         Ok(Grounder {
-            client: MllmClient::new(mllm, key)?,
+            client: endpoint,
             model: mllm.model.clone(),
             profile: mllm.coordinates.resolve(&mllm.model, mllm.qwen_resize()),
             negotiation: Mutex::new(negotiation),
@@ -578,6 +590,75 @@ mod tests {
         assert_eq!(
             (a.attempts, a.model_nanos, a.first_call_nanos),
             (3, 30, Some(3))
+        );
+    }
+
+    /// An in-process endpoint that answers from a script, in order, and
+    /// keeps the bodies it was sent (a test double for a model).
+    #[derive(Debug)]
+    struct ScriptedEndpointForTests {
+        answers: Mutex<Vec<&'static str>>,
+        bodies: Mutex<Vec<String>>,
+    }
+
+    impl ChatEndpoint for ScriptedEndpointForTests {
+        fn post(&self, body: Vec<u8>) -> crate::mllm::ChatFuture<'_> {
+            self.bodies
+                .lock()
+                .unwrap()
+                .push(String::from_utf8(body).unwrap());
+            let text = self.answers.lock().unwrap().remove(0);
+            let body = serde_json::json!({
+                "choices": [{"index": 0, "message": {"role": "assistant", "content": text},
+                             "finish_reason": "stop"}]
+            });
+            Box::pin(std::future::ready(Ok(crate::mllm::HttpAnswer {
+                status: 200,
+                body: body.to_string().into_bytes(),
+                retry_after: None,
+            })))
+        }
+
+        fn url(&self) -> &str {
+            "in-process"
+        }
+
+        fn scrub(&self, text: &str) -> String {
+            text.to_owned()
+        }
+    }
+
+    #[test]
+    fn an_in_process_endpoint_gets_the_same_prompt_parse_and_repair_path() {
+        let endpoint = Arc::new(ScriptedEndpointForTests {
+            answers: Mutex::new(vec![
+                "Sure! The car is here: {\"point\": [450, 460]",
+                "{\"point\":[450,460],\"box\":[400,420,500,500],\"relation\":\"none\",\"confidence\":0.8}",
+            ]),
+            bodies: Mutex::new(Vec::new()),
+        });
+        let mut config = Config::default();
+        config.mllm.model = "Qwen/Qwen2.5-VL-32B-Instruct".into();
+        let metrics = Arc::new(Metrics::default());
+        let grounder = Grounder::with_endpoint(&config, endpoint.clone(), metrics).unwrap();
+        assert_eq!(grounder.endpoint(), "in-process");
+        let (payload, attachment) = query("uav-1");
+        let q = decode_query("fly0/uav/uav-1/grounding", &payload, Some(&attachment)).unwrap();
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap();
+        let grounded = runtime.block_on(grounder.ground(&q, grounder.now_nanos()));
+        assert_eq!(grounded.reply.attempts, 2, "one call and one repair");
+        let Outcome::Grounded { grounding, .. } = grounded.reply.outcome else {
+            panic!("{:?}", grounded.reply.outcome);
+        };
+        assert_eq!((grounding.point().x, grounding.point().y), (450.0, 460.0));
+        let bodies = endpoint.bodies.lock().unwrap();
+        assert!(bodies[0].contains("fly to the red car") && bodies[0].contains("image_url"));
+        assert!(
+            !bodies[1].contains("image_url"),
+            "the repair sends no image"
         );
     }
 }

@@ -37,6 +37,24 @@ pub enum CallError {
     TooLarge(usize),
 }
 
+/// Where the grounder sends its chat-completions bodies: the HTTP client in
+/// the service, or a model in the same process (the simulator's lock-step
+/// runner), so that both run the same prompt, JSON-mode, parse and repair
+/// path.
+pub trait ChatEndpoint: Send + Sync + std::fmt::Debug {
+    /// Posts one JSON body and returns the whole answer. No timeout of its
+    /// own: the caller abandons the future at the query's deadline.
+    fn post(&self, body: Vec<u8>) -> ChatFuture<'_>;
+    /// The endpoint, for logs and `/healthz`.
+    fn url(&self) -> &str;
+    /// `text` without any secret in it (the API key).
+    fn scrub(&self, text: &str) -> String;
+}
+
+/// The future a [`ChatEndpoint`] answers with.
+pub type ChatFuture<'a> =
+    std::pin::Pin<Box<dyn std::future::Future<Output = Result<HttpAnswer, CallError>> + Send + 'a>>;
+
 /// The model-server client. Cheap to clone (the connection pool is shared).
 #[derive(Clone)]
 pub struct MllmClient {
@@ -155,5 +173,19 @@ impl MllmClient {
         } else {
             CallError::Transport(text)
         }
+    }
+}
+
+impl ChatEndpoint for MllmClient {
+    fn post(&self, body: Vec<u8>) -> ChatFuture<'_> {
+        Box::pin(MllmClient::post(self, body))
+    }
+
+    fn url(&self) -> &str {
+        MllmClient::url(self)
+    }
+
+    fn scrub(&self, text: &str) -> String {
+        MllmClient::scrub(self, text)
     }
 }
