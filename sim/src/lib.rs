@@ -14,7 +14,8 @@
 //! * [`autopilot`]: the PX4-like MAVLink autopilot (sans-I/O) and its UDP
 //!   transport;
 //! * [`world`]: everything advanced together in lock-step virtual time;
-//! * [`realtime`]: the same world paced by the wall clock.
+//! * [`realtime`]: the same world paced by the wall clock;
+//! * [`plot`]: the top-down picture of a flight.
 //!
 //! Frames and units follow `DESIGN.md`: world ENU, body FLU, camera optical;
 //! NED appears only inside [`autopilot`]. Time is `i64` nanoseconds handed
@@ -25,6 +26,7 @@ pub mod camera;
 pub mod collision;
 pub mod geometry;
 pub mod lidar;
+pub mod plot;
 pub mod realtime;
 pub mod rng;
 pub mod scene;

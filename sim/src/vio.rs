@@ -123,6 +123,13 @@ impl Vio {
         rotate_z(p_world, self.drift_yaw) + self.drift_position
     }
 
+    /// The true world point the estimator calls `p_estimated` (the inverse
+    /// of [`Vio::estimate_point`]): how a metric evaluator brings the
+    /// edge's anchors back into the ground-truth frame.
+    pub fn true_point(&self, p_estimated: DVec3) -> DVec3 {
+        rotate_z(p_estimated - self.drift_position, -self.drift_yaw)
+    }
+
     /// A world vector (velocity) as the estimator sees it.
     pub fn estimate_vector(&self, v_world: DVec3) -> DVec3 {
         rotate_z(v_world, self.drift_yaw)
@@ -183,6 +190,8 @@ mod tests {
         let truth = Pose::from_position_yaw(DVec3::new(200.0, 0.0, 2.0), 0.0).expect("pose");
         let est = flying.estimate(&truth);
         assert!((est.translation() - truth.translation()).length() > 0.01);
+        let back = flying.true_point(est.translation());
+        assert!((back - truth.translation()).length() < 1e-9, "{back}");
         let m1 = flying.measure(&truth, 5);
         assert_eq!(m1, flying.measure(&truth, 5));
         assert_ne!(m1, flying.measure(&truth, 6));
