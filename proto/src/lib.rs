@@ -11,7 +11,8 @@
 //! * [`schema`] — the contract as a JSON Schema value for `json_schema` mode;
 //! * [`keys`] — zenoh key expressions of every channel;
 //! * [`edge_to_cloud`] / [`cloud_to_edge`] — the grounding query and reply,
-//!   their wire encodings and [`PROTOCOL_VERSION`].
+//!   their wire encodings and [`PROTOCOL_VERSION`];
+//! * [`sensors`] — the camera, LiDAR and pose streams to the edge.
 //!
 //! The wire format is documented byte for byte, with a Python client, in the
 //! crate's `README.md`.
@@ -26,6 +27,7 @@ mod parse;
 pub mod prompt;
 pub mod relation;
 pub mod schema;
+pub mod sensors;
 mod wire;
 
 pub use error::GroundingError;
