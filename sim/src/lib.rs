@@ -14,7 +14,11 @@
 //! * [`autopilot`]: the PX4-like MAVLink autopilot (sans-I/O) and its UDP
 //!   transport;
 //! * [`world`]: everything advanced together in lock-step virtual time;
-//! * [`realtime`]: the same world paced by the wall clock.
+//! * [`realtime`]: the same world paced by the wall clock;
+//! * [`episode`]: benchmark episodes (JSONL format, ground truth by the
+//!   paper's rule, reachability, the seeded generator);
+//! * [`metrics`]: per-episode flight metrics from ground truth and their
+//!   aggregation (JSONL, Markdown).
 //!
 //! Frames and units follow `DESIGN.md`: world ENU, body FLU, camera optical;
 //! NED appears only inside [`autopilot`]. Time is `i64` nanoseconds handed
@@ -23,8 +27,10 @@
 pub mod autopilot;
 pub mod camera;
 pub mod collision;
+pub mod episode;
 pub mod geometry;
 pub mod lidar;
+pub mod metrics;
 pub mod realtime;
 pub mod rng;
 pub mod scene;

@@ -1,0 +1,1 @@
+//! Flight metrics (in progress).
