@@ -580,22 +580,7 @@ impl<'c> Generator<'c> {
         })
     }
 
-    fn object_relation(&self, rng: &mut Rng, v0: DVec3) -> Draw<Draft> {
-        let relation = random_relation(
-            rng,
-            &[
-                Relation::Front,
-                Relation::Behind,
-                Relation::Left,
-                Relation::Right,
-                Relation::Above,
-                Relation::Below,
-                Relation::Near,
-                Relation::Around,
-                Relation::Inside,
-                Relation::Between,
-            ],
-        );
+    fn object_relation(&self, rng: &mut Rng, v0: DVec3, relation: Relation) -> Draw<Draft> {
         if relation == Relation::Between {
             self.between(rng, v0)
         } else {
@@ -925,13 +910,37 @@ fn budget_s(reference_m: f64, clauses: usize) -> f64 {
     (raw / 10.0).ceil() * 10.0
 }
 
+/// The relations of object + relation episodes, in turn, so that every
+/// relation is covered however rare its referents are.
+pub const RELATION_CYCLE: [Relation; 10] = [
+    Relation::Front,
+    Relation::Left,
+    Relation::Above,
+    Relation::Near,
+    Relation::Behind,
+    Relation::Right,
+    Relation::Between,
+    Relation::Around,
+    Relation::Inside,
+    Relation::Below,
+];
+
+/// What one episode must be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Spec {
+    ty: InstructionType,
+    /// For object + relation: the relation.
+    relation: Relation,
+}
+
 fn attempt(
     ctx: &SceneCtx,
     reach: &mut Reach<'_>,
-    ty: InstructionType,
+    spec: Spec,
     rng: &mut Rng,
     id: &str,
 ) -> Draw<Episode> {
+    let ty = spec.ty;
     let g = Generator::new(ctx);
     let start = g.sample_start(rng)?;
     let v0 = start + DVec3::Z * ctx.takeoff_m;
@@ -940,7 +949,7 @@ fn attempt(
             g.single(rng, v0, &[Relation::None], Visibility::Visible)?
         }
         InstructionType::ObjectDirection => g.object_direction(rng, v0)?,
-        InstructionType::ObjectRelation => g.object_relation(rng, v0)?,
+        InstructionType::ObjectRelation => g.object_relation(rng, v0, spec.relation)?,
         InstructionType::MultiStep => g.multi_step(rng, v0)?,
         InstructionType::AmbiguousRepeated => g.ambiguous(rng, v0)?,
         InstructionType::TemporarilyInvisible => g.invisible(rng, v0)?,
@@ -1039,6 +1048,18 @@ pub fn generate(options: &GenerateOptions) -> Result<(Vec<Episode>, GenerateStat
     let schedule = type_schedule(options.count);
     let mut stats = GenerateStats::default();
     let mut episodes = Vec::with_capacity(options.count);
+    let mut relation_turn = 0;
+    let specs: Vec<Spec> = schedule
+        .iter()
+        .map(|&ty| {
+            let mut relation = Relation::None;
+            if ty == InstructionType::ObjectRelation {
+                relation = RELATION_CYCLE[relation_turn % RELATION_CYCLE.len()];
+                relation_turn += 1;
+            }
+            Spec { ty, relation }
+        })
+        .collect();
     let groups = options.count.div_ceil(options.episodes_per_scene);
     for group in 0..groups {
         let kind = kinds[group % kinds.len()];
@@ -1051,13 +1072,14 @@ pub fn generate(options: &GenerateOptions) -> Result<(Vec<Episode>, GenerateStat
         let lo = group * options.episodes_per_scene;
         let hi = (lo + options.episodes_per_scene).min(options.count);
         for index in lo..hi {
-            let ty = schedule[index];
+            let spec = specs[index];
+            let ty = spec.ty;
             let id = format!("ep-{}-{index:04}", options.seed);
             let mut rng = Rng::stream(options.seed, index as u64);
             let mut found = None;
             for _ in 0..ATTEMPTS_PER_SCENE {
                 stats.attempts += 1;
-                match attempt(&ctx, &mut reach, ty, &mut rng, &id) {
+                match attempt(&ctx, &mut reach, spec, &mut rng, &id) {
                     Ok(e) => {
                         found = Some(e);
                         break;
@@ -1081,7 +1103,7 @@ pub fn generate(options: &GenerateOptions) -> Result<(Vec<Episode>, GenerateStat
                     Reach::new(other.truth.world(), other.scene.extent_m, other.truth.band());
                 for _ in 0..ATTEMPTS_PER_SCENE {
                     stats.attempts += 1;
-                    match attempt(&other, &mut other_reach, ty, &mut rng, &id) {
+                    match attempt(&other, &mut other_reach, spec, &mut rng, &id) {
                         Ok(e) => {
                             found = Some(e);
                             break;

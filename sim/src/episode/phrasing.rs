@@ -159,8 +159,11 @@ fn direction_phrase(rng: &mut Rng, d: ViewDirection) -> &'static str {
 
 fn landmark_phrase(rng: &mut Rng, side: LandmarkSide) -> &'static str {
     match side {
-        LandmarkSide::Left => pick(rng, &["left of", "just left of", "on the left of"]),
-        LandmarkSide::Right => pick(rng, &["right of", "just right of", "on the right of"]),
+        // Not "just left of" (the parser keeps "just" in the noun phrase)
+        // nor "to the left of" (after "through"/"over" the parser reads a
+        // "to" phrase as the destination).
+        LandmarkSide::Left => pick(rng, &["left of", "on the left of"]),
+        LandmarkSide::Right => pick(rng, &["right of", "on the right of"]),
         LandmarkSide::Behind => pick(rng, &["behind", "beyond"]),
         LandmarkSide::InFront => pick(rng, &["in front of"]),
         LandmarkSide::Next => pick(rng, &["next to", "near", "beside", "by"]),

@@ -37,6 +37,9 @@ const MIN_STEP_M: f64 = 0.05;
 /// bounds the cost on long, winding paths.
 const SHORTCUT_WINDOW: usize = 64;
 
+/// Passes of [`Reach::relax`].
+const RELAX_PASSES: usize = 30;
+
 /// The lazily evaluated grid of one scene.
 pub struct Reach<'a> {
     world: &'a CollisionWorld,
@@ -267,7 +270,39 @@ impl<'a> Reach<'a> {
         let mut points = vec![from];
         points.extend(nodes.into_iter().map(|n| self.position(n)));
         points.push(to);
-        Some(self.shortcut(&points))
+        let mut taut = self.shortcut(&points);
+        self.relax(&mut taut);
+        Some(taut)
+    }
+
+    /// Elastic-band relaxation: each interior vertex moves towards the
+    /// midpoint of its neighbours as far as its two segments stay free. The
+    /// shortcut's vertices are grid nodes; this pulls them onto the
+    /// obstacles' clearance boundary, where the true shortest path bends.
+    fn relax(&self, points: &mut [DVec3]) {
+        for _ in 0..RELAX_PASSES {
+            let mut moved = false;
+            for i in 1..points.len().saturating_sub(1) {
+                let (prev, here, next) = (points[i - 1], points[i], points[i + 1]);
+                let mid = 0.5 * (prev + next);
+                let mut t = 1.0;
+                while t > 1.0 / 256.0 {
+                    let p = here + (mid - here) * t;
+                    t *= 0.5;
+                    if (p - here).length() < 1e-3 {
+                        break;
+                    }
+                    if self.segment_free(prev, p) && self.segment_free(p, next) {
+                        points[i] = p;
+                        moved = true;
+                        break;
+                    }
+                }
+            }
+            if !moved {
+                break;
+            }
+        }
     }
 
     /// Greedy string pulling: from each kept point, jump to the farthest
