@@ -4,6 +4,7 @@
 //! fly0-sim generate --kind campus --seed 7 --out campus-7.toml
 //! fly0-sim render --scene campus-7.toml --out frames/ --z 3 --yaw-deg 90
 //! fly0-sim world --scene campus-7.toml            # MAVLink on 127.0.0.1:14580 → :14540
+//! fly0-sim episodes --count 100 --seed 7 --out episodes.jsonl
 //! ```
 
 use std::net::SocketAddr;
@@ -140,6 +141,24 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         noise_seed: u64,
     },
+    /// Generate benchmark episodes (JSONL, format in sim/README.md).
+    Episodes {
+        /// Number of episodes.
+        #[arg(long, default_value_t = 100)]
+        count: usize,
+        /// Master seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output file (.jsonl).
+        #[arg(long)]
+        out: PathBuf,
+        /// Scene kinds to use in turn.
+        #[arg(long, value_delimiter = ',', default_values = ["park", "campus", "street"])]
+        kinds: Vec<Kind>,
+        /// Episodes per generated scene.
+        #[arg(long, default_value_t = fly0_sim::episode::generate::DEFAULT_EPISODES_PER_SCENE)]
+        per_scene: usize,
+    },
 }
 
 fn main() -> Result<()> {
@@ -251,6 +270,39 @@ fn main() -> Result<()> {
             println!(
                 "{} steps ({} late), {} scans, {} frames; min clearance {:.2} m, {} collision steps",
                 report.steps, report.late_steps, report.scans, report.frames, m.min_clearance_m, m.collision_steps
+            );
+        }
+        Cmd::Episodes {
+            count,
+            seed,
+            out,
+            kinds,
+            per_scene,
+        } => {
+            use fly0_sim::episode::generate::{generate as generate_episodes, GenerateOptions};
+            let options = GenerateOptions {
+                kinds: kinds.into_iter().map(SceneKind::from).collect(),
+                episodes_per_scene: per_scene,
+                ..GenerateOptions::new(count, seed)
+            };
+            let started = std::time::Instant::now();
+            let (episodes, stats) = generate_episodes(&options)?;
+            let took = started.elapsed();
+            fly0_sim::episode::save(&episodes, &out)
+                .with_context(|| format!("writing {}", out.display()))?;
+            let mut by_type = std::collections::BTreeMap::new();
+            for e in &episodes {
+                *by_type.entry(e.instruction_type.name()).or_insert(0usize) += 1;
+            }
+            println!(
+                "{}: {} episodes in {} scenes, {:.2} s ({} draws; dropped {:?}); types {:?}",
+                out.display(),
+                episodes.len(),
+                stats.scenes,
+                took.as_secs_f64(),
+                stats.attempts,
+                stats.rejected,
+                by_type
             );
         }
     }

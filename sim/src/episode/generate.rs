@@ -317,7 +317,11 @@ fn round_to(v: f64, per_unit: f64) -> f64 {
 }
 
 fn round_point(p: DVec3) -> DVec3 {
-    DVec3::new(round_to(p.x, 100.0), round_to(p.y, 100.0), round_to(p.z, 100.0))
+    DVec3::new(
+        round_to(p.x, 100.0),
+        round_to(p.y, 100.0),
+        round_to(p.z, 100.0),
+    )
 }
 
 struct Generator<'c> {
@@ -514,7 +518,11 @@ impl<'c> Generator<'c> {
         let referent = draw(rng, &pool).ok_or(Reject::NoReferent)?;
         let direction = draw(
             rng,
-            &[ViewDirection::Left, ViewDirection::Right, ViewDirection::Ahead],
+            &[
+                ViewDirection::Left,
+                ViewDirection::Right,
+                ViewDirection::Ahead,
+            ],
         )
         .unwrap_or(ViewDirection::Ahead);
         // ENU yaw is counter-clockwise: a target on the left has a bearing
@@ -525,8 +533,11 @@ impl<'c> Generator<'c> {
             ViewDirection::Ahead => rng.range(-3.0, 3.0),
         };
         let centre = self.ctx.centre(referent);
-        let yaw = round_to((bearing(v0, centre) - off_deg.to_radians()).to_degrees(), 10.0)
-            .to_radians();
+        let yaw = round_to(
+            (bearing(v0, centre) - off_deg.to_radians()).to_degrees(),
+            10.0,
+        )
+        .to_radians();
         if !in_view(v0, yaw, centre) {
             return Err(Reject::NotInView);
         }
@@ -640,8 +651,9 @@ impl<'c> Generator<'c> {
             };
             // Later clauses are grounded after turning to the referent.
             let frame_yaw = bearing(viewpoint, self.ctx.centre(referent));
-            let clause =
-                self.clause(rng, relation, referent, None, viewpoint, frame_yaw, np, head)?;
+            let clause = self.clause(
+                rng, relation, referent, None, viewpoint, frame_yaw, np, head,
+            )?;
             if horizontal(DVec3::from_array(clause.truth.endpoint_m), viewpoint) < MIN_CLAUSE_HOP_M
             {
                 return Err(Reject::TooClose);
@@ -945,9 +957,7 @@ fn attempt(
     let start = g.sample_start(rng)?;
     let v0 = start + DVec3::Z * ctx.takeoff_m;
     let mut draft = match ty {
-        InstructionType::ObjectOnly => {
-            g.single(rng, v0, &[Relation::None], Visibility::Visible)?
-        }
+        InstructionType::ObjectOnly => g.single(rng, v0, &[Relation::None], Visibility::Visible)?,
         InstructionType::ObjectDirection => g.object_direction(rng, v0)?,
         InstructionType::ObjectRelation => g.object_relation(rng, v0, spec.relation)?,
         InstructionType::MultiStep => g.multi_step(rng, v0)?,
@@ -1024,11 +1034,33 @@ pub fn type_schedule(count: usize) -> Vec<InstructionType> {
                 let want = f64::from(t.paper_share_percent()) / 100.0 * n as f64;
                 (i, want - counts[i] as f64)
             })
-            .fold((0, f64::NEG_INFINITY), |acc, x| if x.1 > acc.1 { x } else { acc });
+            .fold(
+                (0, f64::NEG_INFINITY),
+                |acc, x| if x.1 > acc.1 { x } else { acc },
+            );
         counts[best] += 1;
         out.push(InstructionType::ALL[best]);
     }
     out
+}
+
+/// Up to [`ATTEMPTS_PER_SCENE`] draws of one episode in one scene.
+fn draw_in(
+    ctx: &SceneCtx,
+    reach: &mut Reach<'_>,
+    spec: Spec,
+    rng: &mut Rng,
+    id: &str,
+    stats: &mut GenerateStats,
+) -> Option<Episode> {
+    for _ in 0..ATTEMPTS_PER_SCENE {
+        stats.attempts += 1;
+        match attempt(ctx, reach, spec, rng, id) {
+            Ok(e) => return Some(e),
+            Err(r) => *stats.rejected.entry(r.name()).or_default() += 1,
+        }
+    }
+    None
 }
 
 /// Generates `options.count` episodes.
@@ -1045,13 +1077,10 @@ pub fn generate(options: &GenerateOptions) -> Result<(Vec<Episode>, GenerateStat
     if options.episodes_per_scene == 0 {
         return Err(GenerateError::NoEpisodesPerScene);
     }
-    let schedule = type_schedule(options.count);
-    let mut stats = GenerateStats::default();
-    let mut episodes = Vec::with_capacity(options.count);
     let mut relation_turn = 0;
-    let specs: Vec<Spec> = schedule
-        .iter()
-        .map(|&ty| {
+    let specs: Vec<Spec> = type_schedule(options.count)
+        .into_iter()
+        .map(|ty| {
             let mut relation = Relation::None;
             if ty == InstructionType::ObjectRelation {
                 relation = RELATION_CYCLE[relation_turn % RELATION_CYCLE.len()];
@@ -1060,68 +1089,43 @@ pub fn generate(options: &GenerateOptions) -> Result<(Vec<Episode>, GenerateStat
             Spec { ty, relation }
         })
         .collect();
-    let groups = options.count.div_ceil(options.episodes_per_scene);
-    for group in 0..groups {
+    let mut stats = GenerateStats::default();
+    let mut episodes = Vec::with_capacity(options.count);
+    for (group, chunk) in specs.chunks(options.episodes_per_scene).enumerate() {
         let kind = kinds[group % kinds.len()];
         let scene_seed = hash3(options.seed, group as u64, 0x5CE, 0) % 100_000;
-        let Some(ctx) = SceneCtx::new(kind, scene_seed) else {
-            return Err(GenerateError::NoKinds);
-        };
+        let ctx = SceneCtx::new(kind, scene_seed).ok_or(GenerateError::NoKinds)?;
         stats.scenes += 1;
         let mut reach = Reach::new(ctx.truth.world(), ctx.scene.extent_m, ctx.truth.band());
-        let lo = group * options.episodes_per_scene;
-        let hi = (lo + options.episodes_per_scene).min(options.count);
-        for index in lo..hi {
-            let spec = specs[index];
-            let ty = spec.ty;
+        for (k, spec) in chunk.iter().enumerate() {
+            let index = group * options.episodes_per_scene + k;
             let id = format!("ep-{}-{index:04}", options.seed);
             let mut rng = Rng::stream(options.seed, index as u64);
-            let mut found = None;
-            for _ in 0..ATTEMPTS_PER_SCENE {
-                stats.attempts += 1;
-                match attempt(&ctx, &mut reach, spec, &mut rng, &id) {
-                    Ok(e) => {
-                        found = Some(e);
-                        break;
-                    }
-                    Err(r) => *stats.rejected.entry(r.name()).or_default() += 1,
-                }
-            }
-            // A scene without, say, a gate cannot give `inside`: other
-            // scenes are tried, still from this episode's stream.
+            let mut found = draw_in(&ctx, &mut reach, *spec, &mut rng, &id, &mut stats);
+            // A scene without, say, a visible gate cannot give `inside`:
+            // other scenes are tried, still from this episode's stream.
             let mut fallback = 0;
             while found.is_none() && fallback < FALLBACK_SCENES {
                 fallback += 1;
                 let kind = kinds[(group + fallback as usize) % kinds.len()];
-                let seed = hash3(options.seed, group as u64, 0xFA11 + fallback, index as u64)
-                    % 100_000;
+                let seed =
+                    hash3(options.seed, group as u64, 0xFA11 + fallback, index as u64) % 100_000;
                 let Some(other) = SceneCtx::new(kind, seed) else {
                     continue;
                 };
                 stats.scenes += 1;
-                let mut other_reach =
-                    Reach::new(other.truth.world(), other.scene.extent_m, other.truth.band());
-                for _ in 0..ATTEMPTS_PER_SCENE {
-                    stats.attempts += 1;
-                    match attempt(&other, &mut other_reach, spec, &mut rng, &id) {
-                        Ok(e) => {
-                            found = Some(e);
-                            break;
-                        }
-                        Err(r) => *stats.rejected.entry(r.name()).or_default() += 1,
-                    }
-                }
+                let mut other_reach = Reach::new(
+                    other.truth.world(),
+                    other.scene.extent_m,
+                    other.truth.band(),
+                );
+                found = draw_in(&other, &mut other_reach, *spec, &mut rng, &id, &mut stats);
             }
-            match found {
-                Some(e) => episodes.push(e),
-                None => {
-                    return Err(GenerateError::Exhausted {
-                        index,
-                        instruction_type: ty.name(),
-                        scenes: 1 + FALLBACK_SCENES,
-                    })
-                }
-            }
+            episodes.push(found.ok_or(GenerateError::Exhausted {
+                index,
+                instruction_type: spec.ty.name(),
+                scenes: 1 + FALLBACK_SCENES,
+            })?);
         }
     }
     Ok((episodes, stats))

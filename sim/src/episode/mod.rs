@@ -374,7 +374,10 @@ impl Episode {
         if self.format != FORMAT {
             return Err(field_err(
                 "format",
-                format!("version {} is not supported (this build reads {FORMAT})", self.format),
+                format!(
+                    "version {} is not supported (this build reads {FORMAT})",
+                    self.format
+                ),
             ));
         }
         if self.id.trim().is_empty() {

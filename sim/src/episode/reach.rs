@@ -169,8 +169,15 @@ impl<'a> Reach<'a> {
         for dk in -1..=2 {
             for dj in -1..=2 {
                 for di in -1..=2 {
-                    let c = [base[0] + di as f64, base[1] + dj as f64, base[2] + dk as f64];
-                    let inside = c.iter().zip(self.dims).all(|(v, n)| *v >= 0.0 && *v < n as f64);
+                    let c = [
+                        base[0] + di as f64,
+                        base[1] + dj as f64,
+                        base[2] + dk as f64,
+                    ];
+                    let inside = c
+                        .iter()
+                        .zip(self.dims)
+                        .all(|(v, n)| *v >= 0.0 && *v < n as f64);
                     if inside {
                         let node = self.index(c[0] as usize, c[1] as usize, c[2] as usize);
                         candidates.push((node, (self.position(node) - p).length()));
@@ -331,11 +338,16 @@ impl<'a> Reach<'a> {
 /// obstacles, to [`MIN_STEP_M`].
 pub fn sphere_trace(world: &CollisionWorld, a: DVec3, b: DVec3, clearance: f64) -> bool {
     let len = (b - a).length();
-    let dir = if len > 0.0 { (b - a) / len } else { DVec3::ZERO };
+    let dir = if len > 0.0 {
+        (b - a) / len
+    } else {
+        DVec3::ZERO
+    };
     let mut t = 0.0;
     loop {
         let d = world.distance_to_obstacle(a + dir * t, 0.0);
-        if !(d >= clearance) {
+        // NaN (a broken shape) counts as blocked.
+        if d.is_nan() || d < clearance {
             return false;
         }
         if t >= len {

@@ -35,7 +35,11 @@ fn every_instruction_parses_into_the_ground_truth_clauses() {
         assert_eq!(parsed.len(), e.clauses.len(), "{}: {}", e.id, e.instruction);
         for (c, truth) in parsed.clauses().iter().zip(&e.clauses) {
             let target = c.target().expect("a goto clause");
-            assert_eq!(target.relation, truth.relation, "{}: {}", e.id, e.instruction);
+            assert_eq!(
+                target.relation, truth.relation,
+                "{}: {}",
+                e.id, e.instruction
+            );
             assert_eq!(c.text, truth.text);
             assert_eq!(target.between.is_some(), truth.second_referent.is_some());
         }
@@ -154,8 +158,11 @@ fn ambiguous_targets_have_a_visible_twin_and_a_unique_description() {
             Some(l) => {
                 let lo = &scene.objects[l];
                 let d = |o: &SceneObject| {
-                    DVec2::new(o.position_m[0] - lo.position_m[0], o.position_m[1] - lo.position_m[1])
-                        .length()
+                    DVec2::new(
+                        o.position_m[0] - lo.position_m[0],
+                        o.position_m[1] - lo.position_m[1],
+                    )
+                    .length()
                 };
                 let nearest_twin = twins.iter().map(|o| d(o)).fold(f64::INFINITY, f64::min);
                 assert!(nearest_twin >= d(target) + 1.9, "{}", e.id);
@@ -164,7 +171,9 @@ fn ambiguous_targets_have_a_visible_twin_and_a_unique_description() {
                 // Told apart by colour: no other car has its colour word.
                 assert_eq!(target.class, Class::Car, "{}", e.id);
                 let mine = phrasing::colour_index(target.color);
-                assert!(twins.iter().all(|o| phrasing::colour_index(o.color) != mine));
+                assert!(twins
+                    .iter()
+                    .all(|o| phrasing::colour_index(o.color) != mine));
             }
         }
     }
@@ -233,7 +242,10 @@ fn an_externally_written_file_loads_unchanged() {
     assert_eq!(e.relations, [Relation::Front, Relation::Above]);
     assert_eq!(e.goal_m(), Some([12.0, 8.0, 2.4]));
     // Written back, it reads the same.
-    assert_eq!(&parse_jsonl(&to_jsonl(&episodes).unwrap()).unwrap(), &episodes);
+    assert_eq!(
+        &parse_jsonl(&to_jsonl(&episodes).unwrap()).unwrap(),
+        &episodes
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -253,11 +265,18 @@ fn errors_name_the_line_and_the_field() {
     let good = EXTERNAL.replace('\n', "");
     let two = |second: &str| format!("{good}\n{}\n", second.replace("hand-1", "hand-2"));
 
-    let (line, field, message) = line_error(&two(&good.replace("\"visibility\"", "\"colour\":1,\"visibility\"")));
+    let (line, field, message) = line_error(&two(
+        &good.replace("\"visibility\"", "\"colour\":1,\"visibility\"")
+    ));
     assert_eq!(line, 2);
-    assert!(message.contains("unknown field `colour`"), "{field}: {message}");
+    assert!(
+        message.contains("unknown field `colour`"),
+        "{field}: {message}"
+    );
 
-    let (line, field, _) = line_error(&two(&good.replace("\"referent\":1", "\"referent\":\"bench\"")));
+    let (line, field, _) = line_error(&two(
+        &good.replace("\"referent\":1", "\"referent\":\"bench\"")
+    ));
     assert_eq!((line, field.as_str()), (2, "near \"referent\""));
 
     let (_, field, message) = line_error(&two(&good.replace("\"format\":1", "\"format\":2")));
@@ -267,16 +286,22 @@ fn errors_name_the_line_and_the_field() {
     let (_, field, _) = line_error(&two(&good.replace("[\"front\",\"above\"]", "[\"front\"]")));
     assert_eq!(field, "relations");
 
-    let (_, field, _) = line_error(&two(&good.replace("{\"file\":\"yard.toml\"}", "{\"kind\":\"park\"}")));
+    let (_, field, _) = line_error(&two(
+        &good.replace("{\"file\":\"yard.toml\"}", "{\"kind\":\"park\"}")
+    ));
     assert_eq!(field, "scene.seed");
 
     let (_, field, _) = line_error(&two(&good.replace("[12.0,8.0,2.4]", "[12.0,8.0,1e999]")));
     assert!(field.contains("endpoint_m"), "{field}");
 
-    let (_, field, _) = line_error(&two(&good.replace("\"relation\":\"above\"", "\"relation\":\"on top\"")));
+    let (_, field, _) = line_error(&two(
+        &good.replace("\"relation\":\"above\"", "\"relation\":\"on top\"")
+    ));
     assert_eq!(field, "near \"relation\"");
 
-    let (_, field, _) = line_error(&two(&good.replace("\"success_radius_m\":5.0", "\"success_radius_m\":-1")));
+    let (_, field, _) = line_error(&two(
+        &good.replace("\"success_radius_m\":5.0", "\"success_radius_m\":-1")
+    ));
     assert_eq!(field, "success_radius_m");
 
     let (line, field, _) = line_error(&format!("{good}\n{good}\n"));
@@ -405,7 +430,10 @@ fn relation_endpoints_follow_the_offset_table() {
     assert!(close(right, DVec3::new(10.0, -3.0, 1.5), 0.13), "{right}");
     // Facing north from the same place, "left" is west of it.
     let left_north = end(Relation::Left, 0, None, std::f64::consts::FRAC_PI_2).unwrap();
-    assert!(close(left_north, DVec3::new(7.0, 0.0, 1.5), 0.13), "{left_north}");
+    assert!(
+        close(left_north, DVec3::new(7.0, 0.0, 1.5), 0.13),
+        "{left_north}"
+    );
     let above = end(Relation::Above, 0, None, 0.0).unwrap();
     assert!(close(above, DVec3::new(10.0, 0.0, 4.5), 0.13), "{above}");
     // The ring of `around` starts on the visible side, 2.5 m out.
@@ -413,27 +441,50 @@ fn relation_endpoints_follow_the_offset_table() {
     assert!(close(around, DVec3::new(6.5, 0.0, 1.5), 0.13), "{around}");
     // Between the statue (10, 0) and the bench (10, 10): (10, 5).
     let between = end(Relation::Between, 0, Some(1), 0.0).unwrap();
-    assert!(close(between, DVec3::new(10.0, 5.0, 1.25), 0.13), "{between}");
+    assert!(
+        close(between, DVec3::new(10.0, 5.0, 1.25), 0.13),
+        "{between}"
+    );
     // Object only: the visible side, pushed out to the endpoint clearance.
     let plain = end(Relation::None, 0, None, 0.0).unwrap();
     assert!(plain.x <= 8.75 && plain.x > 7.5, "{plain}");
     // Through the gate: the middle of its opening; below: under the beam.
     let inside = end(Relation::Inside, 2, None, 0.0).unwrap();
-    assert!(close(inside, DVec3::new(-15.0, 0.0, 1.76), 0.13), "{inside}");
+    assert!(
+        close(inside, DVec3::new(-15.0, 0.0, 1.76), 0.13),
+        "{inside}"
+    );
     let below = end(Relation::Below, 2, None, 0.0).unwrap();
     assert!(close(below, DVec3::new(-15.0, 0.0, 2.52), 0.13), "{below}");
     // A lawn's middle, at the band floor.
     let lawn = end(Relation::Inside, 3, None, 0.0).unwrap();
     assert!(close(lawn, DVec3::new(0.0, -20.0, 1.0), 0.13), "{lawn}");
-    for p in [front, near, behind, left, right, above, around, between, plain, inside, below, lawn] {
+    for p in [
+        front, near, behind, left, right, above, around, between, plain, inside, below, lawn,
+    ] {
         assert!(truth.is_free(p));
     }
     // What does not apply is a typed error.
-    assert!(matches!(end(Relation::Below, 1, None, 0.0), Err(TruthError::NotApplicable { .. })));
-    assert!(matches!(end(Relation::Inside, 0, None, 0.0), Err(TruthError::NotApplicable { .. })));
-    assert!(matches!(end(Relation::Front, 3, None, 0.0), Err(TruthError::NotApplicable { .. })));
-    assert!(matches!(end(Relation::Between, 0, None, 0.0), Err(TruthError::Rule(_))));
-    assert_eq!(end(Relation::Front, 9, None, 0.0), Err(TruthError::NoSuchObject(9)));
+    assert!(matches!(
+        end(Relation::Below, 1, None, 0.0),
+        Err(TruthError::NotApplicable { .. })
+    ));
+    assert!(matches!(
+        end(Relation::Inside, 0, None, 0.0),
+        Err(TruthError::NotApplicable { .. })
+    ));
+    assert!(matches!(
+        end(Relation::Front, 3, None, 0.0),
+        Err(TruthError::NotApplicable { .. })
+    ));
+    assert!(matches!(
+        end(Relation::Between, 0, None, 0.0),
+        Err(TruthError::Rule(_))
+    ));
+    assert_eq!(
+        end(Relation::Front, 9, None, 0.0),
+        Err(TruthError::NoSuchObject(9))
+    );
 }
 
 #[test]
@@ -452,6 +503,11 @@ fn reference_path_goes_round_a_wall_and_not_through_a_closed_yard() {
     assert!((23.5..24.8).contains(&len), "{len} {path:?}");
     for w in path.windows(2) {
         assert!(reach.segment_free(w[0], w[1]));
+        for k in 0..=100 {
+            let p = w[0] + (w[1] - w[0]) * (f64::from(k) / 100.0);
+            // To the sphere tracer's 5 cm resolution.
+            assert!(truth.world().distance_to_obstacle(p, 0.0) >= PATH_CLEARANCE_M - 0.05);
+        }
     }
     // A straight line is returned as is.
     let open = reach.shortest_path(a, DVec3::new(-5.0, 20.0, 3.0)).unwrap();
@@ -467,8 +523,10 @@ fn reference_path_goes_round_a_wall_and_not_through_a_closed_yard() {
     let truth = Truth::new(&s);
     let mut reach = Reach::new(truth.world(), s.extent_m, truth.band());
     assert!(truth.is_free(DVec3::new(0.0, 0.0, 3.0)));
-    assert_eq!(reach.shortest_path(DVec3::new(20.0, 0.0, 3.0), DVec3::new(0.0, 0.0, 3.0)), None);
-    assert!(PATH_CLEARANCE_M > VEHICLE_RADIUS_M);
+    assert_eq!(
+        reach.shortest_path(DVec3::new(20.0, 0.0, 3.0), DVec3::new(0.0, 0.0, 3.0)),
+        None
+    );
 }
 
 #[test]

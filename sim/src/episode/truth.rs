@@ -288,9 +288,8 @@ impl Truth {
                 _ => DVec3::new(centre.x, centre.y, self.band.0),
             },
             Relation::Between => {
-                let other_index = second.ok_or(TruthError::Rule(
-                    "between needs a second referent".into(),
-                ))?;
+                let other_index =
+                    second.ok_or(TruthError::Rule("between needs a second referent".into()))?;
                 let other = scene
                     .objects
                     .get(other_index)

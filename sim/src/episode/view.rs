@@ -25,7 +25,9 @@ fn aim_points(o: &SceneObject, from: DVec3) -> Vec<DVec3> {
     let base = DVec3::from_array(o.position_m);
     let h = o.size_m[2];
     let to = base - from;
-    let side = DVec3::new(-to.y, to.x, 0.0).try_normalize().unwrap_or(DVec3::X);
+    let side = DVec3::new(-to.y, to.x, 0.0)
+        .try_normalize()
+        .unwrap_or(DVec3::X);
     let half_width = 0.3 * o.size_m[0].min(o.size_m[1]);
     vec![
         base + DVec3::Z * (0.5 * h),

@@ -225,7 +225,9 @@ pub fn evaluate(episode: &Episode, record: &FlightRecord) -> Result<EpisodeMetri
         if i > 0 && s.t_nanos <= record.samples[i - 1].t_nanos {
             return Err(MetricsError::TimeNotIncreasing(i));
         }
-        positions.push(finite3(s.position_m, || format!("samples[{i}].position_m"))?);
+        positions.push(finite3(s.position_m, || {
+            format!("samples[{i}].position_m")
+        })?);
         if s.clearance_m.is_nan() {
             return Err(MetricsError::NonFinite(format!("samples[{i}].clearance_m")));
         }

@@ -220,8 +220,8 @@ pub fn group(name: &str, members: &[&EpisodeMetrics]) -> GroupSummary {
         }
         let m = mean(&per_seed);
         let std = if per_seed.len() > 1 {
-            let var = per_seed.iter().map(|v| (v - m).powi(2)).sum::<f64>()
-                / (per_seed.len() - 1) as f64;
+            let var =
+                per_seed.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (per_seed.len() - 1) as f64;
             var.sqrt()
         } else {
             0.0
@@ -296,7 +296,11 @@ fn table(out: &mut String, title: &str, rows: &[&GroupSummary]) {
         for c in &COLUMNS {
             match row.metrics.get(c.key) {
                 Some(s) => {
-                    let _ = write!(out, " {:.*} ± {:.*} |", c.decimals, s.mean, c.decimals, s.std);
+                    let _ = write!(
+                        out,
+                        " {:.*} ± {:.*} |",
+                        c.decimals, s.mean, c.decimals, s.std
+                    );
                 }
                 None => out.push_str(" – |"),
             }

@@ -118,7 +118,12 @@ fn a_straight_flight_is_a_perfect_score() {
 fn a_detour_lowers_spl_and_a_2m_miss_fails_only_sr_2m() {
     // Climb, out to (10, 5), back in to (18, 0): ends 2 m short.
     let r = fly(
-        &[[0.0; 3], [0.0, 0.0, 2.5], [10.0, 5.0, 2.5], [18.0, 0.0, 2.5]],
+        &[
+            [0.0; 3],
+            [0.0, 0.0, 2.5],
+            [10.0, 5.0, 2.5],
+            [18.0, 0.0, 2.5],
+        ],
         2.0,
         1.0,
     );
@@ -199,7 +204,11 @@ fn false_lock_needs_a_wrong_anchor_for_more_than_three_seconds() {
         evaluate(&episode(), &r).unwrap()
     };
     // 2.9 s wrong: no false lock.
-    let m = score(vec![anchor(0.0, 0, None), anchor(1.0, 0, wrong), anchor(3.9, 0, right)]);
+    let m = score(vec![
+        anchor(0.0, 0, None),
+        anchor(1.0, 0, wrong),
+        anchor(3.9, 0, right),
+    ]);
     assert!(!m.false_lock && (m.longest_wrong_anchor_s - 2.9).abs() < 1e-9);
     // Exactly 3 s: not *more* than 3 s.
     let m = score(vec![anchor(1.0, 0, wrong), anchor(4.0, 0, right)]);
@@ -284,7 +293,10 @@ fn jerk_is_exact_for_cubic_motion_and_zero_for_constant_velocity() {
         .map(|t| DVec3::new(0.5 * t * t * t, 0.0, 0.0))
         .collect();
     assert!((jerk_rms(&times, &cubic).unwrap() - 3.0).abs() < 1e-6);
-    let line: Vec<DVec3> = times.iter().map(|t| DVec3::new(2.0 * t, 1.0, 0.0)).collect();
+    let line: Vec<DVec3> = times
+        .iter()
+        .map(|t| DVec3::new(2.0 * t, 1.0, 0.0))
+        .collect();
     assert!(jerk_rms(&times, &line).unwrap().abs() < 1e-9);
     assert_eq!(jerk_rms(&times[..3], &line[..3]), None);
     // A velocity step of 1 m/s at 10 Hz: jerk samples ±100, 0 → hand RMS.
@@ -326,7 +338,10 @@ fn bad_records_are_typed_errors() {
     assert_eq!(evaluate(&e, &r), Err(MetricsError::EndBeforeLastSample));
     let mut r = good.clone();
     r.episode_id = "other".into();
-    assert!(matches!(evaluate(&e, &r), Err(MetricsError::WrongEpisode { .. })));
+    assert!(matches!(
+        evaluate(&e, &r),
+        Err(MetricsError::WrongEpisode { .. })
+    ));
     let mut r = good.clone();
     r.anchors = vec![anchor(2.0, 0, None), anchor(1.0, 0, None)];
     assert_eq!(evaluate(&e, &r), Err(MetricsError::AnchorTimeDecreasing(1)));
@@ -335,7 +350,13 @@ fn bad_records_are_typed_errors() {
     assert!(matches!(evaluate(&e, &r), Err(MetricsError::NonFinite(_))));
 }
 
-fn metrics(id: &str, seed: u64, ty: InstructionType, relations: &[Relation], success: bool) -> EpisodeMetrics {
+fn metrics(
+    id: &str,
+    seed: u64,
+    ty: InstructionType,
+    relations: &[Relation],
+    success: bool,
+) -> EpisodeMetrics {
     EpisodeMetrics {
         episode_id: id.into(),
         seed,
@@ -382,7 +403,10 @@ fn summary_is_mean_and_std_over_seeds() {
     let sr = s.overall.metrics["sr"];
     assert!((sr.mean - 75.0).abs() < 1e-9);
     assert!((sr.std - 1250f64.sqrt()).abs() < 1e-9, "{}", sr.std);
-    assert_eq!((s.overall.episodes, s.overall.runs, s.overall.seeds), (2, 4, 2));
+    assert_eq!(
+        (s.overall.episodes, s.overall.runs, s.overall.seeds),
+        (2, 4, 2)
+    );
     // NE: seed 1 mean 5, seed 2 mean 1 → 3 ± √8.
     let ne = s.overall.metrics["ne_m"];
     assert!((ne.mean - 3.0).abs() < 1e-9 && (ne.std - 8f64.sqrt()).abs() < 1e-9);
@@ -395,13 +419,19 @@ fn summary_is_mean_and_std_over_seeds() {
     assert_eq!(rel, ["front_behind", "left_right", "none", COMPOSITIONAL]);
     let md = to_markdown(&s);
     assert!(md.contains("| all | 2 | 4 | 2 | 75.0 ± 35.4 |"), "{md}");
-    assert!(md.contains("| multi_step | 1 | 2 | 2 | 50.0 ± 70.7 |"), "{md}");
+    assert!(
+        md.contains("| multi_step | 1 | 2 | 2 | 50.0 ± 70.7 |"),
+        "{md}"
+    );
     assert!(md.contains("### Per relation"));
     assert!(md.contains(" – |"));
     // Per-episode JSONL round trip.
     let text = to_jsonl(&all).unwrap();
     assert_eq!(parse_jsonl(&text).unwrap(), all);
-    assert!(matches!(parse_jsonl("{}"), Err(MetricsError::Line { line: 1, .. })));
+    assert!(matches!(
+        parse_jsonl("{}"),
+        Err(MetricsError::Line { line: 1, .. })
+    ));
 }
 
 proptest! {
