@@ -15,7 +15,11 @@
 //!   transport;
 //! * [`world`]: everything advanced together in lock-step virtual time;
 //! * [`realtime`]: the same world paced by the wall clock;
-//! * [`plot`]: the top-down picture of a flight.
+//! * [`plot`]: the top-down picture of a flight;
+//! * [`episode`]: benchmark episodes (JSONL format, ground truth by the
+//!   paper's rule, reachability, the seeded generator);
+//! * [`metrics`]: per-episode flight metrics from ground truth and their
+//!   aggregation (JSONL, Markdown).
 //!
 //! Frames and units follow `DESIGN.md`: world ENU, body FLU, camera optical;
 //! NED appears only inside [`autopilot`]. Time is `i64` nanoseconds handed
@@ -24,8 +28,10 @@
 pub mod autopilot;
 pub mod camera;
 pub mod collision;
+pub mod episode;
 pub mod geometry;
 pub mod lidar;
+pub mod metrics;
 pub mod plot;
 pub mod realtime;
 pub mod rng;
