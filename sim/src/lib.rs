@@ -13,6 +13,9 @@
 //! * [`vehicle`]: quadrotor dynamics and the PX4-like position controller;
 //! * [`autopilot`]: the PX4-like MAVLink autopilot (sans-I/O) and its UDP
 //!   transport;
+//! * [`mllm`]: the simulated OpenAI-compatible grounding model (it sees
+//!   only the JPEG and the prompt), its calibrated profiles, HTTP server
+//!   with fault switches, and the calibration check;
 //! * [`world`]: everything advanced together in lock-step virtual time;
 //! * [`realtime`]: the same world paced by the wall clock.
 //!
@@ -25,6 +28,7 @@ pub mod camera;
 pub mod collision;
 pub mod geometry;
 pub mod lidar;
+pub mod mllm;
 pub mod realtime;
 pub mod rng;
 pub mod scene;

@@ -4,6 +4,8 @@
 //! fly0-sim generate --kind campus --seed 7 --out campus-7.toml
 //! fly0-sim render --scene campus-7.toml --out frames/ --z 3 --yaw-deg 90
 //! fly0-sim world --scene campus-7.toml            # MAVLink on 127.0.0.1:14580 → :14540
+//! fly0-sim mllm --listen 127.0.0.1:8000 --profile qwen2.5-vl-32b
+//! fly0-sim calibrate --profile qwen2.5-vl-32b --frames 200
 //! ```
 
 use std::net::SocketAddr;
@@ -140,6 +142,54 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         noise_seed: u64,
     },
+    /// Serve the simulated MLLM (OpenAI chat completions, vLLM-like).
+    Mllm {
+        /// Address to listen on (port 0: any free port; the bound address
+        /// is printed on stdout).
+        #[arg(long, default_value = "127.0.0.1:8000")]
+        listen: SocketAddr,
+        /// Model profile (see --list-profiles).
+        #[arg(long, default_value = "qwen2.5-vl-32b")]
+        profile: String,
+        /// Seed of the model's draws.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Factor on the sampled latency (0: answer at once).
+        #[arg(long, default_value_t = 1.0)]
+        latency_scale: f64,
+        /// Fault switch, repeatable: KIND[:every=N|p=P,retry-after=S,delay-ms=M]
+        /// with KIND 500, 429, hang, drip, reset or content-type.
+        #[arg(long)]
+        fault: Vec<fly0_sim::mllm::faults::Fault>,
+        /// Print the profiles and exit.
+        #[arg(long)]
+        list_profiles: bool,
+    },
+    /// Measure a profile's grounding accuracy, invalid rate and latency
+    /// over generated frames, next to the paper's targets.
+    Calibrate {
+        /// Model profile.
+        #[arg(long, default_value = "qwen2.5-vl-32b")]
+        profile: String,
+        /// Frames to score.
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        /// Seed of scenes, views, clauses and the model.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Render threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+}
+
+fn profile_named(name: &str) -> Result<fly0_sim::mllm::Profile> {
+    fly0_sim::mllm::Profile::by_name(name).with_context(|| {
+        format!(
+            "unknown profile {name:?}; one of {}",
+            fly0_sim::mllm::NAMES.join(", ")
+        )
+    })
 }
 
 fn main() -> Result<()> {
@@ -252,6 +302,62 @@ fn main() -> Result<()> {
                 "{} steps ({} late), {} scans, {} frames; min clearance {:.2} m, {} collision steps",
                 report.steps, report.late_steps, report.scans, report.frames, m.min_clearance_m, m.collision_steps
             );
+        }
+        Cmd::Mllm {
+            listen,
+            profile,
+            seed,
+            latency_scale,
+            fault,
+            list_profiles,
+        } => {
+            if list_profiles {
+                for p in fly0_sim::mllm::Profile::all() {
+                    println!("{:<20} {}", p.name, p.model);
+                }
+                return Ok(());
+            }
+            let profile = profile_named(&profile)?;
+            let model = fly0_sim::mllm::SimMllm::new(profile, seed);
+            let options = fly0_sim::mllm::http::ServeOptions {
+                latency_scale,
+                faults: fault,
+                fault_seed: seed,
+            };
+            let runtime = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()?;
+            runtime.block_on(async move {
+                let listener = tokio::net::TcpListener::bind(listen)
+                    .await
+                    .with_context(|| format!("binding {listen}"))?;
+                let addr = listener.local_addr()?;
+                // Tests read this line to learn the port.
+                println!("listening on http://{addr}/v1 model {}", profile.model);
+                use std::io::Write as _;
+                std::io::stdout().flush()?;
+                fly0_sim::mllm::http::serve(listener, model, options).await?;
+                Ok::<(), anyhow::Error>(())
+            })?;
+        }
+        Cmd::Calibrate {
+            profile,
+            frames,
+            seed,
+            threads,
+        } => {
+            let profile = profile_named(&profile)?;
+            let threads = threads
+                .or_else(|| std::thread::available_parallelism().ok().map(|n| n.get()))
+                .unwrap_or(1);
+            let options = fly0_sim::mllm::calibrate::CalibrateOptions {
+                frames,
+                seed,
+                threads,
+                ..Default::default()
+            };
+            let report = fly0_sim::mllm::calibrate::calibrate(profile, options)?;
+            println!("{report}");
         }
     }
     Ok(())

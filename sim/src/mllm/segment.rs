@@ -1,0 +1,595 @@
+//! Candidate objects from pixels alone.
+//!
+//! The renderer paints each object part in a flat colour, shaded by
+//! `light ∈ [0.45, 1]` and faded towards the horizon colour by fog. So a
+//! pixel `p` of a part of colour `c` is `p ≈ s·c + f·h` with `s` a shading
+//! factor and `f` a small fog weight (`h` the horizon colour). Each pixel is
+//! matched against a palette of colours a model "knows" (class colours,
+//! common car paints, the recurring part colours such as trunks, tyres and
+//! lamp heads) by fitting `s` for a few fog weights; the best fit within a
+//! tolerance that covers JPEG noise gives the pixel a colour *key*. That
+//! makes the match depend on chromaticity, not on brightness, so shading
+//! does not split an object.
+//!
+//! Connected regions of one key become components. Keys shared by several
+//! classes are resolved by shape (a blue *wide* blob with a grey pole below
+//! is a car, not a sign; a thin tall grey blob is a pole), and part
+//! components (trunks, tyres, lamp heads, sign posts, fountain basins) are
+//! merged into the object they touch, so that a box covers the whole
+//! object as a human annotator would draw it.
+
+use std::collections::HashMap;
+use std::sync::OnceLock;
+
+use crate::scene::Class;
+
+use super::image::RgbImage;
+
+/// Colour keys of the palette.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+enum Key {
+    None = 0,
+    Sky,
+    Grass,
+    Road,
+    Tree,
+    Bush,
+    Bench,
+    Gate,
+    Trunk,
+    Building,
+    Fountain,
+    Blue,
+    Bin,
+    Fence,
+    Yellow,
+    Pink,
+    Skin,
+    LampHead,
+    Red,
+    GreenPaint,
+    Neutral,
+    Ground,
+}
+
+const KEYS: [Key; 22] = [
+    Key::None,
+    Key::Sky,
+    Key::Grass,
+    Key::Road,
+    Key::Tree,
+    Key::Bush,
+    Key::Bench,
+    Key::Gate,
+    Key::Trunk,
+    Key::Building,
+    Key::Fountain,
+    Key::Blue,
+    Key::Bin,
+    Key::Fence,
+    Key::Yellow,
+    Key::Pink,
+    Key::Skin,
+    Key::LampHead,
+    Key::Red,
+    Key::GreenPaint,
+    Key::Neutral,
+    Key::Ground,
+];
+
+/// `(colour, key, lowest shading, highest shading)`. Flat ground cover is
+/// lit from straight above, so its shading range is narrow; dark variants
+/// of parts (bench legs, fence posts at 0.45 of the colour, car cabins at
+/// 0.8) widen the lower bound of their key.
+const PALETTE: [([f64; 3], Key, f64, f64); 25] = [
+    ([46.0, 125.0, 50.0], Key::Tree, 0.30, 0.97),
+    ([104.0, 159.0, 56.0], Key::Bush, 0.30, 0.97),
+    ([141.0, 85.0, 36.0], Key::Bench, 0.35, 0.97),
+    ([90.0, 60.0, 40.0], Key::Gate, 0.30, 0.97),
+    // Trunks, and the dark legs of benches (0.45 of the bench colour).
+    ([101.0, 67.0, 33.0], Key::Trunk, 0.15, 0.97),
+    ([190.0, 170.0, 150.0], Key::Building, 0.35, 0.97),
+    ([150.0, 190.0, 220.0], Key::Fountain, 0.35, 0.97),
+    ([30.0, 90.0, 200.0], Key::Blue, 0.30, 0.97),
+    ([30.0, 60.0, 200.0], Key::Blue, 0.25, 0.97),
+    ([20.0, 110.0, 60.0], Key::Bin, 0.30, 0.97),
+    ([180.0, 150.0, 90.0], Key::Fence, 0.18, 0.97),
+    ([240.0, 200.0, 0.0], Key::Yellow, 0.30, 0.97),
+    ([230.0, 200.0, 20.0], Key::Yellow, 0.25, 0.97),
+    ([230.0, 100.0, 160.0], Key::Pink, 0.30, 0.97),
+    ([224.0, 172.0, 140.0], Key::Skin, 0.35, 0.97),
+    ([250.0, 240.0, 200.0], Key::LampHead, 0.80, 1.00),
+    ([200.0, 30.0, 30.0], Key::Red, 0.25, 0.97),
+    ([30.0, 140.0, 60.0], Key::GreenPaint, 0.25, 0.97),
+    ([120.0, 180.0, 80.0], Key::Grass, 0.85, 0.97),
+    ([70.0, 70.0, 75.0], Key::Road, 0.86, 0.97),
+    // The bare ground plane (the tracer's ground colour), lit from above.
+    ([128.0, 112.0, 92.0], Key::Ground, 0.86, 0.97),
+    ([255.0, 255.0, 255.0], Key::Neutral, 0.03, 0.97),
+    ([255.0, 255.0, 240.0], Key::Neutral, 0.03, 0.97),
+    ([235.0, 235.0, 255.0], Key::Neutral, 0.03, 0.97),
+    ([255.0, 250.0, 245.0], Key::Neutral, 0.03, 0.97),
+];
+
+const HORIZON: [f64; 3] = [205.0, 222.0, 240.0];
+const ZENITH: [f64; 3] = [95.0, 150.0, 225.0];
+const FOG_STEPS: [f64; 4] = [0.0, 0.06, 0.12, 0.18];
+/// Quantisation of the lookup table: 6 bits a channel.
+const Q_SHIFT: u32 = 2;
+/// Components smaller than this are JPEG edge noise, not objects.
+pub const MIN_AREA_PX: usize = 40;
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// The key of one colour (the slow path behind the lookup table).
+fn classify_color(p: [f64; 3]) -> Key {
+    let norm = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+    let tolerance = 9.0 + 0.07 * norm;
+    let mut best = (f64::INFINITY, Key::None);
+    // Sky: unshaded, on the horizon–zenith segment.
+    let hz = [0, 1, 2].map(|i| ZENITH[i] - HORIZON[i]);
+    let hz2: f64 = hz.iter().map(|v| v * v).sum();
+    let t = ([0, 1, 2]
+        .map(|i| (p[i] - HORIZON[i]) * hz[i])
+        .iter()
+        .sum::<f64>()
+        / hz2)
+        .clamp(0.0, 1.0);
+    let sky = [0, 1, 2].map(|i| HORIZON[i] + t * hz[i]);
+    let d = dist(p, sky);
+    if d < best.0 {
+        best = (d, Key::Sky);
+    }
+    for (c, key, s_min, s_max) in PALETTE {
+        let cc: f64 = c.iter().map(|v| v * v).sum();
+        for f in FOG_STEPS {
+            let q = [0, 1, 2].map(|i| p[i] - f * HORIZON[i]);
+            let s = ([0, 1, 2].map(|i| q[i] * c[i]).iter().sum::<f64>() / cc)
+                .clamp(s_min * (1.0 - f), s_max * (1.0 - f) + 0.02);
+            // Grey fits everything a little: specific colours win ties.
+            let bias = if key == Key::Neutral { 4.0 } else { 0.0 };
+            let d = dist(q, c.map(|v| v * s)) + bias;
+            if d < best.0 {
+                best = (d, key);
+            }
+        }
+    }
+    if best.0 <= tolerance {
+        best.1
+    } else {
+        Key::None
+    }
+}
+
+fn lut() -> &'static [u8] {
+    static LUT: OnceLock<Vec<u8>> = OnceLock::new();
+    LUT.get_or_init(|| {
+        let n = 1usize << (8 - Q_SHIFT);
+        let mut table = vec![0u8; n * n * n];
+        let half = f64::from(1u32 << Q_SHIFT) / 2.0;
+        for r in 0..n {
+            for g in 0..n {
+                for b in 0..n {
+                    let p = [r, g, b].map(|v| ((v << Q_SHIFT) as f64) + half);
+                    table[(r * n + g) * n + b] = classify_color(p) as u8;
+                }
+            }
+        }
+        table
+    })
+}
+
+fn key_of(rgb: [u8; 3]) -> Key {
+    let n = 1usize << (8 - Q_SHIFT);
+    let [r, g, b] = rgb.map(|v| usize::from(v >> Q_SHIFT));
+    let code = lut().get((r * n + g) * n + b).copied().unwrap_or(0);
+    KEYS.get(usize::from(code)).copied().unwrap_or(Key::None)
+}
+
+/// One object the model can see.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// What it looks like.
+    pub class: Class,
+    /// Its colour word ("red", "white", …).
+    pub color: &'static str,
+    /// `[x1, y1, x2, y2]` in pixels, exclusive right and bottom edges.
+    pub bbox: [f64; 4],
+    /// A representative pixel: the component pixel nearest its centroid
+    /// (inside the object even for a concave shape).
+    pub point: [f64; 2],
+    /// Pixel count.
+    pub area: usize,
+    /// Whether it touches the image border (possibly cut off).
+    pub at_border: bool,
+}
+
+impl Candidate {
+    /// Box width (px).
+    pub fn width(&self) -> f64 {
+        self.bbox[2] - self.bbox[0]
+    }
+
+    /// Box height (px).
+    pub fn height(&self) -> f64 {
+        self.bbox[3] - self.bbox[1]
+    }
+
+    /// Box centre.
+    pub fn center(&self) -> [f64; 2] {
+        [
+            0.5 * (self.bbox[0] + self.bbox[2]),
+            0.5 * (self.bbox[1] + self.bbox[3]),
+        ]
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Comp {
+    key: Key,
+    area: usize,
+    x0: usize,
+    y0: usize,
+    x1: usize,
+    y1: usize,
+    luma_sum: f64,
+    class: Option<Class>,
+    /// Merged into another component.
+    parent: Option<usize>,
+}
+
+impl Comp {
+    fn w(&self) -> usize {
+        self.x1 + 1 - self.x0
+    }
+    fn h(&self) -> usize {
+        self.y1 + 1 - self.y0
+    }
+    fn fill(&self) -> f64 {
+        self.area as f64 / (self.w() * self.h()).max(1) as f64
+    }
+    fn absorb(&mut self, other: &Comp) {
+        self.area += other.area;
+        self.x0 = self.x0.min(other.x0);
+        self.y0 = self.y0.min(other.y0);
+        self.x1 = self.x1.max(other.x1);
+        self.y1 = self.y1.max(other.y1);
+        self.luma_sum += other.luma_sum;
+    }
+}
+
+fn luma(p: [u8; 3]) -> f64 {
+    0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2])
+}
+
+/// Segments an image into candidate objects (largest first).
+pub fn segment(image: &RgbImage) -> Vec<Candidate> {
+    let (w, h) = (image.width, image.height);
+    let n = w * h;
+    let keys: Vec<Key> = (0..n)
+        .map(|i| key_of(image.pixel(i % w.max(1), i / w.max(1))))
+        .collect();
+    // Connected components of one key (4-neighbours).
+    let mut label = vec![u32::MAX; n];
+    let mut comps: Vec<Comp> = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..n {
+        let key = keys[start];
+        if matches!(key, Key::None | Key::Sky | Key::Ground) || label[start] != u32::MAX {
+            continue;
+        }
+        let id = comps.len() as u32;
+        let mut comp = Comp {
+            key,
+            area: 0,
+            x0: usize::MAX,
+            y0: usize::MAX,
+            x1: 0,
+            y1: 0,
+            luma_sum: 0.0,
+            class: None,
+            parent: None,
+        };
+        label[start] = id;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % w, i / w);
+            comp.area += 1;
+            comp.x0 = comp.x0.min(x);
+            comp.y0 = comp.y0.min(y);
+            comp.x1 = comp.x1.max(x);
+            comp.y1 = comp.y1.max(y);
+            comp.luma_sum += luma(image.pixel(x, y));
+            let mut visit = |j: usize| {
+                if keys[j] == key && label[j] == u32::MAX {
+                    label[j] = id;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < w {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - w);
+            }
+            if y + 1 < h {
+                visit(i + w);
+            }
+        }
+        comps.push(comp);
+    }
+    // Which components touch (across up to 3 px of unmatched JPEG edge).
+    let mut touching: HashMap<(usize, usize), usize> = HashMap::new();
+    for y in 0..h {
+        for x in 0..w {
+            let a = label[y * w + x];
+            if a == u32::MAX {
+                continue;
+            }
+            for d in 1..=3 {
+                for (nx, ny) in [(x + d, y), (x, y + d)] {
+                    if nx >= w || ny >= h {
+                        continue;
+                    }
+                    let b = label[ny * w + nx];
+                    if b != u32::MAX && b != a {
+                        let pair = (a.min(b) as usize, a.max(b) as usize);
+                        *touching.entry(pair).or_insert(0) += 1;
+                    }
+                }
+            }
+        }
+    }
+    // Faces of one object split by a seam of JPEG-blurred pixels are one
+    // component again.
+    let mut pairs: Vec<((usize, usize), usize)> = touching.iter().map(|(k, v)| (*k, *v)).collect();
+    pairs.sort_unstable();
+    for ((a, b), count) in &pairs {
+        if comps[*a].key == comps[*b].key && *count >= 4 {
+            merge(&mut comps, *b, *a);
+        }
+    }
+    let mut by_root: HashMap<(usize, usize), usize> = HashMap::new();
+    for ((a, b), count) in pairs {
+        let (ra, rb) = (root(&comps, a), root(&comps, b));
+        if ra != rb {
+            *by_root.entry((ra.min(rb), ra.max(rb))).or_insert(0) += count;
+        }
+    }
+    let mut neighbours: Vec<Vec<(usize, usize)>> = vec![Vec::new(); comps.len()];
+    for ((a, b), count) in by_root {
+        neighbours[a].push((b, count));
+        neighbours[b].push((a, count));
+    }
+    for list in &mut neighbours {
+        list.sort_unstable_by(|p, q| q.1.cmp(&p.1).then(p.0.cmp(&q.0)));
+    }
+    classify(&mut comps, &neighbours);
+    candidates(image, &label, &comps)
+}
+
+/// The root of a merged component.
+fn root(comps: &[Comp], mut i: usize) -> usize {
+    let mut guard = 0;
+    while let Some(p) = comps[i].parent {
+        i = p;
+        guard += 1;
+        if guard > comps.len() {
+            break;
+        }
+    }
+    i
+}
+
+fn merge(comps: &mut [Comp], part: usize, into: usize) {
+    let (part, into) = (root(comps, part), root(comps, into));
+    if part == into {
+        return;
+    }
+    let absorbed = comps[part].clone();
+    comps[into].absorb(&absorbed);
+    comps[part].parent = Some(into);
+}
+
+fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
+    // Objects whose colour names the class, or whose shape decides it.
+    for c in comps.iter_mut().filter(|c| c.parent.is_none()) {
+        let wide = |c: &Comp, ratio: f64| c.w() as f64 >= ratio * c.h() as f64;
+        c.class = match c.key {
+            Key::Tree => Some(Class::Tree),
+            Key::Bush => Some(Class::Bush),
+            Key::Bench => Some(Class::Bench),
+            Key::Gate => Some(Class::Gate),
+            Key::Building => Some(Class::Building),
+            Key::Fountain => Some(Class::Fountain),
+            Key::Bin => Some(Class::Bin),
+            Key::Fence => Some(Class::Fence),
+            Key::Pink => Some(Class::Pedestrian),
+            Key::Red => Some(Class::Car),
+            Key::Grass => Some(Class::Grass),
+            Key::Road => Some(Class::Road),
+            Key::Blue => Some(if wide(c, 1.5) {
+                Class::Car
+            } else {
+                Class::Sign
+            }),
+            Key::Yellow => Some(if wide(c, 1.3) && c.fill() >= 0.45 {
+                Class::Car
+            } else {
+                Class::Bicycle
+            }),
+            Key::GreenPaint => Some(if wide(c, 1.3) { Class::Car } else { Class::Bin }),
+            Key::None
+            | Key::Sky
+            | Key::Ground
+            | Key::Trunk
+            | Key::Skin
+            | Key::LampHead
+            | Key::Neutral => None,
+        };
+    }
+    // Parts join the object they touch.
+    let order: Vec<usize> = {
+        let mut o: Vec<usize> = (0..comps.len()).collect();
+        o.sort_by(|a, b| comps[*b].area.cmp(&comps[*a].area).then(a.cmp(b)));
+        o
+    };
+    for &i in &order {
+        if comps[i].parent.is_some() {
+            continue;
+        }
+        let key = comps[i].key;
+        let pick = |want: &dyn Fn(&Comp) -> bool, comps: &[Comp]| {
+            neighbours[i]
+                .iter()
+                .map(|(j, _)| root(comps, *j))
+                .find(|j| *j != i && want(&comps[*j]))
+        };
+        match key {
+            Key::Trunk => {
+                let owner = |c: &Comp| {
+                    matches!(
+                        c.class,
+                        Some(Class::Tree | Class::Bench | Class::Gate | Class::Fence)
+                    )
+                };
+                if let Some(j) = pick(&owner, comps) {
+                    merge(comps, i, j);
+                }
+            }
+            Key::Bench => {
+                // Trunk and bench colours are the same brown: a thin brown
+                // part hanging below a crown is the tree's trunk.
+                let me = comps[i].clone();
+                let trunk = |c: &Comp| {
+                    c.class == Some(Class::Tree) && me.w() * 2 <= c.w() && me.y0 > c.y0 + c.h() / 3
+                };
+                if let Some(j) = pick(&trunk, comps) {
+                    merge(comps, i, j);
+                } else if me.h() * 2 > me.w() * 3 {
+                    // Benches are wider than tall.
+                    comps[i].class = None;
+                }
+            }
+            Key::Skin => {
+                if let Some(j) = pick(&|c: &Comp| c.class == Some(Class::Pedestrian), comps) {
+                    merge(comps, i, j);
+                }
+            }
+            Key::Neutral => {
+                let me = comps[i].clone();
+                let thin = me.w() * 3 <= me.h();
+                if let Some(j) = pick(&|c: &Comp| c.key == Key::LampHead, comps) {
+                    comps[i].class = Some(Class::LampPost);
+                    merge(comps, j, i);
+                } else if let Some(j) = pick(
+                    &|c: &Comp| {
+                        let small = me.area <= 2 * c.area;
+                        match c.class {
+                            Some(Class::Sign) => thin,
+                            Some(Class::Car | Class::Bicycle | Class::Fountain) => small,
+                            _ => false,
+                        }
+                    },
+                    comps,
+                ) {
+                    merge(comps, i, j);
+                } else {
+                    let (cw, ch) = (me.w() as f64, me.h() as f64);
+                    comps[i].class = if cw * 4.0 <= ch {
+                        Some(Class::Pole)
+                    } else if ch >= 1.3 * cw {
+                        Some(Class::Statue)
+                    } else if cw >= 1.3 * ch && me.area >= 200 {
+                        Some(Class::Car)
+                    } else {
+                        None
+                    };
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+fn color_word(comp: &Comp) -> &'static str {
+    let mean = comp.luma_sum / comp.area.max(1) as f64;
+    match (comp.key, comp.class) {
+        (Key::Red, _) => "red",
+        (Key::Blue, _) => "blue",
+        (Key::Yellow, _) => "yellow",
+        (Key::GreenPaint | Key::Tree | Key::Bush | Key::Bin | Key::Grass, _) => "green",
+        (Key::Bench | Key::Gate | Key::Trunk, _) => "brown",
+        (Key::Pink, _) => "pink",
+        (Key::Building | Key::Fence | Key::Skin | Key::LampHead, _) => "beige",
+        (Key::Fountain, _) => "blue",
+        (Key::Road, _) => "grey",
+        (Key::Neutral, Some(Class::Car)) if mean > 115.0 => "white",
+        (Key::Neutral, Some(Class::Car)) if mean < 40.0 => "black",
+        (Key::Neutral, Some(Class::Statue)) => "white",
+        _ => "grey",
+    }
+}
+
+fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate> {
+    let (w, h) = (image.width, image.height);
+    let roots: Vec<usize> = (0..comps.len()).map(|i| root(comps, i)).collect();
+    let mut sum = vec![(0.0f64, 0.0f64); comps.len()];
+    for (i, l) in label.iter().enumerate() {
+        if let Some(r) = roots.get(*l as usize) {
+            sum[*r].0 += (i % w) as f64;
+            sum[*r].1 += (i / w) as f64;
+        }
+    }
+    let centroid: Vec<[f64; 2]> = (0..comps.len())
+        .map(|i| {
+            let a = comps[i].area.max(1) as f64;
+            [sum[i].0 / a, sum[i].1 / a]
+        })
+        .collect();
+    let mut nearest = vec![(f64::INFINITY, [0.0, 0.0]); comps.len()];
+    for (i, l) in label.iter().enumerate() {
+        if let Some(r) = roots.get(*l as usize) {
+            let (x, y) = ((i % w) as f64, (i / w) as f64);
+            let c = centroid[*r];
+            let d = (x - c[0]).powi(2) + (y - c[1]).powi(2);
+            if d < nearest[*r].0 {
+                nearest[*r] = (d, [x + 0.5, y + 0.5]);
+            }
+        }
+    }
+    let mut out: Vec<Candidate> = comps
+        .iter()
+        .enumerate()
+        .filter(|(i, c)| c.parent.is_none() && roots[*i] == *i && c.area >= MIN_AREA_PX)
+        .filter_map(|(i, c)| {
+            let class = c.class?;
+            Some(Candidate {
+                class,
+                color: color_word(c),
+                bbox: [
+                    c.x0 as f64,
+                    c.y0 as f64,
+                    (c.x1 + 1) as f64,
+                    (c.y1 + 1) as f64,
+                ],
+                point: nearest[i].1,
+                area: c.area,
+                at_border: c.x0 == 0 || c.y0 == 0 || c.x1 + 1 >= w || c.y1 + 1 >= h,
+            })
+        })
+        .collect();
+    out.sort_by(|a, b| {
+        b.area
+            .cmp(&a.area)
+            .then(a.bbox[0].total_cmp(&b.bbox[0]))
+            .then(a.bbox[1].total_cmp(&b.bbox[1]))
+    });
+    out
+}

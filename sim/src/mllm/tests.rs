@@ -1,0 +1,2 @@
+//! Tests of the whole model on rendered frames.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
