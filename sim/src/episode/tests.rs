@@ -180,6 +180,18 @@ fn ambiguous_targets_have_a_visible_twin_and_a_unique_description() {
 }
 
 #[test]
+fn the_readme_example_is_what_the_generator_writes() {
+    let (episodes, _) = hundred();
+    let e = &episodes[4];
+    assert_eq!(e.id, "ep-7-0004");
+    assert_eq!(
+        e.instruction,
+        "Go to the centre of the lawn. Then fly over the monument."
+    );
+    assert_eq!(e.reference_path_m, 38.86);
+}
+
+#[test]
 fn same_seed_same_file_other_seed_other_file() {
     let a = generate(&GenerateOptions::new(12, 3)).unwrap().0;
     let b = generate(&GenerateOptions::new(12, 3)).unwrap().0;
