@@ -815,8 +815,8 @@ impl<'c> Generator<'c> {
         Ok((l, side))
     }
 
-    fn invisible(&self, rng: &mut Rng, v0: DVec3) -> Draw<Draft> {
-        if rng.chance(0.3) {
+    fn invisible(&self, rng: &mut Rng, v0: DVec3, visibility: Visibility) -> Draw<Draft> {
+        if visibility == Visibility::OutsideViewAtStart {
             self.single(
                 rng,
                 v0,
@@ -943,6 +943,8 @@ struct Spec {
     ty: InstructionType,
     /// For object + relation: the relation.
     relation: Relation,
+    /// For temporarily invisible: the variant.
+    visibility: Visibility,
 }
 
 fn attempt(
@@ -962,7 +964,7 @@ fn attempt(
         InstructionType::ObjectRelation => g.object_relation(rng, v0, spec.relation)?,
         InstructionType::MultiStep => g.multi_step(rng, v0)?,
         InstructionType::AmbiguousRepeated => g.ambiguous(rng, v0)?,
-        InstructionType::TemporarilyInvisible => g.invisible(rng, v0)?,
+        InstructionType::TemporarilyInvisible => g.invisible(rng, v0, spec.visibility)?,
     };
     let goal = draft
         .clauses
@@ -1077,16 +1079,33 @@ pub fn generate(options: &GenerateOptions) -> Result<(Vec<Episode>, GenerateStat
     if options.episodes_per_scene == 0 {
         return Err(GenerateError::NoEpisodesPerScene);
     }
+    // Variants are assigned in turn, not drawn per attempt: a draw that
+    // fails is retried with the same variant, so hard ones keep their share.
     let mut relation_turn = 0;
+    let mut hidden_turn = 0;
     let specs: Vec<Spec> = type_schedule(options.count)
         .into_iter()
         .map(|ty| {
             let mut relation = Relation::None;
+            let mut visibility = Visibility::Visible;
             if ty == InstructionType::ObjectRelation {
                 relation = RELATION_CYCLE[relation_turn % RELATION_CYCLE.len()];
                 relation_turn += 1;
             }
-            Spec { ty, relation }
+            if ty == InstructionType::TemporarilyInvisible {
+                // Two of three hidden en route, one facing away.
+                visibility = if hidden_turn % 3 == 2 {
+                    Visibility::OutsideViewAtStart
+                } else {
+                    Visibility::OccludedEnRoute
+                };
+                hidden_turn += 1;
+            }
+            Spec {
+                ty,
+                relation,
+                visibility,
+            }
         })
         .collect();
     let mut stats = GenerateStats::default();
