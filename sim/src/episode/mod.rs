@@ -47,10 +47,11 @@ pub const STRICT_RADIUS_M: f64 = 2.0;
 /// simulator's collision test uses.
 pub const VEHICLE_RADIUS_M: f64 = 0.25;
 
-/// Clearance an endpoint keeps from every obstacle beyond the body radius
-/// (m): the near-miss threshold, so that hovering at a ground-truth endpoint
-/// is never itself a near miss.
-pub const ENDPOINT_MARGIN_M: f64 = 0.5;
+/// Clearance an endpoint (and the reference path) keeps from every obstacle
+/// beyond the body radius (m): 5 cm beyond the 0.5 m near-miss threshold, so
+/// that hovering at a ground-truth endpoint or flying the reference path is
+/// never itself a near miss, rounding included.
+pub const ENDPOINT_MARGIN_M: f64 = 0.55;
 
 /// The instruction categories of the paper's *Instruction-type breakdown*.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]

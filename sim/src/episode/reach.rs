@@ -17,7 +17,7 @@ use std::collections::BinaryHeap;
 
 use glam::DVec3;
 
-use super::VEHICLE_RADIUS_M;
+use super::{ENDPOINT_MARGIN_M, VEHICLE_RADIUS_M};
 use crate::collision::CollisionWorld;
 
 /// Grid spacing (m).
@@ -26,9 +26,11 @@ pub const GRID_M: f64 = 1.0;
 /// Free border round the scene extent (m).
 pub const BORDER_M: f64 = 5.0;
 
-/// Distance from the path to every obstacle surface (m): the body radius
-/// plus a quarter metre, about the planner's `d_safe` of 0.5 m.
-pub const PATH_CLEARANCE_M: f64 = VEHICLE_RADIUS_M + 0.25;
+/// Distance from the path (the body centre) to every obstacle surface (m)
+/// at grid nodes and sphere-tracing samples: the body radius plus the
+/// endpoint margin, so that every endpoint can be flown to and a flight
+/// along the reference path is no near miss (see [`sphere_trace`]).
+pub const PATH_CLEARANCE_M: f64 = VEHICLE_RADIUS_M + ENDPOINT_MARGIN_M;
 
 /// Smallest sphere-tracing step (m): the resolution of segment checks.
 const MIN_STEP_M: f64 = 0.05;
@@ -334,8 +336,10 @@ impl<'a> Reach<'a> {
     }
 }
 
-/// Sphere tracing: whether every point of `a`–`b` keeps `clearance` from
-/// obstacles, to [`MIN_STEP_M`].
+/// Sphere tracing: whether `a`–`b` keeps `clearance` from obstacles at every
+/// sample, and so within half a [`MIN_STEP_M`] (2.5 cm) of it everywhere
+/// between: with [`PATH_CLEARANCE_M`] the body then stays 0.525 m from
+/// obstacles, outside the near-miss distance.
 pub fn sphere_trace(world: &CollisionWorld, a: DVec3, b: DVec3, clearance: f64) -> bool {
     let len = (b - a).length();
     let dir = if len > 0.0 {

@@ -509,16 +509,16 @@ fn reference_path_goes_round_a_wall_and_not_through_a_closed_yard() {
     let a = DVec3::new(-5.0, 0.0, 2.5);
     let b = DVec3::new(5.0, 0.0, 2.5);
     let path = reach.shortest_path(a, b).expect("around the wall");
-    // Round the end at y = ±10 keeping 0.5 m from the corners: about
-    // 2·√(4.15² + 10.35²) + 1.7 ≈ 24.0 m; the grid leaves a few percent.
+    // Round the end at y = ±10 keeping 0.8 m from the corners: about
+    // 2·√(3.93² + 10.57²) + 2.13 ≈ 24.7 m; the grid leaves a few percent.
     let len = path_length(&path);
-    assert!((23.5..24.8).contains(&len), "{len} {path:?}");
+    assert!((24.2..25.6).contains(&len), "{len} {path:?}");
     for w in path.windows(2) {
         assert!(reach.segment_free(w[0], w[1]));
         for k in 0..=100 {
             let p = w[0] + (w[1] - w[0]) * (f64::from(k) / 100.0);
-            // To the sphere tracer's 5 cm resolution.
-            assert!(truth.world().distance_to_obstacle(p, 0.0) >= PATH_CLEARANCE_M - 0.05);
+            // Within half the sphere tracer's 5 cm step.
+            assert!(truth.world().distance_to_obstacle(p, 0.0) >= PATH_CLEARANCE_M - 0.025);
         }
     }
     // A straight line is returned as is.

@@ -476,3 +476,77 @@ proptest! {
         }
     }
 }
+
+/// A perfect flight along each generated episode's reference path: the
+/// climb, then the shortest path through every endpoint, at 2 m/s sampled at
+/// 50 Hz with the true clearance. It must score success, SPL 1 and no near
+/// miss: ground truth, reference path and metrics agree with each other.
+#[test]
+fn flying_the_reference_path_scores_a_perfect_episode() {
+    use crate::episode::generate::{generate, GenerateOptions};
+    use crate::episode::reach::Reach;
+    use crate::episode::truth::Truth;
+    let (episodes, _) = generate(&GenerateOptions::new(20, 5)).unwrap();
+    let takeoff = fly0_edge::mission::MissionConfig::default().takeoff_altitude_m;
+    for e in &episodes {
+        let scene = e.scene.load(std::path::Path::new(".")).unwrap();
+        let truth = Truth::new(&scene);
+        let mut reach = Reach::new(truth.world(), scene.extent_m, truth.band());
+        let start = DVec3::from_array(e.start.position_m);
+        let mut path = vec![start, start + DVec3::Z * takeoff];
+        for c in &e.clauses {
+            let from = *path.last().unwrap();
+            let leg = reach
+                .shortest_path(from, DVec3::from_array(c.endpoint_m))
+                .unwrap();
+            path.extend_from_slice(&leg[1..]);
+        }
+        let total: f64 = path.windows(2).map(|w| (w[1] - w[0]).length()).sum();
+        let step_m = 2.0 / 50.0;
+        let n = (total / step_m).ceil() as usize;
+        let samples: Vec<TruthSample> = (0..=n)
+            .map(|k| {
+                let s = (k as f64 * step_m).min(total);
+                let mut left = s;
+                let mut p = *path.last().unwrap();
+                for w in path.windows(2) {
+                    let len = (w[1] - w[0]).length();
+                    if left <= len && len > 0.0 {
+                        p = w[0] + (w[1] - w[0]) * (left / len);
+                        break;
+                    }
+                    left -= len;
+                }
+                TruthSample {
+                    t_nanos: k as i64 * S / 50,
+                    position_m: p.to_array(),
+                    clearance_m: truth.world().clearance(p, 0.25, 0.0).obstacle_m.min(1e6),
+                }
+            })
+            .collect();
+        let record = FlightRecord {
+            episode_id: e.id.clone(),
+            seed: 0,
+            end_t_nanos: samples.last().unwrap().t_nanos,
+            samples,
+            collided: false,
+            safety_abort: false,
+            timed_out: false,
+            anchors: Vec::new(),
+            goal_age_s: Vec::new(),
+            fallback_events: 0,
+            semantic_queries: 0,
+            replans: 0,
+        };
+        let m = evaluate(e, &record).unwrap();
+        assert!(m.success && m.success_2m, "{}: {m:?}", e.id);
+        assert!(
+            !m.near_miss && !m.collision && !m.safety_abort,
+            "{}: {m:?}",
+            e.id
+        );
+        assert!(m.spl > 0.999, "{}: spl {}", e.id, m.spl);
+        assert!((m.path_ratio.unwrap() - 1.0).abs() < 0.01, "{}", e.id);
+        assert_eq!(m.clauses_reached, e.clauses.len());
+    }
+}
