@@ -310,7 +310,11 @@ pub fn noisy(
 pub fn guess(candidates: &[Candidate], relation: Relation, size: (f64, f64), rng: &mut Rng) -> Raw {
     let (w, h) = size;
     let confidence = (rng.range(0.05, 0.25) * 100.0).round() / 100.0;
-    match rng.pick(candidates) {
+    let boxable: Vec<&Candidate> = candidates
+        .iter()
+        .filter(|c| c.width() >= 12.0 && c.height() >= 12.0)
+        .collect();
+    match rng.pick(&boxable) {
         Some(c) => Raw {
             point: c.point,
             bbox: c.bbox,

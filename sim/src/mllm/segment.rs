@@ -103,7 +103,7 @@ const PALETTE: [([f64; 3], Key, f64, f64); 25] = [
     ([200.0, 30.0, 30.0], Key::Red, 0.25, 0.97),
     ([30.0, 140.0, 60.0], Key::GreenPaint, 0.25, 0.97),
     ([120.0, 180.0, 80.0], Key::Grass, 0.85, 0.97),
-    ([70.0, 70.0, 75.0], Key::Road, 0.86, 0.97),
+    ([70.0, 70.0, 75.0], Key::Road, 0.90, 0.97),
     // The bare ground plane (the tracer's ground colour), lit from above.
     ([128.0, 112.0, 92.0], Key::Ground, 0.86, 0.97),
     ([255.0, 255.0, 255.0], Key::Neutral, 0.03, 0.97),
@@ -114,7 +114,10 @@ const PALETTE: [([f64; 3], Key, f64, f64); 25] = [
 
 const HORIZON: [f64; 3] = [205.0, 222.0, 240.0];
 const ZENITH: [f64; 3] = [95.0, 150.0, 225.0];
-const FOG_STEPS: [f64; 4] = [0.0, 0.06, 0.12, 0.18];
+const FOG_STEPS: [f64; 7] = [0.0, 0.02, 0.04, 0.07, 0.1, 0.14, 0.18];
+const FAR_FOG_STEPS: [f64; 12] = [
+    0.22, 0.26, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8,
+];
 /// Quantisation of the lookup table: 6 bits a channel.
 const Q_SHIFT: u32 = 2;
 /// Components smaller than this are JPEG edge noise, not objects.
@@ -145,12 +148,24 @@ fn classify_color(p: [f64; 3]) -> Key {
     }
     for (c, key, s_min, s_max) in PALETTE {
         let cc: f64 = c.iter().map(|v| v * v).sum();
-        for f in FOG_STEPS {
+        // Ground cover reaches the horizon, where fog nearly hides it.
+        let far: &[f64] = if matches!(key, Key::Ground | Key::Road | Key::Grass) {
+            &FAR_FOG_STEPS
+        } else {
+            &[]
+        };
+        for &f in FOG_STEPS.iter().chain(far) {
             let q = [0, 1, 2].map(|i| p[i] - f * HORIZON[i]);
             let s = ([0, 1, 2].map(|i| q[i] * c[i]).iter().sum::<f64>() / cc)
                 .clamp(s_min * (1.0 - f), s_max * (1.0 - f) + 0.02);
             // Grey fits everything a little: specific colours win ties.
-            let bias = if key == Key::Neutral { 4.0 } else { 0.0 };
+            // Grey fits every colour a little, and the bare ground has the
+            // building's beige at one shading: objects win close calls.
+            let bias = match key {
+                Key::Neutral => 4.0,
+                Key::Ground => 3.0,
+                _ => 0.0,
+            };
             let d = dist(q, c.map(|v| v * s)) + bias;
             if d < best.0 {
                 best = (d, key);
@@ -452,27 +467,28 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
                 .find(|j| *j != i && want(&comps[*j]))
         };
         match key {
-            Key::Trunk => {
-                let owner = |c: &Comp| {
-                    matches!(
-                        c.class,
-                        Some(Class::Tree | Class::Bench | Class::Gate | Class::Fence)
-                    )
-                };
-                if let Some(j) = pick(&owner, comps) {
-                    merge(comps, i, j);
-                }
-            }
-            Key::Bench => {
-                // Trunk and bench colours are the same brown: a thin brown
-                // part hanging below a crown is the tree's trunk.
+            Key::Trunk | Key::Bench | Key::Gate => {
+                // Trunk, bench and gate browns are alike in shadow: a thin
+                // brown part hanging below a crown is the tree's trunk.
                 let me = comps[i].clone();
                 let trunk = |c: &Comp| {
                     c.class == Some(Class::Tree) && me.w() * 2 <= c.w() && me.y0 > c.y0 + c.h() / 3
                 };
+                // Dark brown legs and posts belong to the larger brown
+                // object they touch.
+                let owner = |c: &Comp| {
+                    c.area >= me.area
+                        && match c.class {
+                            Some(Class::Bench | Class::Fence) => key != Key::Bench,
+                            Some(Class::Gate) => key == Key::Trunk,
+                            _ => false,
+                        }
+                };
                 if let Some(j) = pick(&trunk, comps) {
                     merge(comps, i, j);
-                } else if me.h() * 2 > me.w() * 3 {
+                } else if let Some(j) = pick(&owner, comps) {
+                    merge(comps, i, j);
+                } else if key == Key::Bench && me.h() * 2 > me.w() * 3 {
                     // Benches are wider than tall.
                     comps[i].class = None;
                 }
@@ -485,20 +501,28 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
             Key::Neutral => {
                 let me = comps[i].clone();
                 let thin = me.w() * 3 <= me.h();
-                if let Some(j) = pick(&|c: &Comp| c.key == Key::LampHead, comps) {
+                let dark = me.luma_sum / me.area.max(1) as f64 <= 50.0;
+                // A lamp head seen from below is in shadow and beige like a
+                // building: any small beige blob capping a thin grey pole.
+                let head = |c: &Comp| {
+                    c.key == Key::LampHead
+                        || (thin
+                            && c.key == Key::Building
+                            && c.area * 2 <= me.area.max(1) * 3
+                            && c.y1 <= me.y0 + me.h() / 5)
+                };
+                let owner = |c: &Comp| match c.class {
+                    Some(Class::Sign) => thin,
+                    Some(Class::Car | Class::Bicycle | Class::Bench) => {
+                        dark && me.area <= 2 * c.area
+                    }
+                    Some(Class::Fountain) => me.area <= 2 * c.area,
+                    _ => false,
+                };
+                if let Some(j) = pick(&head, comps) {
                     comps[i].class = Some(Class::LampPost);
                     merge(comps, j, i);
-                } else if let Some(j) = pick(
-                    &|c: &Comp| {
-                        let small = me.area <= 2 * c.area;
-                        match c.class {
-                            Some(Class::Sign) => thin,
-                            Some(Class::Car | Class::Bicycle | Class::Fountain) => small,
-                            _ => false,
-                        }
-                    },
-                    comps,
-                ) {
+                } else if let Some(j) = pick(&owner, comps) {
                     merge(comps, i, j);
                 } else {
                     let (cw, ch) = (me.w() as f64, me.h() as f64);
@@ -592,4 +616,9 @@ fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate>
             .then(a.bbox[1].total_cmp(&b.bbox[1]))
     });
     out
+}
+
+/// The palette key's name of a colour (for diagnostics).
+pub fn key_name(rgb: [u8; 3]) -> String {
+    format!("{:?}", key_of(rgb))
 }
