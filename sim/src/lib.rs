@@ -18,6 +18,11 @@
 //!   with fault switches, and the calibration check;
 //! * [`world`]: everything advanced together in lock-step virtual time;
 //! * [`realtime`]: the same world paced by the wall clock;
+//! * [`flight`]: one flight of the whole system in lock-step (world,
+//!   vehicle, the edge's pilot and PX4 session, the cloud's grounding
+//!   pipeline calling the simulated model in-process);
+//! * [`runner`]: episodes × seeds flown in parallel and scored;
+//! * [`demo`]: the demo flight (scene, instruction, picture);
 //! * [`plot`]: the top-down picture of a flight;
 //! * [`episode`]: benchmark episodes (JSONL format, ground truth by the
 //!   paper's rule, reachability, the seeded generator);
@@ -31,7 +36,9 @@
 pub mod autopilot;
 pub mod camera;
 pub mod collision;
+pub mod demo;
 pub mod episode;
+pub mod flight;
 pub mod geometry;
 pub mod lidar;
 pub mod metrics;
@@ -39,6 +46,7 @@ pub mod mllm;
 pub mod plot;
 pub mod realtime;
 pub mod rng;
+pub mod runner;
 pub mod scene;
 pub mod trace;
 pub mod vehicle;

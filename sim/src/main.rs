@@ -7,7 +7,11 @@
 //! fly0-sim episodes --count 100 --seed 7 --out episodes.jsonl
 //! fly0-sim mllm --listen 127.0.0.1:8000 --profile qwen2.5-vl-32b
 //! fly0-sim calibrate --profile qwen2.5-vl-32b --frames 200
+//! fly0-sim run --episodes episodes.jsonl --seeds 3 --out results/
+//! fly0-sim demo
 //! ```
+
+mod commands;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -199,6 +203,39 @@ enum Cmd {
         /// Render threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+    },
+    /// Fly episodes in lock-step, in parallel, and score them.
+    Run {
+        /// Episode file (JSONL, format in sim/README.md).
+        #[arg(long)]
+        episodes: PathBuf,
+        /// Seeds per episode.
+        #[arg(long, default_value_t = 1)]
+        seeds: u32,
+        /// Model profile.
+        #[arg(long, default_value = "qwen2.5-vl-32b")]
+        profile: String,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Output folder (metrics.jsonl, summary.md).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The demo flight: the default scene and a two-clause instruction.
+    Demo {
+        /// Another instruction for the demo scene.
+        #[arg(long)]
+        instruction: Option<String>,
+        /// Model profile.
+        #[arg(long, default_value = "qwen2.5-vl-32b")]
+        profile: String,
+        /// Seed of noise and model.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder (flight log, top-down picture).
+        #[arg(long, default_value = "fly0-demo")]
+        out: PathBuf,
     },
 }
 
@@ -411,6 +448,19 @@ fn main() -> Result<()> {
             let report = fly0_sim::mllm::calibrate::calibrate(profile, options)?;
             println!("{report}");
         }
+        Cmd::Run {
+            episodes,
+            seeds,
+            profile,
+            threads,
+            out,
+        } => commands::run_episodes(&episodes, seeds, profile_named(&profile)?, threads, &out)?,
+        Cmd::Demo {
+            instruction,
+            profile,
+            seed,
+            out,
+        } => commands::demo(instruction, profile_named(&profile)?, seed, &out)?,
     }
     Ok(())
 }

@@ -1,0 +1,150 @@
+//! `fly0-sim run` and `fly0-sim demo`: the lock-step runner and the demo
+//! flight, with their progress output.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use fly0_edge::time::to_secs;
+use fly0_sim::demo::{run_demo, DEMO_INSTRUCTION};
+use fly0_sim::flight::{Flight, FlightConfig};
+use fly0_sim::metrics::EpisodeMetrics;
+use fly0_sim::mllm::Profile;
+use fly0_sim::runner::{run_all, write_outputs, RunOptions};
+
+/// `fly0-sim run`.
+pub fn run_episodes(
+    episodes_file: &Path,
+    seeds: u32,
+    profile: Profile,
+    threads: Option<usize>,
+    out: &Path,
+) -> Result<()> {
+    let episodes = fly0_sim::episode::load(episodes_file)
+        .with_context(|| format!("reading {}", episodes_file.display()))?;
+    let threads = threads
+        .or_else(|| std::thread::available_parallelism().ok().map(|n| n.get()))
+        .unwrap_or(1);
+    let options = RunOptions {
+        seeds,
+        profile,
+        threads,
+        flight: single_threaded_flight(),
+        base_dir: episodes_file
+            .parent()
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf),
+    };
+    let started = Instant::now();
+    let total = episodes.len() * seeds as usize;
+    eprintln!(
+        "{} episodes × {seeds} seeds on {threads} threads, profile {}",
+        episodes.len(),
+        options.profile.name
+    );
+    let runs = run_all(&episodes, &options, |done, total, run| {
+        progress_bar(done, total, &run.metrics);
+    })?;
+    eprintln!();
+    let (metrics, summary) = write_outputs(&runs, out)?;
+    let minutes = started.elapsed().as_secs_f64() / 60.0;
+    let successes = runs.iter().filter(|r| r.metrics.success).count();
+    println!(
+        "{total} runs in {:.1} min ({:.1} episodes/min): success {successes}/{total}",
+        minutes,
+        total as f64 / minutes.max(1e-9)
+    );
+    println!("{}\n{}", metrics.display(), summary.display());
+    print!("{}", std::fs::read_to_string(&summary).unwrap_or_default());
+    Ok(())
+}
+
+/// Flights on worker threads render with one thread each: the runner
+/// already spreads flights over the cores.
+fn single_threaded_flight() -> FlightConfig {
+    let mut flight = FlightConfig::default();
+    flight.world.camera.threads = 1;
+    flight
+}
+
+fn progress_bar(done: usize, total: usize, last: &EpisodeMetrics) {
+    const WIDTH: usize = 30;
+    let filled = WIDTH * done / total.max(1);
+    eprint!(
+        "\r[{}{}] {done}/{total}  last: {} {}   ",
+        "#".repeat(filled),
+        ".".repeat(WIDTH - filled),
+        last.episode_id,
+        if last.success { "success" } else { "fail" }
+    );
+    let _ = std::io::stderr().flush();
+}
+
+/// `fly0-sim demo`.
+pub fn demo(instruction: Option<String>, profile: Profile, seed: u64, out: &Path) -> Result<()> {
+    let instruction = instruction.unwrap_or_else(|| DEMO_INSTRUCTION.to_owned());
+    println!("Fly0 demo — lock-step, one process: world, vehicle (PX4-like over MAVLink bytes),");
+    println!(
+        "edge pilot, cloud grounding pipeline, simulated {}",
+        profile.model
+    );
+    println!("instruction: \"{instruction}\"\n");
+    let started = Instant::now();
+    let mut next_line = 0.0;
+    let result = run_demo(&instruction, profile, seed, out, |flight: &Flight| {
+        let t = to_secs(flight.world().now());
+        if t >= next_line {
+            next_line = t + 1.0;
+            print_progress(flight, t);
+        }
+    })?;
+    let m = &result.metrics;
+    println!(
+        "\nend: {:?} after {:.1} s virtual ({:.1} s wall)",
+        result.log.end,
+        result.log.duration_s,
+        started.elapsed().as_secs_f64()
+    );
+    println!(
+        "success {}  SR@2m {}  navigation error {:.2} m  collision {}  SPL {:.2}  min clearance {}",
+        m.success,
+        m.success_2m,
+        m.navigation_error_m,
+        m.collision,
+        m.spl,
+        m.min_clearance_m
+            .map_or_else(|| "–".to_owned(), |c| format!("{c:.2} m")),
+    );
+    println!(
+        "semantic queries {}  outcomes {:?}  fallback events {}",
+        m.semantic_queries, result.log.outcomes, m.fallback_events
+    );
+    println!("flight log  {}", result.log_file.display());
+    println!("top-down    {}", result.picture.display());
+    Ok(())
+}
+
+fn print_progress(flight: &Flight, t: f64) {
+    let status = flight.pilot().status(flight.world().now());
+    // The anchor is in the edge's (VIO) frame: measure from where the edge
+    // believes it is.
+    let position = flight
+        .world()
+        .vio()
+        .estimate_point(flight.world().vehicle().position);
+    let anchor = status.anchor_m.map_or_else(
+        || "no anchor".to_owned(),
+        |a| {
+            let d = glam::DVec3::from_array(a).distance(position);
+            format!("anchor {d:5.1} m away")
+        },
+    );
+    println!(
+        "t={t:5.1}s  {:<15} clause {}/{}  {:<18} {}",
+        format!("{:?}", status.mode),
+        (status.clause_index + 1).min(status.clause_count),
+        status.clause_count,
+        anchor,
+        status.clause.unwrap_or_default()
+    );
+}

@@ -1,0 +1,77 @@
+use super::*;
+use crate::mllm::{Profile, SimMllm};
+use crate::scene::{Class, SceneKind, SceneObject};
+use fly0_edge::mission::Mode;
+
+/// A yard: a red car 14 m north of the start, a tree off to the side.
+fn yard() -> Scene {
+    let mut car = SceneObject::new(Class::Car, [0.0, 14.0, 0.0], 0.0, [4.4, 1.9, 1.5]);
+    car.color = [200, 30, 35];
+    Scene {
+        name: "yard".into(),
+        kind: SceneKind::Custom,
+        seed: None,
+        extent_m: [80.0, 80.0],
+        objects: vec![
+            car,
+            SceneObject::new(Class::Tree, [9.0, 6.0, 0.0], 0.0, [3.0, 3.0, 6.0]),
+        ],
+    }
+}
+
+fn spec(instruction: &str, seed: u64) -> FlightSpec {
+    FlightSpec {
+        scene: yard(),
+        start_position_m: DVec3::ZERO,
+        start_yaw_rad: std::f64::consts::FRAC_PI_2,
+        instruction: instruction.into(),
+        time_budget_s: 60.0,
+        seed,
+    }
+}
+
+fn fly(instruction: &str, seed: u64) -> FlightLog {
+    let mllm = SimMllm::new(Profile::default_profile(), seed);
+    Flight::new(spec(instruction, seed), FlightConfig::default(), mllm)
+        .unwrap()
+        .run(|_| {})
+}
+
+/// The whole loop: take-off, grounding through the cloud pipeline and the
+/// simulated model, lifting, planning and PX4 offboard flight to the front
+/// of the car (2 m towards the viewer from its side facing the start).
+#[test]
+fn the_system_flies_to_the_front_of_the_car() {
+    let log = fly("fly to the front of the red car", 3);
+    assert_eq!(
+        log.end,
+        Some(EndReason::Mission(Mode::MissionComplete)),
+        "{:?}",
+        log.transitions
+    );
+    let last = log.samples.last().unwrap().position_m;
+    let end = DVec3::from_array(last);
+    // The car's near side is at y = 14 − 0.95; "front" stands 2 m off it.
+    let expected = DVec3::new(0.0, 14.0 - 0.95 - 2.0, end.z);
+    assert!(
+        (end - expected).truncate().length() < 2.5,
+        "ended at {end}, expected near {expected}"
+    );
+    assert!(log.min_clearance_m > 0.25, "{}", log.min_clearance_m);
+    assert!(log.counters.queries >= 1 && log.counters.replies >= 1);
+    assert!(
+        log.outcomes.keys().any(|k| k == "accepted"),
+        "{:?}",
+        log.outcomes
+    );
+}
+
+/// Same seed, same flight: every sample and every anchor decision.
+#[test]
+fn a_seed_replays_bit_for_bit() {
+    let a = fly("fly to the front of the red car", 5);
+    let b = fly("fly to the front of the red car", 5);
+    assert_eq!(a.decisions, b.decisions);
+    assert_eq!(a.samples, b.samples);
+    assert_eq!(a.end, b.end);
+}

@@ -1,0 +1,263 @@
+//! The lock-step episode runner (`fly0-sim run`): every episode × seed
+//! flown as a [`Flight`] in virtual time, in parallel over the cores, and
+//! scored from ground truth.
+//!
+//! Determinism: a run's seed is a function of the episode's index and the
+//! seed number only, every flight is deterministic for its seed, and the
+//! results are sorted back into (episode, seed) order whatever thread
+//! finished first — so the same file and seeds give identical metrics.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::mpsc;
+
+use glam::DVec3;
+use thiserror::Error;
+
+use crate::episode::Episode;
+use crate::flight::{EndReason, Flight, FlightConfig, FlightError, FlightLog, FlightSpec};
+use crate::metrics::{evaluate, AnchorSample, EpisodeMetrics, FlightRecord, TruthSample};
+use crate::mllm::{Profile, SimMllm};
+use crate::rng::hash3;
+use fly0_edge::mission::{Mode, TransitionReason};
+
+/// Why a run could not be done.
+#[derive(Debug, Error)]
+pub enum RunError {
+    /// An episode's scene could not be loaded.
+    #[error("episode {id}: {message}")]
+    Scene {
+        /// The episode.
+        id: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// A flight could not start.
+    #[error("episode {id}: {source}")]
+    Flight {
+        /// The episode.
+        id: String,
+        /// The cause.
+        source: FlightError,
+    },
+    /// The flight could not be scored.
+    #[error("episode {id}: {message}")]
+    Metrics {
+        /// The episode.
+        id: String,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Seeds per episode.
+    pub seeds: u32,
+    /// The simulated model's profile.
+    pub profile: Profile,
+    /// Worker threads.
+    pub threads: usize,
+    /// The system around each flight.
+    pub flight: FlightConfig,
+    /// Where relative scene files are found (the episode file's folder).
+    pub base_dir: PathBuf,
+}
+
+/// One flown episode.
+#[derive(Debug, Clone)]
+pub struct EpisodeRun {
+    /// Index of the episode in the file.
+    pub episode: usize,
+    /// Seed number (0-based).
+    pub seed_index: u32,
+    /// The scored metrics.
+    pub metrics: EpisodeMetrics,
+    /// The flight.
+    pub log: FlightLog,
+}
+
+/// Salt of the run seeds.
+const RUN_SEED_SALT: u64 = 0xF10E_5EED;
+
+/// The noise and model seed of one run.
+pub fn run_seed(episode: usize, seed_index: u32) -> u64 {
+    hash3(RUN_SEED_SALT, episode as u64, u64::from(seed_index), 0)
+}
+
+/// Flies one episode with one seed.
+pub fn fly_episode(
+    episode: &Episode,
+    seed: u64,
+    options: &RunOptions,
+) -> Result<(FlightLog, EpisodeMetrics), RunError> {
+    let scene = episode
+        .scene
+        .load(&options.base_dir)
+        .map_err(|e| RunError::Scene {
+            id: episode.id.clone(),
+            message: e.to_string(),
+        })?;
+    let spec = FlightSpec {
+        scene,
+        start_position_m: DVec3::from_array(episode.start.position_m),
+        start_yaw_rad: episode.start.yaw_deg.to_radians(),
+        instruction: episode.instruction.clone(),
+        time_budget_s: episode.time_budget_s,
+        seed,
+    };
+    let mllm = SimMllm::new(options.profile, seed);
+    let flight =
+        Flight::new(spec, options.flight.clone(), mllm).map_err(|source| RunError::Flight {
+            id: episode.id.clone(),
+            source,
+        })?;
+    let log = flight.run(|_| {});
+    let record = record_of(episode, seed, &log);
+    let metrics = evaluate(episode, &record).map_err(|e| RunError::Metrics {
+        id: episode.id.clone(),
+        message: e.to_string(),
+    })?;
+    Ok((log, metrics))
+}
+
+/// Scores a flight log against its episode (for callers that flew it
+/// themselves, like the demo). A log that cannot be scored — no samples —
+/// scores as a failure at the start.
+pub fn evaluate_log(episode: &Episode, log: &FlightLog) -> Result<EpisodeMetrics, RunError> {
+    evaluate(episode, &record_of(episode, 0, log)).map_err(|e| RunError::Metrics {
+        id: episode.id.clone(),
+        message: e.to_string(),
+    })
+}
+
+/// Runs every episode × seed on `options.threads` workers; `progress` is
+/// called on the caller's thread after each run with (done, total).
+pub fn run_all(
+    episodes: &[Episode],
+    options: &RunOptions,
+    mut progress: impl FnMut(usize, usize, &EpisodeRun),
+) -> Result<Vec<EpisodeRun>, RunError> {
+    let jobs: Vec<(usize, u32)> = (0..episodes.len())
+        .flat_map(|e| (0..options.seeds).map(move |s| (e, s)))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = mpsc::channel();
+    let mut runs = Vec::with_capacity(jobs.len());
+    let mut first_error = None;
+    std::thread::scope(|scope| {
+        for _ in 0..options.threads.max(1) {
+            let tx = tx.clone();
+            let (jobs, next) = (&jobs, &next);
+            scope.spawn(move || {
+                while let Some(&(e, s)) = jobs.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    let result =
+                        fly_episode(&episodes[e], run_seed(e, s), options).map(|(log, metrics)| {
+                            EpisodeRun {
+                                episode: e,
+                                seed_index: s,
+                                metrics,
+                                log,
+                            }
+                        });
+                    if tx.send(result).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        for result in rx {
+            match result {
+                Ok(run) => {
+                    runs.push(run);
+                    if let Some(run) = runs.last() {
+                        progress(runs.len(), jobs.len(), run);
+                    }
+                }
+                Err(error) => {
+                    tracing::error!(%error, "run failed");
+                    first_error.get_or_insert(error);
+                }
+            }
+        }
+    });
+    if let Some(error) = first_error {
+        return Err(error);
+    }
+    runs.sort_by_key(|r| (r.episode, r.seed_index));
+    Ok(runs)
+}
+
+/// Writes `metrics.jsonl` and `summary.md` into `dir`.
+pub fn write_outputs(runs: &[EpisodeRun], dir: &Path) -> std::io::Result<(PathBuf, PathBuf)> {
+    std::fs::create_dir_all(dir)?;
+    let metrics: Vec<EpisodeMetrics> = runs.iter().map(|r| r.metrics.clone()).collect();
+    let jsonl =
+        crate::metrics::to_jsonl(&metrics).map_err(|e| std::io::Error::other(e.to_string()))?;
+    let summary = crate::metrics::to_markdown(&crate::metrics::summarize(&metrics));
+    let (m, s) = (dir.join("metrics.jsonl"), dir.join("summary.md"));
+    std::fs::write(&m, jsonl)?;
+    std::fs::write(&s, summary)?;
+    Ok((m, s))
+}
+
+/// Ground truth of a flight log in the metrics' input format.
+fn record_of(episode: &Episode, seed: u64, log: &FlightLog) -> FlightRecord {
+    let samples = log
+        .samples
+        .iter()
+        .map(|s| TruthSample {
+            t_nanos: s.t_nanos,
+            position_m: s.position_m,
+            clearance_m: if s.clearance_m.is_finite() {
+                s.clearance_m
+            } else {
+                1e6
+            },
+        })
+        .collect();
+    // Once the last clause is done the index runs past the clauses: no
+    // clause is active and no anchor is tracked.
+    let anchors = log
+        .samples
+        .iter()
+        .filter(|s| s.clause < episode.clauses.len())
+        .map(|s| AnchorSample {
+            t_nanos: s.t_nanos,
+            clause: s.clause,
+            anchor_m: s.anchor_m,
+        })
+        .collect();
+    let end_t_nanos = log.samples.last().map_or(0, |s| s.t_nanos);
+    FlightRecord {
+        episode_id: episode.id.clone(),
+        seed,
+        samples,
+        collided: log.end == Some(EndReason::Collision),
+        safety_abort: log.end == Some(EndReason::Mission(Mode::Aborted)),
+        timed_out: log.end == Some(EndReason::TimeBudget),
+        anchors,
+        goal_age_s: log.samples.iter().filter_map(|s| s.anchor_age_s).collect(),
+        fallback_events: log
+            .transitions
+            .iter()
+            .filter(|t| is_fallback(&t.reason))
+            .count() as u32,
+        semantic_queries: log.counters.queries as u32,
+        replans: log.replans as u32,
+        end_t_nanos,
+    }
+}
+
+/// A transition into hold, hover or the failsafe because the semantic side
+/// failed — not the first hover after take-off, which has no anchor yet.
+fn is_fallback(reason: &TransitionReason) -> bool {
+    matches!(
+        reason,
+        TransitionReason::UpdateMissed { .. }
+            | TransitionReason::AnchorStale { age_s: Some(_) }
+            | TransitionReason::ServiceLost { .. }
+    )
+}
