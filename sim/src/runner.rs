@@ -261,3 +261,77 @@ fn is_fallback(reason: &TransitionReason) -> bool {
             | TransitionReason::ServiceLost { .. }
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::demo::{demo_episode, demo_scene};
+
+    /// The demo episode with its scene written beside it, as an episode
+    /// file would reference it.
+    fn demo_file(dir: &Path) -> Episode {
+        let scene = demo_scene().unwrap();
+        crate::scene::file::save(&scene, &dir.join("demo.toml")).unwrap();
+        demo_episode(&scene).unwrap()
+    }
+
+    #[test]
+    fn the_same_episodes_and_seeds_give_the_same_metrics_on_any_thread_count() {
+        let dir = std::env::temp_dir().join(format!("fly0-runner-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut second = demo_file(&dir);
+        let first = second.clone();
+        second.id = "demo-front-only".into();
+        second.instruction = "fly to the front of the red car".into();
+        second.clauses.truncate(1);
+        second.relations.truncate(1);
+        let episodes = vec![first, second];
+        let options = |threads| RunOptions {
+            seeds: 2,
+            profile: Profile::default_profile(),
+            threads,
+            flight: FlightConfig::default(),
+            base_dir: dir.clone(),
+        };
+        let a = run_all(&episodes, &options(2), |_, _, _| {}).unwrap();
+        let b = run_all(&episodes, &options(1), |_, _, _| {}).unwrap();
+        let key = |runs: &[EpisodeRun]| {
+            runs.iter()
+                .map(|r| {
+                    (
+                        r.episode,
+                        r.seed_index,
+                        serde_json::to_string(&r.metrics).unwrap(),
+                    )
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(key(&a), key(&b));
+        assert_eq!(a.len(), 4);
+        assert_ne!(a[0].metrics.seed, a[1].metrics.seed, "seeds differ per run");
+        let (m, s) = write_outputs(&a, &dir).unwrap();
+        let back = crate::metrics::parse_jsonl(&std::fs::read_to_string(m).unwrap()).unwrap();
+        assert_eq!(back.len(), 4);
+        assert!(std::fs::read_to_string(s).unwrap().contains("| all |"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_missing_scene_is_an_error_naming_the_episode() {
+        let dir = std::env::temp_dir().join("fly0-runner-missing");
+        let scene = demo_scene().unwrap();
+        let episode = demo_episode(&scene).unwrap();
+        let options = RunOptions {
+            seeds: 1,
+            profile: Profile::default_profile(),
+            threads: 1,
+            flight: FlightConfig::default(),
+            base_dir: dir,
+        };
+        let error = run_all(&[episode], &options, |_, _, _| {}).unwrap_err();
+        assert!(
+            matches!(&error, RunError::Scene { id, .. } if id == "demo"),
+            "{error}"
+        );
+    }
+}
