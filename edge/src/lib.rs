@@ -34,3 +34,6 @@ pub mod pilot;
 // Adapters (the only I/O).
 pub mod px4;
 pub mod recorder;
+
+// The `fly0-edge` service: the pilot over zenoh, MAVLink and the recorder.
+pub mod service;

@@ -1,0 +1,182 @@
+//! `fly0-edge`: the drone-side service.
+//!
+//! ```text
+//! fly0-edge [run] --config deploy/edge.example.toml --uav uav-1 \
+//!     --mavlink udpin:0.0.0.0:14540 --zenoh-connect tcp/127.0.0.1:7447 \
+//!     [--instruction "fly to the front of the red car"] [--record flight.mcap] [--on-exit hover|land]
+//! ```
+//!
+//! Exit codes:
+//!
+//! | code | meaning |
+//! |---|---|
+//! | 0 | stopped by SIGINT/SIGTERM; the exit action was accepted by PX4 or not needed |
+//! | 1 | could not start (zenoh session, PX4 link, recorder file) |
+//! | 2 | bad command line, configuration file or launch instruction |
+//! | 3 | stopped, but PX4 did not confirm the exit action (hover or land) in time |
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use fly0_edge::service::{self, ExitAction, Input, OnExit, Overrides, ServiceConfig, Settings};
+
+const EXIT_START: u8 = 1;
+const EXIT_USAGE: u8 = 2;
+const EXIT_NOT_CONFIRMED: u8 = 3;
+
+#[derive(Parser)]
+#[command(
+    name = "fly0-edge",
+    about = "Fly0 edge service: language-guided flight over zenoh and MAVLink",
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the service (the default).
+    Run(RunArgs),
+}
+
+#[derive(Args, Clone)]
+struct RunArgs {
+    /// TOML configuration (deploy/edge.example.toml documents every key).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// UAV id used in the zenoh keys (fly0/uav/{uav}/…).
+    #[arg(long)]
+    uav: Option<String>,
+    /// An instruction to fly at launch (more can be sent on the mission key).
+    #[arg(long)]
+    instruction: Option<String>,
+    /// PX4 connection: udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE:BAUD.
+    #[arg(long)]
+    mavlink: Option<String>,
+    /// zenoh mode: peer or client.
+    #[arg(long)]
+    zenoh_mode: Option<String>,
+    /// zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447.
+    #[arg(long)]
+    zenoh_connect: Vec<String>,
+    /// zenoh endpoint to listen on (repeatable).
+    #[arg(long)]
+    zenoh_listen: Vec<String>,
+    /// Record the flight to this MCAP file.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// What to do with the vehicle on SIGINT/SIGTERM.
+    #[arg(long, value_enum)]
+    on_exit: Option<OnExit>,
+}
+
+impl RunArgs {
+    fn settings(&self) -> Result<Settings> {
+        let mut config = match &self.config {
+            Some(path) => ServiceConfig::load(path)?,
+            None => ServiceConfig::default(),
+        };
+        config.apply(&Overrides {
+            uav: self.uav.clone(),
+            mavlink: self.mavlink.clone(),
+            zenoh_mode: self.zenoh_mode.clone(),
+            zenoh_connect: self.zenoh_connect.clone(),
+            zenoh_listen: self.zenoh_listen.clone(),
+            record: self.record.clone(),
+            on_exit: self.on_exit,
+        });
+        Ok(config.into_settings()?)
+    }
+}
+
+/// Sends `Shutdown` into the loop on the first SIGINT or SIGTERM. Runs on
+/// its own thread with a small tokio runtime: the signal handling is the
+/// only async part of the service.
+fn watch_signals(inbox: service::Inbox) -> Result<()> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the signal runtime")?;
+    #[cfg(unix)]
+    let mut term = {
+        let _guard = runtime.enter();
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .context("installing the SIGTERM handler")?
+    };
+    std::thread::Builder::new()
+        .name("fly0-signals".into())
+        .spawn(move || {
+            runtime.block_on(async {
+                #[cfg(unix)]
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT"),
+                    _ = term.recv() => tracing::info!("SIGTERM"),
+                }
+                #[cfg(not(unix))]
+                if tokio::signal::ctrl_c().await.is_ok() {
+                    tracing::info!("Ctrl-C");
+                }
+            });
+            inbox.send(Input::Shutdown);
+        })
+        .context("starting the signal thread")?;
+    Ok(())
+}
+
+fn run(args: &RunArgs) -> Result<u8> {
+    let settings = match args.settings() {
+        Ok(settings) => settings,
+        Err(error) => {
+            eprintln!("fly0-edge: {error:#}");
+            return Ok(EXIT_USAGE);
+        }
+    };
+    let (mut service, inbox) = match service::open(&settings) {
+        Ok(opened) => opened,
+        Err(error) => {
+            eprintln!("fly0-edge: {error:#}");
+            return Ok(EXIT_START);
+        }
+    };
+    // Installed before the launch mission, so that a signal from now on
+    // always goes through the exit action.
+    watch_signals(inbox)?;
+    if let Some(instruction) = &args.instruction {
+        if let Err(refusal) = service.start_mission(instruction) {
+            eprintln!("fly0-edge: --instruction: {refusal}");
+            return Ok(EXIT_USAGE);
+        }
+    }
+    Ok(match service.run() {
+        ExitAction::NotNeeded | ExitAction::Accepted(_) => 0,
+        ExitAction::NotConfirmed(..) => EXIT_NOT_CONFIRMED,
+    })
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let args = match &cli.command {
+        Some(Cmd::Run(args)) => args,
+        None => &cli.run,
+    };
+    match run(args) {
+        Ok(code) => ExitCode::from(code),
+        Err(error) => {
+            eprintln!("fly0-edge: {error:#}");
+            ExitCode::from(EXIT_START)
+        }
+    }
+}

@@ -1,0 +1,184 @@
+//! What the service publishes on `fly0/uav/{uav}/status` (JSON, ≥ 5 Hz)
+//! and the counters behind it.
+//!
+//! ```json
+//! {"uav": "uav-1", "stamp_nanos": 81234567, "mission_id": 1,
+//!  "pilot": {"mode": "Tracking", "clause": "fly to the front of the red car",
+//!            "anchor_m": [4.1, 9.8, 2.5], "anchor_age_s": 0.8,
+//!            "last_outcome": "fused", "last_detail": "fused", …},
+//!  "vehicle": {"position_m": [..], "velocity_m_s": [..], "yaw_rad": 1.57,
+//!              "armed": true, "mode": "Offboard"},
+//!  "link": "up", "counters": {"camera_malformed": 0, …}}
+//! ```
+//!
+//! `pilot` is the pilot's own [`PilotStatus`] (null before the first
+//! mission); `vehicle` is null before PX4's first complete telemetry.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use serde::{Deserialize, Serialize};
+
+use crate::pilot::PilotStatus;
+use crate::px4::{LinkStatus, VehicleState};
+use crate::time::Nanos;
+
+macro_rules! counters {
+    ($($(#[$doc:meta])* $name:ident,)*) => {
+        /// Counters shared by the zenoh callbacks and the flight loop.
+        #[derive(Debug, Default)]
+        pub struct ServiceCounters {
+            $($(#[$doc])* pub $name: AtomicU64,)*
+        }
+
+        /// A copy of [`ServiceCounters`] at one instant.
+        #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+        pub struct CounterSnapshot {
+            $($(#[$doc])* pub $name: u64,)*
+        }
+
+        impl ServiceCounters {
+            /// Reads every counter.
+            pub fn snapshot(&self) -> CounterSnapshot {
+                CounterSnapshot { $($name: self.$name.load(Ordering::Relaxed),)* }
+            }
+        }
+    };
+}
+
+counters! {
+    /// Camera messages decoded.
+    camera_received,
+    /// Camera messages that did not decode.
+    camera_malformed,
+    /// LiDAR messages decoded.
+    lidar_received,
+    /// LiDAR messages that did not decode.
+    lidar_malformed,
+    /// VIO pose messages decoded.
+    vio_received,
+    /// VIO pose messages that did not decode.
+    vio_malformed,
+    /// Sensor messages dropped because the loop had too many waiting.
+    sensor_backlog_dropped,
+    /// Decoded camera frames or scans refused: no pose, bad size.
+    sensor_refused,
+    /// Grounding queries handed to zenoh.
+    queries_sent,
+    /// Grounding queries zenoh refused to send.
+    query_send_failed,
+    /// Grounding replies decoded and handed to the pilot.
+    replies_received,
+    /// Grounding replies whose payload did not decode.
+    reply_malformed,
+    /// Error replies (zenoh's `Timeout` included).
+    reply_errors,
+    /// Missions started.
+    missions_started,
+    /// Mission requests refused.
+    missions_refused,
+    /// Status publications that failed.
+    status_failed,
+    /// Loop periods missed because a tick ran late.
+    tick_overruns,
+    /// Records the recorder could not write (after its first failure it is
+    /// closed).
+    recorder_failed,
+}
+
+/// Adds one; returns the count before (0: the first occurrence, worth a
+/// warning; later ones go to debug so a flood of bad input cannot flood the
+/// log).
+pub fn bump(counter: &AtomicU64) -> u64 {
+    counter.fetch_add(1, Ordering::Relaxed)
+}
+
+/// The vehicle as PX4 reports it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleSummary {
+    /// World ENU (m).
+    pub position_m: [f64; 3],
+    /// World ENU (m/s).
+    pub velocity_m_s: [f64; 3],
+    /// ENU yaw (rad).
+    pub yaw_rad: f64,
+    /// Motors armed.
+    pub armed: bool,
+    /// PX4 flight mode.
+    pub mode: String,
+}
+
+impl From<&VehicleState> for VehicleSummary {
+    fn from(v: &VehicleState) -> Self {
+        VehicleSummary {
+            position_m: v.position_enu.to_array(),
+            velocity_m_s: v.velocity_enu.to_array(),
+            yaw_rad: v.world_from_body.yaw_rad(),
+            armed: v.armed,
+            mode: format!("{:?}", v.mode),
+        }
+    }
+}
+
+/// One status publication.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ServiceStatus {
+    /// The UAV id.
+    pub uav: String,
+    /// Edge clock (ns).
+    pub stamp_nanos: Nanos,
+    /// The mission being flown (or last flown).
+    pub mission_id: Option<u64>,
+    /// The pilot's status.
+    pub pilot: Option<PilotStatus>,
+    /// PX4's telemetry.
+    pub vehicle: Option<VehicleSummary>,
+    /// `waiting`, `up` or `lost`.
+    pub link: String,
+    /// Service counters.
+    pub counters: CounterSnapshot,
+}
+
+/// The wire word of a link status.
+pub fn link_word(status: LinkStatus) -> &'static str {
+    match status {
+        LinkStatus::Waiting => "waiting",
+        LinkStatus::Up => "up",
+        LinkStatus::Lost => "lost",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counters_snapshot_and_bump_report_the_first_occurrence() {
+        let c = ServiceCounters::default();
+        assert_eq!(bump(&c.camera_malformed), 0);
+        assert_eq!(bump(&c.camera_malformed), 1);
+        bump(&c.tick_overruns);
+        let s = c.snapshot();
+        assert_eq!(s.camera_malformed, 2);
+        assert_eq!(s.tick_overruns, 1);
+        assert_eq!(s.lidar_malformed, 0);
+    }
+
+    #[test]
+    fn status_serialises_with_null_parts() {
+        let status = ServiceStatus {
+            uav: "uav-1".into(),
+            stamp_nanos: 5,
+            mission_id: None,
+            pilot: None,
+            vehicle: None,
+            link: link_word(LinkStatus::Waiting).into(),
+            counters: CounterSnapshot::default(),
+        };
+        let v = serde_json::to_value(&status).unwrap();
+        assert_eq!(v["pilot"], serde_json::Value::Null);
+        assert_eq!(v["link"], "waiting");
+        assert_eq!(v["counters"]["camera_malformed"], 0);
+        let back: ServiceStatus = serde_json::from_value(v).unwrap();
+        assert_eq!(back, status);
+    }
+}

@@ -1,0 +1,315 @@
+//! The service's zenoh side: one session, three sensor subscribers, the
+//! mission queryable, the status publisher and the grounding `get`s.
+//!
+//! Every callback decodes what it received and hands it to the flight loop
+//! through one channel ([`Input`]); nothing here touches the pilot. Sensor
+//! messages are decoded in the callback so that malformed ones are counted
+//! and logged where they arrive; a loop that falls behind has at most
+//! `max_queued` sensor messages waiting, the rest are dropped and counted.
+//!
+//! All calls are blocking (`zenoh::Wait`): they run on the loop thread or
+//! in zenoh's own callback threads, never inside an async executor.
+
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::mpsc::Sender;
+use std::sync::Arc;
+use std::time::Duration;
+
+use fly0_proto::cloud_to_edge::GroundingReply;
+use fly0_proto::edge_to_cloud::GroundingQuery;
+use fly0_proto::keys::{self, KeyId, Sensor};
+use fly0_proto::sensors::{CameraMessage, LidarMessage, PoseMessage};
+use thiserror::Error;
+use zenoh::Wait;
+
+use super::status::{bump, ServiceCounters};
+use crate::px4::monotonic_now;
+use crate::time::Nanos;
+
+/// A zenoh call failed.
+#[derive(Debug, Error)]
+#[error("zenoh: {what}: {detail}")]
+pub struct IoError {
+    /// What was attempted.
+    pub what: &'static str,
+    /// zenoh's message.
+    pub detail: String,
+}
+
+fn io_error(what: &'static str) -> impl FnOnce(zenoh::Error) -> IoError {
+    move |e| IoError {
+        what,
+        detail: e.to_string(),
+    }
+}
+
+/// Why a grounding query produced no usable reply.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ReplyFailure {
+    /// zenoh's own timeout (the pilot's deadline has passed too).
+    Timeout,
+    /// An error reply (its payload as text).
+    Error(String),
+    /// A reply whose payload is not a `GroundingReply`.
+    Malformed(String),
+}
+
+/// What the zenoh side hands to the flight loop.
+#[derive(Debug)]
+pub enum Input {
+    /// A decoded camera frame and its receive time (edge clock).
+    Camera(Box<CameraMessage>, Nanos),
+    /// A decoded LiDAR scan and its receive time.
+    Lidar(LidarMessage, Nanos),
+    /// A decoded VIO pose and its receive time.
+    Vio(PoseMessage, Nanos),
+    /// The answer to grounding query `request_id`.
+    Reply {
+        /// The query's request id.
+        request_id: u64,
+        /// The decoded reply, or why there is none.
+        result: Result<GroundingReply, ReplyFailure>,
+    },
+    /// A mission request, answered by the loop.
+    Mission(zenoh::query::Query),
+    /// Stop: run the exit action and return.
+    Shutdown,
+}
+
+impl Input {
+    fn is_sensor(&self) -> bool {
+        matches!(self, Input::Camera(..) | Input::Lidar(..) | Input::Vio(..))
+    }
+}
+
+/// The sending side of the loop's channel with the sensor backlog guard.
+#[derive(Debug, Clone)]
+pub struct Inbox {
+    tx: Sender<Input>,
+    queued: Arc<AtomicUsize>,
+    max_queued: usize,
+    counters: Arc<ServiceCounters>,
+}
+
+impl Inbox {
+    /// An inbox feeding `tx`; at most `max_queued` sensor messages wait.
+    pub fn new(tx: Sender<Input>, max_queued: usize, counters: Arc<ServiceCounters>) -> Self {
+        Inbox {
+            tx,
+            queued: Arc::new(AtomicUsize::new(0)),
+            max_queued,
+            counters,
+        }
+    }
+
+    /// Hands `input` to the loop (a sensor message beyond the backlog is
+    /// dropped and counted). A closed loop is not an error here: the
+    /// service is shutting down.
+    pub fn send(&self, input: Input) {
+        if input.is_sensor() {
+            if self.queued.load(Ordering::Relaxed) >= self.max_queued {
+                if bump(&self.counters.sensor_backlog_dropped) == 0 {
+                    tracing::warn!(
+                        max_queued = self.max_queued,
+                        "the flight loop is behind: dropping sensor messages (counted)"
+                    );
+                }
+                return;
+            }
+            self.queued.fetch_add(1, Ordering::Relaxed);
+        }
+        // The loop owns the receiver for the whole run; a send fails only
+        // after it has returned, when nothing needs the input any more.
+        let _ = self.tx.send(input);
+    }
+
+    /// Called by the loop for every sensor message it takes.
+    pub fn taken(&self, input: &Input) {
+        if input.is_sensor() {
+            self.queued.fetch_sub(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// The open session and what is declared on it.
+pub struct ZenohIo {
+    session: zenoh::Session,
+    status: zenoh::pubsub::Publisher<'static>,
+    grounding_key: String,
+    inbox: Inbox,
+    counters: Arc<ServiceCounters>,
+    // Held to keep the declarations alive; undeclared on drop.
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _mission: zenoh::query::Queryable<()>,
+}
+
+impl std::fmt::Debug for ZenohIo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ZenohIo")
+            .field("grounding_key", &self.grounding_key)
+            .finish_non_exhaustive()
+    }
+}
+
+fn log_malformed(
+    counter: &AtomicU64,
+    sensor: &'static str,
+    key: &str,
+    error: &dyn std::fmt::Display,
+) {
+    if bump(counter) == 0 {
+        tracing::warn!(%key, %error, "malformed {sensor} message dropped (later ones are counted, logged at debug)");
+    } else {
+        tracing::debug!(%key, %error, "malformed {sensor} message dropped");
+    }
+}
+
+impl ZenohIo {
+    /// Opens the session and declares everything for `uav`.
+    pub fn open(config: zenoh::Config, uav: &KeyId, inbox: Inbox) -> Result<Self, IoError> {
+        let session = zenoh::open(config)
+            .wait()
+            .map_err(io_error("opening the session"))?;
+        let counters = inbox.counters.clone();
+        let mut subscribers = Vec::new();
+        for sensor in [Sensor::Camera, Sensor::Lidar, Sensor::Vio] {
+            let key = keys::sensor(uav, sensor);
+            let inbox = inbox.clone();
+            let counters = counters.clone();
+            let subscriber = session
+                .declare_subscriber(key.clone())
+                .callback(move |sample| {
+                    let bytes = sample.payload().to_bytes();
+                    let received = monotonic_now();
+                    let key = sample.key_expr().as_str();
+                    let input = match sensor {
+                        Sensor::Camera => match CameraMessage::decode(&bytes) {
+                            Ok(m) => Some((
+                                Input::Camera(Box::new(m), received),
+                                &counters.camera_received,
+                            )),
+                            Err(e) => {
+                                log_malformed(&counters.camera_malformed, "camera", key, &e);
+                                None
+                            }
+                        },
+                        Sensor::Lidar => match LidarMessage::decode(&bytes) {
+                            Ok(m) => Some((Input::Lidar(m, received), &counters.lidar_received)),
+                            Err(e) => {
+                                log_malformed(&counters.lidar_malformed, "LiDAR", key, &e);
+                                None
+                            }
+                        },
+                        Sensor::Vio => match PoseMessage::decode(&bytes) {
+                            Ok(m) => Some((Input::Vio(m, received), &counters.vio_received)),
+                            Err(e) => {
+                                log_malformed(&counters.vio_malformed, "VIO", key, &e);
+                                None
+                            }
+                        },
+                    };
+                    if let Some((input, received_counter)) = input {
+                        bump(received_counter);
+                        inbox.send(input);
+                    }
+                })
+                .wait()
+                .map_err(io_error("declaring a sensor subscriber"))?;
+            subscribers.push(subscriber);
+        }
+        let mission_inbox = inbox.clone();
+        let mission = session
+            .declare_queryable(keys::mission(uav))
+            .callback(move |query| mission_inbox.send(Input::Mission(query)))
+            .wait()
+            .map_err(io_error("declaring the mission queryable"))?;
+        let status = session
+            .declare_publisher(keys::status(uav))
+            .wait()
+            .map_err(io_error("declaring the status publisher"))?;
+        tracing::info!(
+            uav = %uav,
+            zid = %session.zid(),
+            mission = %keys::mission(uav),
+            status = %keys::status(uav),
+            "zenoh session open"
+        );
+        Ok(ZenohIo {
+            session,
+            status,
+            grounding_key: keys::grounding(uav),
+            inbox,
+            counters,
+            _subscribers: subscribers,
+            _mission: mission,
+        })
+    }
+
+    /// The inbox the callbacks feed (for the loop's bookkeeping).
+    pub fn inbox(&self) -> &Inbox {
+        &self.inbox
+    }
+
+    /// Sends a grounding query; its reply (or failure) comes back as
+    /// [`Input::Reply`]. `timeout` is zenoh's, the budget plus the link
+    /// allowance: past it the pilot has given up anyway.
+    pub fn ask(&self, query: &GroundingQuery, timeout: Duration) -> Result<(), IoError> {
+        let request_id = query.request_id();
+        let (payload, attachment) = query.encode();
+        let inbox = self.inbox.clone();
+        let counters = self.counters.clone();
+        self.session
+            .get(self.grounding_key.as_str())
+            .payload(payload.to_vec())
+            .attachment(attachment)
+            .timeout(timeout)
+            .callback(move |reply| {
+                let result = match reply.result() {
+                    Ok(sample) => GroundingReply::decode(&sample.payload().to_bytes())
+                        .map_err(|e| ReplyFailure::Malformed(e.to_string())),
+                    Err(error) => {
+                        let text = error.payload().try_to_string().map_or_else(
+                            |_| format!("{} undecodable bytes", error.payload().len()),
+                            |s| s.into_owned(),
+                        );
+                        if text == "Timeout" {
+                            Err(ReplyFailure::Timeout)
+                        } else {
+                            Err(ReplyFailure::Error(text))
+                        }
+                    }
+                };
+                if let Err(ReplyFailure::Malformed(_)) = &result {
+                    bump(&counters.reply_malformed);
+                }
+                inbox.send(Input::Reply { request_id, result });
+            })
+            .wait()
+            .map_err(io_error("sending a grounding query"))
+    }
+
+    /// Publishes one status payload.
+    pub fn publish_status(&self, json: Vec<u8>) -> Result<(), IoError> {
+        self.status
+            .put(json)
+            .wait()
+            .map_err(io_error("publishing the status"))
+    }
+
+    /// Undeclares everything and closes the session.
+    pub fn close(self) {
+        let ZenohIo {
+            session,
+            status,
+            _subscribers,
+            _mission,
+            ..
+        } = self;
+        drop(_subscribers);
+        drop(_mission);
+        drop(status);
+        if let Err(e) = session.close().wait() {
+            tracing::warn!(error = %e, "closing the zenoh session");
+        }
+    }
+}
