@@ -623,6 +623,29 @@ mod tests {
         assert!(err.to_string().contains("px4"), "{err}");
     }
 
+    /// The deployed example parses, validates, and differs from the
+    /// defaults only where it says so (the simulator's endpoint and LiDAR).
+    #[test]
+    fn the_example_file_is_valid_and_documents_the_defaults() {
+        let text = include_str!("../../../deploy/edge.example.toml");
+        let s = ServiceConfig::from_toml(text)
+            .unwrap()
+            .into_settings()
+            .unwrap();
+        assert_eq!(s.uav.as_str(), DEFAULT_UAV);
+        assert_eq!(s.config.zenoh.connect, vec!["tcp/127.0.0.1:7448"]);
+        assert_eq!(s.config.px4, Px4Config::default());
+        let expected = PilotConfig {
+            body_from_lidar: Pose::new(DVec3::new(0.0, 0.0, 0.1), glam::DQuat::IDENTITY).unwrap(),
+            ..PilotConfig::default()
+        };
+        assert_eq!(s.pilot, expected);
+        let defaults = ServiceConfig::default();
+        assert_eq!(s.config.sensors, defaults.sensors);
+        assert_eq!(s.config.timing, defaults.timing);
+        assert_eq!(s.config.recorder, defaults.recorder);
+    }
+
     #[test]
     fn zenoh_needs_an_endpoint_and_builds_without_scouting() {
         let err = ServiceConfig::default().into_settings().unwrap_err();
