@@ -15,6 +15,7 @@
 //!   transport;
 //! * [`world`]: everything advanced together in lock-step virtual time;
 //! * [`realtime`]: the same world paced by the wall clock;
+//! * [`publish`]: its sensors on zenoh for the `fly0-edge` service;
 //! * [`plot`]: the top-down picture of a flight.
 //!
 //! Frames and units follow `DESIGN.md`: world ENU, body FLU, camera optical;
@@ -27,6 +28,7 @@ pub mod collision;
 pub mod geometry;
 pub mod lidar;
 pub mod plot;
+pub mod publish;
 pub mod realtime;
 pub mod rng;
 pub mod scene;

@@ -4,6 +4,7 @@
 //! fly0-sim generate --kind campus --seed 7 --out campus-7.toml
 //! fly0-sim render --scene campus-7.toml --out frames/ --z 3 --yaw-deg 90
 //! fly0-sim world --scene campus-7.toml            # MAVLink on 127.0.0.1:14580 → :14540
+//! fly0-sim world --scene campus-7.toml --uav uav-1 --zenoh-listen tcp/127.0.0.1:7448   # + sensors on zenoh
 //! ```
 
 use std::net::SocketAddr;
@@ -11,10 +12,13 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use fly0_cloud::config::ZenohConfig;
 use fly0_edge::geometry::Pose;
+use fly0_proto::keys::KeyId;
 use fly0_sim::autopilot::udp::UdpLink;
 use fly0_sim::camera::{render, write_depth_png, write_instance_png, write_rgb_png, CameraConfig};
-use fly0_sim::realtime::{run, RealtimeOptions};
+use fly0_sim::publish::SensorPublisher;
+use fly0_sim::realtime::{run_with_sink, RealtimeOptions, SensorSink};
 use fly0_sim::scene::file::{load, save};
 use fly0_sim::scene::generate::generate;
 use fly0_sim::scene::{Scene, SceneKind};
@@ -139,6 +143,17 @@ enum Cmd {
         /// Noise seed.
         #[arg(long, default_value_t = 0)]
         noise_seed: u64,
+        /// UAV id of the sensor keys (fly0/uav/{uav}/sensor/…).
+        #[arg(long, default_value = "uav-1")]
+        uav: String,
+        /// Publish the sensors on zenoh, connecting to this endpoint
+        /// (repeatable), e.g. tcp/127.0.0.1:7447.
+        #[arg(long)]
+        zenoh_connect: Vec<String>,
+        /// Publish the sensors on zenoh, listening on this endpoint
+        /// (repeatable).
+        #[arg(long)]
+        zenoh_listen: Vec<String>,
     },
 }
 
@@ -222,6 +237,9 @@ fn main() -> Result<()> {
             frames_dir,
             camera_hz,
             noise_seed,
+            uav,
+            zenoh_connect,
+            zenoh_listen,
         } => {
             let scene = scene.load()?;
             let name = scene.name.clone();
@@ -237,7 +255,21 @@ fn main() -> Result<()> {
             let mut link =
                 UdpLink::bind(listen, Some(remote)).with_context(|| format!("binding {listen}"))?;
             tracing::info!("scene {name}: MAVLink on {listen}, sending to {remote}");
-            let report = run(
+            // Without an endpoint the command behaves as before: no zenoh.
+            let mut publisher = if zenoh_connect.is_empty() && zenoh_listen.is_empty() {
+                None
+            } else {
+                let uav = KeyId::new(uav.clone()).with_context(|| format!("--uav {uav}"))?;
+                let zenoh = ZenohConfig {
+                    mode: "peer".into(),
+                    connect: zenoh_connect,
+                    listen: zenoh_listen,
+                    multicast_scouting: false,
+                    config_file: None,
+                };
+                Some(SensorPublisher::open(&zenoh, &uav).context("starting the sensor publisher")?)
+            };
+            let report = run_with_sink(
                 &mut world,
                 &mut link,
                 &RealtimeOptions {
@@ -246,7 +278,16 @@ fn main() -> Result<()> {
                     frames_dir,
                     stop: None,
                 },
+                publisher.as_mut().map(|p| p as &mut dyn SensorSink),
             )?;
+            if let Some(publisher) = publisher {
+                let c = publisher.counters();
+                println!(
+                    "published {} frames, {} scans, {} VIO poses ({} failed)",
+                    c.camera, c.lidar, c.vio, c.failed
+                );
+                publisher.close();
+            }
             let m = world.metrics();
             println!(
                 "{} steps ({} late), {} scans, {} frames; min clearance {:.2} m, {} collision steps",

@@ -3,6 +3,9 @@
 //! sleeps until wall time catches up with virtual time (times `speed`), so
 //! the vehicle behaves exactly as in lock-step, only slower. When the host
 //! falls behind, steps run back to back and `late_steps` counts them.
+//!
+//! A [`SensorSink`] (the zenoh [`crate::publish::SensorPublisher`]) sees
+//! every step's sensor output as it is produced.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -11,7 +14,14 @@ use std::time::{Duration, Instant};
 
 use crate::autopilot::udp::UdpLink;
 use crate::camera::{write_depth_png, write_rgb_png};
-use crate::world::World;
+use crate::world::{StepOutput, World};
+
+/// Receives each step's output in real time, right after the step, with
+/// the world in the state the sensors captured.
+pub trait SensorSink {
+    /// Called once per physics step.
+    fn on_step(&mut self, world: &World, out: &StepOutput);
+}
 
 /// How a real-time run is paced and what it writes.
 #[derive(Debug, Clone)]
@@ -45,6 +55,16 @@ pub fn run(
     link: &mut UdpLink,
     options: &RealtimeOptions,
 ) -> std::io::Result<RealtimeReport> {
+    run_with_sink(world, link, options, None)
+}
+
+/// [`run`], handing every step's output to `sink` as well.
+pub fn run_with_sink(
+    world: &mut World,
+    link: &mut UdpLink,
+    options: &RealtimeOptions,
+    mut sink: Option<&mut dyn SensorSink>,
+) -> std::io::Result<RealtimeReport> {
     let speed = if options.speed.is_finite() && options.speed > 0.0 {
         options.speed
     } else {
@@ -73,6 +93,9 @@ pub fn run(
         }
         let out = world.step();
         link.send(&out.mavlink);
+        if let Some(sink) = sink.as_deref_mut() {
+            sink.on_step(world, &out);
+        }
         report.steps += 1;
         if out.lidar.is_some() {
             report.scans += 1;
