@@ -23,6 +23,7 @@
 //!   pipeline calling the simulated model in-process);
 //! * [`runner`]: episodes × seeds flown in parallel and scored;
 //! * [`demo`]: the demo flight (scene, instruction, picture);
+//! * [`publish`]: its sensors on zenoh for the `fly0-edge` service;
 //! * [`plot`]: the top-down picture of a flight;
 //! * [`episode`]: benchmark episodes (JSONL format, ground truth by the
 //!   paper's rule, reachability, the seeded generator);
@@ -44,6 +45,7 @@ pub mod lidar;
 pub mod metrics;
 pub mod mllm;
 pub mod plot;
+pub mod publish;
 pub mod realtime;
 pub mod rng;
 pub mod runner;
