@@ -86,10 +86,12 @@ pub fn run_seed(episode: usize, seed_index: u32) -> u64 {
     hash3(RUN_SEED_SALT, episode as u64, u64::from(seed_index), 0)
 }
 
-/// Flies one episode with one seed.
+/// Flies one episode with noise and model seed `seed`; the metrics carry
+/// `seed_index` so that the summary aggregates per seed across episodes.
 pub fn fly_episode(
     episode: &Episode,
     seed: u64,
+    seed_index: u32,
     options: &RunOptions,
 ) -> Result<(FlightLog, EpisodeMetrics), RunError> {
     let scene = episode
@@ -114,7 +116,7 @@ pub fn fly_episode(
             source,
         })?;
     let log = flight.run(|_| {});
-    let record = record_of(episode, seed, &log);
+    let record = record_of(episode, u64::from(seed_index), &log);
     let metrics = evaluate(episode, &record).map_err(|e| RunError::Metrics {
         id: episode.id.clone(),
         message: e.to_string(),
@@ -152,15 +154,14 @@ pub fn run_all(
             let (jobs, next) = (&jobs, &next);
             scope.spawn(move || {
                 while let Some(&(e, s)) = jobs.get(next.fetch_add(1, Ordering::Relaxed)) {
-                    let result =
-                        fly_episode(&episodes[e], run_seed(e, s), options).map(|(log, metrics)| {
-                            EpisodeRun {
-                                episode: e,
-                                seed_index: s,
-                                metrics,
-                                log,
-                            }
-                        });
+                    let result = fly_episode(&episodes[e], run_seed(e, s), s, options).map(
+                        |(log, metrics)| EpisodeRun {
+                            episode: e,
+                            seed_index: s,
+                            metrics,
+                            log,
+                        },
+                    );
                     if tx.send(result).is_err() {
                         break;
                     }

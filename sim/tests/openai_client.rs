@@ -9,67 +9,16 @@
 //! the test fails.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use fly0_edge::geometry::Pose;
 use fly0_proto::{ImageSize, Relation};
-use fly0_sim::camera::{render, CameraConfig};
-use fly0_sim::mllm::calibrate::truth_box;
-use fly0_sim::mllm::image::encode_jpeg;
-use fly0_sim::scene::{object_id, Class, Scene, SceneKind, SceneObject};
-use fly0_sim::trace::Tracer;
-use glam::DVec3;
 
-const MODEL: &str = "Qwen/Qwen2.5-VL-32B-Instruct";
-const WAIT: Duration = Duration::from_secs(20);
+mod common;
 
-/// The server child, killed on drop.
-struct Server {
-    child: Child,
-    addr: SocketAddr,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start(extra: &[&str]) -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fly0-sim"))
-        .args(["mllm", "--listen", "127.0.0.1:0", "--latency-scale", "0"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start fly0-sim mllm");
-    let stdout = child.stdout.take().expect("stdout");
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let _ = BufReader::new(stdout).read_line(&mut line);
-        let _ = tx.send(line);
-    });
-    let line = match rx.recv_timeout(WAIT) {
-        Ok(line) => line,
-        Err(_) => {
-            let _ = child.kill();
-            panic!("the server printed no address within {WAIT:?}");
-        }
-    };
-    let addr = line
-        .split("http://")
-        .nth(1)
-        .and_then(|rest| rest.split('/').next())
-        .and_then(|a| a.parse().ok())
-        .unwrap_or_else(|| panic!("no address in {line:?}"));
-    Server { child, addr }
-}
+use common::mllm_server::{frame, start, MODEL, WAIT};
 
 fn python_with_openai() -> String {
     let python = match std::env::var("FLY0_PYTHON") {
@@ -90,35 +39,6 @@ fn python_with_openai() -> String {
         "{python} cannot import openai: pip install -r tools/python-requirements.txt"
     );
     python
-}
-
-/// A red car 14 m ahead, seen from 2 m up: the JPEG and its instance box.
-fn frame() -> (Vec<u8>, [f64; 4]) {
-    let scene = Scene {
-        name: "openai-client".into(),
-        kind: SceneKind::Custom,
-        seed: None,
-        extent_m: [100.0, 100.0],
-        objects: vec![
-            SceneObject::new(Class::Car, [14.0, 0.0, 0.0], 0.0, Class::Car.default_size()),
-            SceneObject::new(
-                Class::Tree,
-                [18.0, -6.0, 0.0],
-                0.0,
-                Class::Tree.default_size(),
-            ),
-        ],
-    };
-    let tracer = Tracer::new(&scene);
-    let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 2.0), 0.0).unwrap();
-    let camera = CameraConfig {
-        threads: 2,
-        ..CameraConfig::default()
-    };
-    let frame = render(&camera, &tracer.at(0.0), &body, 0);
-    let jpeg = encode_jpeg(frame.width, frame.height, &frame.rgb, 85).unwrap();
-    let (truth, _) = truth_box(&frame, object_id(0)).unwrap();
-    (jpeg, truth)
 }
 
 /// Runs the child to completion within `WAIT`, or kills it.
