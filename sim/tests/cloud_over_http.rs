@@ -37,11 +37,20 @@ fn grounder(url: String, model: &str) -> Grounder {
     Grounder::new(&config, None, Arc::new(Metrics::default())).unwrap()
 }
 
-fn runtime() -> tokio::runtime::Runtime {
-    tokio::runtime::Builder::new_current_thread()
+/// One query through the grounder, on a runtime of its own, within 30 s.
+fn ground(g: &Grounder, q: &GroundingQuery) -> fly0_cloud::Grounded {
+    let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
-        .unwrap()
+        .unwrap();
+    runtime.block_on(async {
+        tokio::time::timeout(
+            std::time::Duration::from_secs(30),
+            g.ground(q, g.now_nanos()),
+        )
+        .await
+        .expect("the grounder answers within 30 s")
+    })
 }
 
 #[test]
@@ -50,14 +59,7 @@ fn the_cloud_grounds_a_rendered_frame_through_the_simulated_model() {
     let (jpeg, truth) = frame();
     let g = grounder(format!("http://{}/v1", server.addr), MODEL);
     let q = query(jpeg, "fly to the front of the red car");
-    let grounded = runtime().block_on(async {
-        tokio::time::timeout(
-            std::time::Duration::from_secs(30),
-            g.ground(&q, g.now_nanos()),
-        )
-        .await
-        .expect("the grounder answers within 30 s")
-    });
+    let grounded = ground(&g, &q);
     assert_eq!(grounded.reply.request_id, 42);
     let Outcome::Grounded { grounding, .. } = grounded.reply.outcome else {
         panic!("{:?}", grounded.reply.outcome);
@@ -78,14 +80,7 @@ fn an_unknown_model_is_a_typed_model_error() {
     let (jpeg, _) = frame();
     let g = grounder(format!("http://{}/v1", server.addr), "no-such-model");
     let q = query(jpeg, "fly to the red car");
-    let grounded = runtime().block_on(async {
-        tokio::time::timeout(
-            std::time::Duration::from_secs(30),
-            g.ground(&q, g.now_nanos()),
-        )
-        .await
-        .expect("the grounder answers within 30 s")
-    });
+    let grounded = ground(&g, &q);
     match grounded.reply.outcome {
         Outcome::Rejected { reason, detail } => {
             assert_eq!(reason, RejectionReason::ModelError);

@@ -6,6 +6,8 @@
 //! (v4, the native binding; `./ci.sh` installs it from
 //! `tools/python-requirements.txt`). Without it the test fails.
 
+mod common;
+
 use std::net::{SocketAddr, UdpSocket};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,24 +22,7 @@ use fly0_sim::vio::VioConfig;
 use fly0_sim::world::{World, WorldConfig};
 
 fn python_with_mavsdk() -> String {
-    let python = match std::env::var("FLY0_PYTHON") {
-        Ok(python) if !python.is_empty() => python,
-        _ => panic!(
-            "FLY0_PYTHON is not set: run ./ci.sh or set FLY0_PYTHON to a python with \
-             mavsdk (pip install -r tools/python-requirements.txt)"
-        ),
-    };
-    let imports = Command::new(&python)
-        .args(["-c", "import mavsdk.plugins.offboard"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        imports,
-        "{python} cannot import mavsdk: pip install -r tools/python-requirements.txt"
-    );
-    python
+    common::python::python_with("mavsdk.plugins.offboard")
 }
 
 #[test]

@@ -21,24 +21,7 @@ mod common;
 use common::mllm_server::{frame, start, MODEL, WAIT};
 
 fn python_with_openai() -> String {
-    let python = match std::env::var("FLY0_PYTHON") {
-        Ok(python) if !python.is_empty() => python,
-        _ => panic!(
-            "FLY0_PYTHON is not set: run ./ci.sh or set FLY0_PYTHON to a python with \
-             openai (pip install -r tools/python-requirements.txt)"
-        ),
-    };
-    let imports = Command::new(&python)
-        .args(["-c", "import openai"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        imports,
-        "{python} cannot import openai: pip install -r tools/python-requirements.txt"
-    );
-    python
+    common::python::python_with("openai")
 }
 
 /// Runs the child to completion within `WAIT`, or kills it.

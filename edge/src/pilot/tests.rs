@@ -116,6 +116,15 @@ fn take_off_tick(p: &mut Pilot) -> (Nanos, Tick) {
     (40 * MS, t)
 }
 
+/// Gives the pilot a frame at `here` and ticks: the query's request id.
+fn send_query(p: &mut Pilot, now: Nanos, here: DVec3) -> u64 {
+    p.on_camera(frame(here, now, 10.0)).unwrap();
+    p.tick(now, Some(&flying(here, now)), LinkStatus::Up)
+        .query
+        .expect("a query is due")
+        .request_id()
+}
+
 #[test]
 fn nothing_is_sent_before_the_first_vehicle_state() {
     let mut p = pilot("fly to the front of the car");
@@ -216,12 +225,7 @@ fn a_query_with_no_reply_times_out_and_the_mission_hears_of_it() {
     let mut p = pilot("fly to the front of the car");
     let mut now = take_off(&mut p);
     let here = DVec3::new(0.0, 0.0, ALTITUDE);
-    p.on_camera(frame(here, now, 10.0)).unwrap();
-    let id = p
-        .tick(now, Some(&flying(here, now)), LinkStatus::Up)
-        .query
-        .unwrap()
-        .request_id();
+    let id = send_query(&mut p, now, here);
     now += secs(2.0);
     let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
     assert_eq!(t.deadline_missed, None, "2.0 s is within 1.8 s + 0.3 s");
@@ -275,12 +279,7 @@ fn a_cloud_rejection_is_applied_as_a_reply_and_keeps_no_anchor() {
     let mut p = pilot("fly to the front of the car");
     let now = take_off(&mut p);
     let here = DVec3::new(0.0, 0.0, ALTITUDE);
-    p.on_camera(frame(here, now, 10.0)).unwrap();
-    let id = p
-        .tick(now, Some(&flying(here, now)), LinkStatus::Up)
-        .query
-        .unwrap()
-        .request_id();
+    let id = send_query(&mut p, now, here);
     let mut rejected = reply(id, Relation::Front);
     rejected.outcome = Outcome::Rejected {
         reason: RejectionReason::InvalidOutput,
