@@ -148,3 +148,93 @@ fn print_progress(flight: &Flight, t: f64) {
         status.clause.unwrap_or_default()
     );
 }
+
+/// `fly0-sim demo --live`.
+pub fn demo_live(
+    instruction: Option<String>,
+    profile: &str,
+    out: &Path,
+    timeout_s: f64,
+    base_port: Option<u16>,
+) -> Result<()> {
+    use fly0_sim::live::{run_live, LiveOptions, Progress};
+    let sim_exe = std::env::current_exe().context("locating the fly0-sim executable")?;
+    let bin_dir = sim_exe
+        .parent()
+        .map(Path::to_path_buf)
+        .context("the fly0-sim executable has no folder")?;
+    if !(timeout_s.is_finite() && timeout_s > 0.0) {
+        anyhow::bail!("--timeout-s must be a positive number of seconds, not {timeout_s}");
+    }
+    let options = LiveOptions {
+        instruction: instruction.unwrap_or_else(|| DEMO_INSTRUCTION.to_owned()),
+        profile: profile.to_owned(),
+        out: out.to_owned(),
+        timeout: std::time::Duration::from_secs_f64(timeout_s),
+        sim_exe,
+        bin_dir,
+        base_port,
+    };
+    println!("Fly0 demo — live: fly0-sim world, fly0-sim mllm ({profile}), fly0-cloud, fly0-edge");
+    println!("as separate processes, zenoh on loopback, MAVLink over UDP, wall clock");
+    println!("instruction: \"{}\"", options.instruction);
+    // Ctrl-C sets the flag; the demo then stops its children before exiting.
+    let stop = fly0_sim::live::procs::stop_on_signal().context("installing the Ctrl-C handler")?;
+    let result = run_live(&options, &stop, |p: &Progress| {
+        let clause = p
+            .status
+            .as_ref()
+            .and_then(|s| s.pilot.as_ref())
+            .map_or_else(
+                || "–".to_owned(),
+                |pilot| {
+                    format!(
+                        "{}/{} {}",
+                        (pilot.clause_index + 1).min(pilot.clause_count),
+                        pilot.clause_count,
+                        pilot.clause.clone().unwrap_or_default()
+                    )
+                },
+            );
+        let anchor = p.anchor_distance_m().map_or_else(
+            || "no anchor".to_owned(),
+            |d| format!("anchor {d:5.1} m away"),
+        );
+        println!(
+            "t={:5.1}s  {:<15} {:<18} clause {clause}",
+            p.elapsed_s,
+            p.mode(),
+            anchor
+        );
+    })?;
+    let m = &result.metrics;
+    println!(
+        "ended {:?} after {:.1} s of flight ({:.1} s in all, {} status messages)",
+        result.final_mode, result.flight_wall_s, result.total_wall_s, result.statuses
+    );
+    println!(
+        "success {}  SR@2m {}  navigation error {:.2} m  collision {}  SPL {:.2}  min clearance {}  path {:.1} m",
+        m.success,
+        m.success_2m,
+        m.navigation_error_m,
+        m.collision,
+        m.spl,
+        m.min_clearance_m
+            .map_or_else(|| "–".to_owned(), |c| format!("{c:.2} m")),
+        m.path_length_m,
+    );
+    println!(
+        "semantic queries {}  fallback events {}  false lock {} (anchors in the edge's VIO frame)",
+        m.semantic_queries, m.fallback_events, m.false_lock
+    );
+    if let Some(u) = result.edge_usage {
+        println!(
+            "fly0-edge: {:.1} % of one core, RSS {:.0} MB mean / {:.0} MB peak (over {:.0} s)",
+            u.cpu_percent, u.rss_mean_mb, u.rss_peak_mb, u.sampled_s
+        );
+    }
+    println!("flight log  {}", result.mcap.display());
+    println!("truth log   {}", result.truth_log.display());
+    println!("top-down    {}", result.picture.display());
+    Ok(())
+}

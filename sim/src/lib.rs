@@ -23,6 +23,8 @@
 //!   pipeline calling the simulated model in-process);
 //! * [`runner`]: episodes × seeds flown in parallel and scored;
 //! * [`demo`]: the demo flight (scene, instruction, picture);
+//! * [`live`]: the demo as separate processes in real time, and the
+//!   world's ground-truth log;
 //! * [`publish`]: its sensors on zenoh for the `fly0-edge` service;
 //! * [`plot`]: the top-down picture of a flight;
 //! * [`episode`]: benchmark episodes (JSONL format, ground truth by the
@@ -42,6 +44,7 @@ pub mod episode;
 pub mod flight;
 pub mod geometry;
 pub mod lidar;
+pub mod live;
 pub mod metrics;
 pub mod mllm;
 pub mod plot;

@@ -9,6 +9,7 @@
 //! fly0-sim calibrate --profile qwen2.5-vl-32b --frames 200
 //! fly0-sim run --episodes episodes.jsonl --seeds 3 --out results/
 //! fly0-sim demo
+//! fly0-sim demo --live                              # the same, as separate processes in real time
 //! fly0-sim world --scene campus-7.toml --uav uav-1 --zenoh-listen tcp/127.0.0.1:7448   # + sensors on zenoh
 //! ```
 
@@ -24,6 +25,7 @@ use fly0_edge::geometry::Pose;
 use fly0_proto::keys::KeyId;
 use fly0_sim::autopilot::udp::UdpLink;
 use fly0_sim::camera::{render, write_depth_png, write_instance_png, write_rgb_png, CameraConfig};
+use fly0_sim::live::truth::{Both, TruthWriter};
 use fly0_sim::publish::SensorPublisher;
 use fly0_sim::realtime::{run_with_sink, RealtimeOptions, SensorSink};
 use fly0_sim::scene::file::{load, save};
@@ -161,6 +163,11 @@ enum Cmd {
         /// (repeatable).
         #[arg(long)]
         zenoh_listen: Vec<String>,
+        /// Write the true state here (JSONL, every 20 ms; format in
+        /// sim/src/live/truth.rs). Ground truth for scoring; nothing of it
+        /// goes on zenoh or MAVLink.
+        #[arg(long)]
+        truth_log: Option<PathBuf>,
     },
     /// Generate benchmark episodes (JSONL, format in sim/README.md).
     Episodes {
@@ -251,6 +258,16 @@ enum Cmd {
         /// Output folder (flight log, top-down picture).
         #[arg(long, default_value = "fly0-demo")]
         out: PathBuf,
+        /// Fly it in real time with separate processes (world, model,
+        /// fly0-cloud, fly0-edge) over zenoh and MAVLink.
+        #[arg(long)]
+        live: bool,
+        /// With --live: give up after this many wall-clock seconds.
+        #[arg(long, default_value_t = 150.0, requires = "live")]
+        timeout_s: f64,
+        /// With --live: use the six ports from this one on (default: free ones).
+        #[arg(long, requires = "live")]
+        base_port: Option<u16>,
     },
 }
 
@@ -346,6 +363,7 @@ fn main() -> Result<()> {
             uav,
             zenoh_connect,
             zenoh_listen,
+            truth_log,
         } => {
             let scene = scene.load()?;
             let name = scene.name.clone();
@@ -375,6 +393,15 @@ fn main() -> Result<()> {
                 };
                 Some(SensorPublisher::open(&zenoh, &uav).context("starting the sensor publisher")?)
             };
+            let mut truth = truth_log
+                .as_deref()
+                .map(TruthWriter::create)
+                .transpose()
+                .context("creating the truth log")?;
+            // SIGTERM ends the run cleanly so that the truth log gets its
+            // final summary (the live demo stops the world so).
+            let stop =
+                fly0_sim::live::procs::stop_on_signal().context("installing signal handlers")?;
             let report = run_with_sink(
                 &mut world,
                 &mut link,
@@ -382,10 +409,16 @@ fn main() -> Result<()> {
                     speed,
                     duration_s,
                     frames_dir,
-                    stop: None,
+                    stop: Some(stop),
                 },
-                publisher.as_mut().map(|p| p as &mut dyn SensorSink),
+                Some(&mut Both(
+                    publisher.as_mut().map(|p| p as &mut dyn SensorSink),
+                    truth.as_mut().map(|t| t as &mut dyn SensorSink),
+                )),
             )?;
+            if let Some(truth) = truth {
+                truth.finish(&world)?;
+            }
             if let Some(publisher) = publisher {
                 let c = publisher.counters();
                 println!(
@@ -501,7 +534,16 @@ fn main() -> Result<()> {
             profile,
             seed,
             out,
-        } => commands::demo(instruction, profile_named(&profile)?, seed, &out)?,
+            live,
+            timeout_s,
+            base_port,
+        } => {
+            if live {
+                commands::demo_live(instruction, &profile, &out, timeout_s, base_port)?;
+            } else {
+                commands::demo(instruction, profile_named(&profile)?, seed, &out)?;
+            }
+        }
     }
     Ok(())
 }
