@@ -105,16 +105,7 @@ pub fn demo(instruction: Option<String>, profile: Profile, seed: u64, out: &Path
         result.log.duration_s,
         started.elapsed().as_secs_f64()
     );
-    println!(
-        "success {}  SR@2m {}  navigation error {:.2} m  collision {}  SPL {:.2}  min clearance {}",
-        m.success,
-        m.success_2m,
-        m.navigation_error_m,
-        m.collision,
-        m.spl,
-        m.min_clearance_m
-            .map_or_else(|| "–".to_owned(), |c| format!("{c:.2} m")),
-    );
+    print_metrics(m);
     println!(
         "semantic queries {}  outcomes {:?}  fallback events {}",
         m.semantic_queries, result.log.outcomes, m.fallback_events
@@ -122,6 +113,21 @@ pub fn demo(instruction: Option<String>, profile: Profile, seed: u64, out: &Path
     println!("flight log  {}", result.log_file.display());
     println!("top-down    {}", result.picture.display());
     Ok(())
+}
+
+/// The headline metrics of one flight.
+fn print_metrics(m: &EpisodeMetrics) {
+    println!(
+        "success {}  SR@2m {}  navigation error {:.2} m  collision {}  SPL {:.2}  min clearance {}  path {:.1} m",
+        m.success,
+        m.success_2m,
+        m.navigation_error_m,
+        m.collision,
+        m.spl,
+        m.min_clearance_m
+            .map_or_else(|| "–".to_owned(), |c| format!("{c:.2} m")),
+        m.path_length_m,
+    );
 }
 
 fn print_progress(flight: &Flight, t: f64) {
@@ -212,17 +218,7 @@ pub fn demo_live(
         "ended {:?} after {:.1} s of flight ({:.1} s in all, {} status messages)",
         result.final_mode, result.flight_wall_s, result.total_wall_s, result.statuses
     );
-    println!(
-        "success {}  SR@2m {}  navigation error {:.2} m  collision {}  SPL {:.2}  min clearance {}  path {:.1} m",
-        m.success,
-        m.success_2m,
-        m.navigation_error_m,
-        m.collision,
-        m.spl,
-        m.min_clearance_m
-            .map_or_else(|| "–".to_owned(), |c| format!("{c:.2} m")),
-        m.path_length_m,
-    );
+    print_metrics(m);
     println!(
         "semantic queries {}  fallback events {}  false lock {} (anchors in the edge's VIO frame)",
         m.semantic_queries, m.fallback_events, m.false_lock

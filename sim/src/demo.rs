@@ -157,32 +157,11 @@ pub fn run_demo(
     };
     let flight = Flight::new(spec, FlightConfig::default(), SimMllm::new(profile, seed))?;
     let log = flight.run(&mut progress);
+    let record = crate::runner::record_of(&episode, 0, &log);
     let metrics =
-        crate::runner::evaluate_log(&episode, &log).map_err(|e| DemoError::Truth(e.to_string()))?;
+        crate::metrics::evaluate(&episode, &record).map_err(|e| DemoError::Truth(e.to_string()))?;
     let picture = out.join("topdown.png");
-    let path: Vec<DVec3> = log
-        .samples
-        .iter()
-        .map(|s| DVec3::from_array(s.position_m))
-        .collect();
-    let anchors: Vec<DVec3> = log
-        .samples
-        .iter()
-        .filter_map(|s| s.anchor_m.map(DVec3::from_array))
-        .collect();
-    TopDown {
-        scene: Some(&scene),
-        path,
-        anchors,
-        goals: episode
-            .clauses
-            .iter()
-            .map(|c| DVec3::from_array(c.endpoint_m))
-            .collect(),
-        success_radius_m: episode.success_radius_m,
-        start: DVec3::from_array(episode.start.position_m),
-    }
-    .write_png(&picture)?;
+    TopDown::of_flight(&scene, &episode, &record).write_png(&picture)?;
     let log_file = out.join("flight.json");
     let json = serde_json::to_vec_pretty(&log)
         .map_err(|e| std::io::Error::other(e.to_string()))

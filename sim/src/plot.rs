@@ -51,7 +51,36 @@ const SIDE: u32 = 800;
 /// Margin around what is drawn (m).
 const MARGIN_M: f64 = 8.0;
 
-impl TopDown<'_> {
+impl<'a> TopDown<'a> {
+    /// The picture of `episode` flown along `record` in `scene`: the true
+    /// path, the anchors as recorded, the clause endpoints and the start.
+    pub fn of_flight(
+        scene: &'a Scene,
+        episode: &crate::episode::Episode,
+        record: &crate::metrics::FlightRecord,
+    ) -> Self {
+        TopDown {
+            scene: Some(scene),
+            path: record
+                .samples
+                .iter()
+                .map(|s| DVec3::from_array(s.position_m))
+                .collect(),
+            anchors: record
+                .anchors
+                .iter()
+                .filter_map(|a| a.anchor_m.map(DVec3::from_array))
+                .collect(),
+            goals: episode
+                .clauses
+                .iter()
+                .map(|c| DVec3::from_array(c.endpoint_m))
+                .collect(),
+            success_radius_m: episode.success_radius_m,
+            start: DVec3::from_array(episode.start.position_m),
+        }
+    }
+
     /// The square region to show: the path, anchors, goals and start with a
     /// margin (the scene may be much larger than the flight).
     fn bounds(&self) -> (DVec2, DVec2) {

@@ -124,16 +124,6 @@ pub fn fly_episode(
     Ok((log, metrics))
 }
 
-/// Scores a flight log against its episode (for callers that flew it
-/// themselves, like the demo). A log that cannot be scored — no samples —
-/// scores as a failure at the start.
-pub fn evaluate_log(episode: &Episode, log: &FlightLog) -> Result<EpisodeMetrics, RunError> {
-    evaluate(episode, &record_of(episode, 0, log)).map_err(|e| RunError::Metrics {
-        id: episode.id.clone(),
-        message: e.to_string(),
-    })
-}
-
 /// Runs every episode × seed on `options.threads` workers; `progress` is
 /// called on the caller's thread after each run with (done, total).
 pub fn run_all(
@@ -205,7 +195,7 @@ pub fn write_outputs(runs: &[EpisodeRun], dir: &Path) -> std::io::Result<(PathBu
 }
 
 /// Ground truth of a flight log in the metrics' input format.
-fn record_of(episode: &Episode, seed: u64, log: &FlightLog) -> FlightRecord {
+pub fn record_of(episode: &Episode, seed: u64, log: &FlightLog) -> FlightRecord {
     let samples = log
         .samples
         .iter()

@@ -526,29 +526,9 @@ pub fn run_live(
         .map_err(|e| LiveError::Metrics(e.to_string()))?;
     let picture = options.out.join("topdown.png");
     let scene = demo_scene()?;
-    TopDown {
-        scene: Some(&scene),
-        path: record
-            .samples
-            .iter()
-            .map(|s| DVec3::from_array(s.position_m))
-            .collect(),
-        // The edge's VIO frame, drawn as given (drift is centimetres over
-        // a demo flight).
-        anchors: record
-            .anchors
-            .iter()
-            .filter_map(|a| a.anchor_m.map(DVec3::from_array))
-            .collect(),
-        goals: episode
-            .clauses
-            .iter()
-            .map(|c| DVec3::from_array(c.endpoint_m))
-            .collect(),
-        success_radius_m: episode.success_radius_m,
-        start: DVec3::from_array(episode.start.position_m),
-    }
-    .write_png(&picture)?;
+    // Anchors are in the edge's VIO frame, drawn as given (drift is
+    // centimetres over a demo flight).
+    TopDown::of_flight(&scene, &episode, &record).write_png(&picture)?;
     Ok(LiveResult {
         metrics,
         final_mode,
