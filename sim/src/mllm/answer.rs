@@ -74,6 +74,20 @@ pub enum Invalid {
 }
 
 impl Invalid {
+    /// Every kind of invalid output.
+    pub const ALL: [Invalid; 10] = [
+        Invalid::OutOfImage,
+        Invalid::TinyBox,
+        Invalid::SwappedBox,
+        Invalid::WrongType,
+        Invalid::MissingField,
+        Invalid::UnknownRelation,
+        Invalid::ConfidencePercent,
+        Invalid::Prose,
+        Invalid::Truncated,
+        Invalid::FenceAndProse,
+    ];
+
     fn choices(format: Format) -> &'static [Invalid] {
         const SCHEMA: &[Invalid] = &[Invalid::OutOfImage, Invalid::TinyBox, Invalid::SwappedBox];
         const OBJECT: &[Invalid] = &[
@@ -85,22 +99,11 @@ impl Invalid {
             Invalid::UnknownRelation,
             Invalid::ConfidencePercent,
         ];
-        const TEXT: &[Invalid] = &[
-            Invalid::OutOfImage,
-            Invalid::TinyBox,
-            Invalid::SwappedBox,
-            Invalid::WrongType,
-            Invalid::MissingField,
-            Invalid::UnknownRelation,
-            Invalid::ConfidencePercent,
-            Invalid::Prose,
-            Invalid::Truncated,
-            Invalid::FenceAndProse,
-        ];
         match format {
             Format::JsonSchema => SCHEMA,
             Format::JsonObject => OBJECT,
-            Format::Text => TEXT,
+            // Free text can go wrong in every way.
+            Format::Text => &Invalid::ALL,
         }
     }
 }

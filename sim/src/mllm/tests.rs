@@ -247,18 +247,7 @@ fn every_invalid_kind_is_rejected_by_the_contract_parser() {
         relation: Relation::Front,
         confidence: 0.82,
     };
-    let kinds = [
-        Invalid::OutOfImage,
-        Invalid::TinyBox,
-        Invalid::SwappedBox,
-        Invalid::WrongType,
-        Invalid::MissingField,
-        Invalid::UnknownRelation,
-        Invalid::ConfidencePercent,
-        Invalid::Prose,
-        Invalid::Truncated,
-        Invalid::FenceAndProse,
-    ];
+    let kinds = Invalid::ALL;
     for (convention, model) in [
         (Convention::QwenPixels, "Qwen/Qwen2.5-VL-32B-Instruct"),
         (Convention::Norm1000, "openbmb/MiniCPM-V-3B"),
