@@ -178,11 +178,6 @@ pub struct ServiceConfig {
     /// Least time left worth a model call; with less, the query is answered
     /// `deadline_exceeded` without calling the model.
     pub min_model_budget_ms: u64,
-    /// Spread queries over the live replicas: every replica receives every
-    /// query and only its owner (rendezvous hashing of uav and request id
-    /// over the replicas' liveliness tokens) answers. Off: the queryable is
-    /// declared complete and the router sends each query to one replica.
-    pub shard_across_replicas: bool,
 }
 
 impl Default for ServiceConfig {
@@ -191,7 +186,6 @@ impl Default for ServiceConfig {
             max_concurrency: 16,
             queue_capacity: 64,
             min_model_budget_ms: 20,
-            shard_across_replicas: false,
         }
     }
 }
@@ -235,10 +229,17 @@ impl ZenohConfig {
         };
         let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".to_owned());
         let mode = serde_json::to_string(&self.mode).unwrap_or_default();
+        // A client opens sessions and accepts none, so the default listen
+        // endpoint (for peers) would only block the port for other replicas.
+        let listen: &[String] = if self.mode == "client" {
+            &[]
+        } else {
+            &self.listen
+        };
         for (key, value) in [
             ("mode", mode),
             ("connect/endpoints", json(self.connect.as_slice())),
-            ("listen/endpoints", json(self.listen.as_slice())),
+            ("listen/endpoints", json(listen)),
             (
                 "scouting/multicast/enabled",
                 self.multicast_scouting.to_string(),

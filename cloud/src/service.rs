@@ -1,23 +1,22 @@
-//! The zenoh adapter: a queryable on `fly0/uav/*/grounding` for every UAV, a
-//! liveliness token `fly0/cloud/replica/{replica}`, and admission control.
+//! The zenoh adapter: a queryable on `fly0/uav/*/grounding` for every UAV,
+//! one on this replica's addressed key
+//! `fly0/uav/*/grounding/replica/{replica}`, a liveliness token
+//! `fly0/cloud/replica/{replica}`, and admission control.
 //!
-//! * The queryable is declared **complete**, so with several replicas behind
-//!   one router a query of the default target (`BestMatching`) goes to one
-//!   replica and is answered once.
+//! * Both queryables are declared **complete**, so with several replicas
+//!   behind one router a query of the default target (`BestMatching`) goes to
+//!   one replica and is answered once. On the plain key zenoh picks the same
+//!   replica every time; clients that spread their load address a replica
+//!   chosen with [`fly0_proto::routing::owner`] (the edge does).
 //! * At most `max_concurrency` queries are processed at once and
 //!   `queue_capacity` wait for a slot; a query beyond that is answered
 //!   `overloaded` at once instead of waiting for a deadline it cannot meet.
-//! * With `shard_across_replicas` the queryable is not complete: every
-//!   replica receives every query and only its owner answers ([`owner`]:
-//!   rendezvous hashing of uav and request id over the live replicas, known
-//!   from their liveliness tokens); the others drop it unanswered.
 //! * Receipt time is taken when the query leaves zenoh's channel; the
 //!   grounder sheds a query whose deadline has passed by the time it gets a
 //!   slot, without calling the model.
 
-use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use fly0_proto::cloud_to_edge::GroundingReply;
 use fly0_proto::keys::{self, KeyId};
@@ -25,14 +24,13 @@ use tokio::sync::Semaphore;
 
 use crate::config::{Config, ServiceConfig};
 use crate::error::{Error, Result};
-use crate::grounder::{lenient_request_id, Grounder};
+use crate::grounder::Grounder;
 
 /// A running service replica.
 pub struct Service {
     session: zenoh::Session,
     task: tokio::task::JoinHandle<()>,
     token: Option<zenoh::liveliness::LivelinessToken>,
-    membership_task: Option<tokio::task::JoinHandle<()>>,
     replica: KeyId,
 }
 
@@ -72,58 +70,6 @@ impl Admission {
     }
 }
 
-/// Rendezvous (highest-random-weight) hashing: which of `replicas` owns the
-/// query `request_id` of `uav`. Every replica computes the same owner from
-/// the same set, and removing a replica moves only the queries it owned.
-/// Sans-I/O.
-pub fn owner<'a>(
-    replicas: impl IntoIterator<Item = &'a str>,
-    uav: &str,
-    request_id: u64,
-) -> Option<&'a str> {
-    replicas
-        .into_iter()
-        .max_by_key(|replica| (weight(replica, uav, request_id), *replica))
-}
-
-/// FNV-1a over the three ids, then the splitmix64 finaliser so that close
-/// request ids spread.
-fn weight(replica: &str, uav: &str, request_id: u64) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let bytes = replica
-        .bytes()
-        .chain([0xFF])
-        .chain(uav.bytes())
-        .chain([0xFF])
-        .chain(request_id.to_le_bytes());
-    for b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h ^= h >> 30;
-    h = h.wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    h ^= h >> 27;
-    h = h.wrapping_mul(0x94d0_49bb_1331_11eb);
-    h ^ (h >> 31)
-}
-
-/// The live replicas as this replica sees them (itself always included).
-struct Membership {
-    me: String,
-    live: Mutex<BTreeSet<String>>,
-}
-
-impl Membership {
-    fn owns(&self, uav: &str, request_id: u64) -> bool {
-        let Ok(live) = self.live.lock() else {
-            return true;
-        };
-        let me = self.me.as_str();
-        let others = live.iter().map(String::as_str).filter(|r| *r != me);
-        owner(others.chain([me]), uav, request_id) == Some(me)
-    }
-}
-
 fn zenoh_error(what: &str, e: impl std::fmt::Display) -> Error {
     Error::Zenoh(format!("{what}: {e}"))
 }
@@ -146,47 +92,22 @@ impl Service {
         grounder: Arc<Grounder>,
         limits: &ServiceConfig,
     ) -> Result<Self> {
-        let queryable = session
+        let plain = session
             .declare_queryable(keys::GROUNDING_ALL_UAVS)
-            .complete(!limits.shard_across_replicas)
+            .complete(true)
             .await
             .map_err(|e| zenoh_error("declaring the queryable", e))?;
+        let addressed_key = keys::grounding_at_replica_all_uavs(&replica);
+        let addressed = session
+            .declare_queryable(addressed_key.as_str())
+            .complete(true)
+            .await
+            .map_err(|e| zenoh_error("declaring the addressed queryable", e))?;
         let token = session
             .liveliness()
             .declare_token(keys::cloud_replica(&replica))
             .await
             .map_err(|e| zenoh_error("declaring the liveliness token", e))?;
-        let mut membership = None;
-        let mut membership_task = None;
-        if limits.shard_across_replicas {
-            let replicas = session
-                .liveliness()
-                .declare_subscriber(keys::CLOUD_REPLICAS_ALL)
-                .history(true)
-                .await
-                .map_err(|e| zenoh_error("watching the replicas", e))?;
-            let m = Arc::new(Membership {
-                me: replica.as_str().to_owned(),
-                live: Mutex::new(BTreeSet::new()),
-            });
-            let watched = m.clone();
-            membership_task = Some(tokio::spawn(async move {
-                let prefix = keys::CLOUD_REPLICAS_ALL.trim_end_matches('*');
-                while let Ok(sample) = replicas.recv_async().await {
-                    let Some(id) = sample.key_expr().as_str().strip_prefix(prefix) else {
-                        continue;
-                    };
-                    if let Ok(mut live) = watched.live.lock() {
-                        match sample.kind() {
-                            zenoh::sample::SampleKind::Put => live.insert(id.to_owned()),
-                            zenoh::sample::SampleKind::Delete => live.remove(id),
-                        };
-                        tracing::info!(replicas = ?*live, "replica membership changed");
-                    }
-                }
-            }));
-            membership = Some(m);
-        }
         let admission = Arc::new(Admission {
             slots: Arc::new(Semaphore::new(limits.max_concurrency.max(1))),
             admitted: AtomicUsize::new(0),
@@ -195,24 +116,20 @@ impl Service {
         tracing::info!(
             replica = %replica,
             key = keys::GROUNDING_ALL_UAVS,
+            addressed = %addressed_key,
             model = grounder.model(),
             endpoint = grounder.endpoint(),
             coordinates = grounder.profile().name(),
             "serving grounding queries"
         );
         let task = tokio::spawn(async move {
-            while let Ok(query) = queryable.recv_async().await {
+            loop {
+                let query = tokio::select! {
+                    q = plain.recv_async() => q,
+                    q = addressed.recv_async() => q,
+                };
+                let Ok(query) = query else { break };
                 let receipt = grounder.now_nanos();
-                if let Some(membership) = &membership {
-                    let uav = keys::uav_of_grounding_key(query.key_expr().as_str());
-                    let request_id = query
-                        .attachment()
-                        .and_then(|a| lenient_request_id(&a.to_bytes()))
-                        .unwrap_or(0);
-                    if !membership.owns(uav.as_ref().map_or("", KeyId::as_str), request_id) {
-                        continue; // another replica answers; dropping sends the final
-                    }
-                }
                 let grounder = grounder.clone();
                 let Some(admitted) = admission.try_admit() else {
                     tokio::spawn(async move {
@@ -251,7 +168,6 @@ impl Service {
             session,
             task,
             token: Some(token),
-            membership_task,
             replica,
         })
     }
@@ -274,9 +190,6 @@ impl Service {
             }
         }
         self.task.abort();
-        if let Some(task) = self.membership_task.take() {
-            task.abort();
-        }
         if let Err(e) = self.session.close().await {
             tracing::warn!(error = %e, "closing the zenoh session");
         }
@@ -316,43 +229,4 @@ pub async fn ask(
     })?;
     GroundingReply::decode(&sample.payload().to_bytes())
         .map_err(|e| Error::Zenoh(format!("undecodable reply: {e}")))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn rendezvous_owner_is_shared_spread_and_stable() {
-        let two = ["cloud-a", "cloud-b"];
-        let mut a = 0;
-        for id in 0..1000 {
-            let o = owner(two, "uav-1", id).unwrap();
-            // Order of the set does not matter.
-            assert_eq!(owner(["cloud-b", "cloud-a"], "uav-1", id), Some(o));
-            a += usize::from(o == "cloud-a");
-        }
-        assert!((400..=600).contains(&a), "cloud-a owns {a} of 1000");
-        // Adding a replica moves only queries to it.
-        for id in 0..1000 {
-            let before = owner(two, "uav-2", id).unwrap();
-            let after = owner(["cloud-a", "cloud-b", "cloud-c"], "uav-2", id).unwrap();
-            assert!(after == before || after == "cloud-c");
-        }
-        assert_eq!(owner(std::iter::empty(), "uav-1", 1), None);
-    }
-
-    #[test]
-    fn a_replica_always_counts_itself() {
-        let m = Membership {
-            me: "cloud-a".into(),
-            live: Mutex::new(BTreeSet::new()),
-        };
-        assert!((0..100).all(|id| m.owns("uav-1", id)));
-        if let Ok(mut live) = m.live.lock() {
-            live.insert("cloud-b".into());
-        }
-        let mine = (0..100).filter(|id| m.owns("uav-1", *id)).count();
-        assert!(mine > 20 && mine < 80, "{mine}");
-    }
 }

@@ -10,9 +10,12 @@
 //!   the pymavlink vehicle of `px4_vehicle.py` (needs `FLY0_PYTHON`), the
 //!   pilot arms into OFFBOARD, takes off (a 0 m take-off: the scripted
 //!   vehicle does not move) and sends a grounding query with the clause to
-//!   a queryable the test declares; the test answers it and the status
-//!   shows the reply applied; a second mission is refused as busy; SIGTERM
-//!   hands the vehicle to PX4's hold (the script acknowledges) and exits 0.
+//!   the one cloud replica the test announces, on that replica's addressed
+//!   key. The test drops the first query unanswered (as a replica that dies
+//!   does): the edge counts it and asks again; the test answers the second
+//!   and the status shows the reply applied; a second mission is refused as
+//!   busy; SIGTERM hands the vehicle to PX4's hold (the script
+//!   acknowledges) and exits 0.
 //!
 //! Every wait is bounded; the child processes are killed on drop.
 #![allow(clippy::unwrap_used, missing_docs)]
@@ -410,7 +413,20 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
     let session = listener(port).await;
     let uav = KeyId::new("uav-fly").unwrap();
     let statuses = within!(T, session.declare_subscriber(keys::status(&uav))).unwrap();
-    let cloud = within!(T, session.declare_queryable(keys::GROUNDING_ALL_UAVS)).unwrap();
+    // One cloud replica: its token, and its addressed queryable only.
+    let replica = KeyId::new("fake-cloud").unwrap();
+    let _token = within!(
+        T,
+        session
+            .liveliness()
+            .declare_token(keys::cloud_replica(&replica))
+    )
+    .unwrap();
+    let cloud = within!(
+        T,
+        session.declare_queryable(keys::grounding_at_replica_all_uavs(&replica))
+    )
+    .unwrap();
     // The scripted vehicle does not climb: a take-off of 0.1 ± 0.1 m is
     // complete at once, so the pilot goes straight to the clause.
     let config = config_file(
@@ -443,8 +459,19 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
             tokio::time::sleep(Duration::from_millis(200)).await;
         }
     });
+    // The first query ends with no reply: the edge gives it up at once.
+    let first = within!(T, cloud.recv_async()).unwrap();
+    let addressed = keys::grounding_at_replica(&uav, &replica);
+    assert_eq!(first.key_expr().as_str(), addressed);
+    drop(first);
+    let s = status_until(&statuses, "the unanswered query counted", |s| {
+        s["pilot"]["counters"]["queries_unanswered"].as_u64() >= Some(1)
+    })
+    .await;
+    assert_eq!(s["pilot"]["counters"]["replies"], 0, "{s:#}");
+
     let query = within!(T, cloud.recv_async()).unwrap();
-    assert_eq!(query.key_expr().as_str(), keys::grounding(&uav));
+    assert_eq!(query.key_expr().as_str(), addressed);
     let payload = query.payload().unwrap().to_bytes();
     let attachment = query.attachment().unwrap().to_bytes();
     let asked = GroundingQuery::decode(&payload, &attachment).unwrap();

@@ -4,6 +4,8 @@
 //!
 //! ```text
 //! fly0/uav/{uav}/grounding         edge → cloud   query (get) / queryable, one per UAV
+//! fly0/uav/{uav}/grounding/replica/{replica}
+//!                                  edge → cloud   the same query, addressed to one replica
 //! fly0/uav/{uav}/mission           operator → edge  query: instruction in, mission id back
 //! fly0/uav/{uav}/status            edge → anyone  publication, ≥ 5 Hz
 //! fly0/uav/{uav}/sensor/{sensor}   sim/drivers → edge  publication (camera, lidar, vio)
@@ -18,7 +20,11 @@ pub const ROOT: &str = "fly0";
 /// What the cloud's queryable declares: grounding queries of every UAV.
 pub const GROUNDING_ALL_UAVS: &str = "fly0/uav/*/grounding";
 
-/// What the edge watches to know whether any cloud replica is alive.
+/// The start of the key a replica answers addressed queries on; see
+/// [`grounding_at_replica_all_uavs`].
+const AT_REPLICA: &str = "/replica/";
+
+/// What the edge watches to know which cloud replicas are alive.
 pub const CLOUD_REPLICAS_ALL: &str = "fly0/cloud/replica/*";
 
 /// Longest id accepted in a key chunk.
@@ -115,6 +121,18 @@ pub fn grounding(uav: &KeyId) -> String {
     format!("{ROOT}/uav/{uav}/grounding")
 }
 
+/// Grounding queries of one UAV addressed to one replica, so that a client
+/// can spread its queries over the live replicas (zenoh itself sends a
+/// query to one complete queryable, always the same one).
+pub fn grounding_at_replica(uav: &KeyId, replica: &KeyId) -> String {
+    format!("{}{AT_REPLICA}{replica}", grounding(uav))
+}
+
+/// What one replica declares for the queries addressed to it.
+pub fn grounding_at_replica_all_uavs(replica: &KeyId) -> String {
+    format!("{GROUNDING_ALL_UAVS}{AT_REPLICA}{replica}")
+}
+
 /// Mission input of one UAV (an instruction in, a mission id back).
 pub fn mission(uav: &KeyId) -> String {
     format!("{ROOT}/uav/{uav}/mission")
@@ -135,12 +153,26 @@ pub fn cloud_replica(replica: &KeyId) -> String {
     format!("{ROOT}/cloud/replica/{replica}")
 }
 
-/// The UAV id in a grounding key (`fly0/uav/{uav}/grounding`), so the cloud
-/// can check that a query's metadata names the UAV whose key it came on.
+/// The UAV id in a grounding key (`fly0/uav/{uav}/grounding`, addressed to a
+/// replica or not), so the cloud can check that a query's metadata names
+/// the UAV whose key it came on.
 pub fn uav_of_grounding_key(key: &str) -> Option<KeyId> {
     let rest = key.strip_prefix(ROOT)?.strip_prefix("/uav/")?;
-    let uav = rest.strip_suffix("/grounding")?;
+    let (uav, after) = rest.split_once("/grounding")?;
+    let well_formed = after.is_empty()
+        || after
+            .strip_prefix(AT_REPLICA)
+            .is_some_and(|replica| KeyId::new(replica).is_ok());
+    if !well_formed {
+        return None;
+    }
     KeyId::new(uav).ok()
+}
+
+/// The replica id in a liveliness key (`fly0/cloud/replica/{replica}`).
+pub fn replica_of_liveliness_key(key: &str) -> Option<KeyId> {
+    let id = key.strip_prefix(CLOUD_REPLICAS_ALL.trim_end_matches('*'))?;
+    KeyId::new(id).ok()
 }
 
 #[cfg(test)]
@@ -164,6 +196,14 @@ mod tests {
         assert_eq!(sensor(&uav(), Sensor::Vio), "fly0/uav/uav-1/sensor/vio");
         let replica = KeyId::new("cloud-a").unwrap();
         assert_eq!(cloud_replica(&replica), "fly0/cloud/replica/cloud-a");
+        assert_eq!(
+            grounding_at_replica(&uav(), &replica),
+            "fly0/uav/uav-1/grounding/replica/cloud-a"
+        );
+        assert_eq!(
+            grounding_at_replica_all_uavs(&replica),
+            "fly0/uav/*/grounding/replica/cloud-a"
+        );
     }
 
     #[test]
@@ -173,6 +213,10 @@ mod tests {
         assert_eq!(
             CLOUD_REPLICAS_ALL.replace('*', "r1"),
             cloud_replica(&replica)
+        );
+        assert_eq!(
+            grounding_at_replica_all_uavs(&replica).replace('*', "uav-1"),
+            grounding_at_replica(&uav(), &replica)
         );
     }
 
@@ -191,5 +235,27 @@ mod tests {
         assert_eq!(uav_of_grounding_key(&grounding(&uav())), Some(uav()));
         assert_eq!(uav_of_grounding_key("fly0/uav/a/b/grounding"), None);
         assert_eq!(uav_of_grounding_key("fly0/uav/uav-1/status"), None);
+        let replica = KeyId::new("cloud-a").unwrap();
+        let addressed = grounding_at_replica(&uav(), &replica);
+        assert_eq!(uav_of_grounding_key(&addressed), Some(uav()));
+        for bad in [
+            "fly0/uav/uav-1/groundings",
+            "fly0/uav/uav-1/grounding/replica/",
+            "fly0/uav/uav-1/grounding/replica/a/b",
+            "fly0/uav/uav-1/grounding/other/cloud-a",
+        ] {
+            assert_eq!(uav_of_grounding_key(bad), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn replica_id_is_read_back_from_its_liveliness_key() {
+        let replica = KeyId::new("cloud-a").unwrap();
+        assert_eq!(
+            replica_of_liveliness_key(&cloud_replica(&replica)),
+            Some(replica)
+        );
+        assert_eq!(replica_of_liveliness_key("fly0/cloud/replica/"), None);
+        assert_eq!(replica_of_liveliness_key("fly0/uav/uav-1/status"), None);
     }
 }

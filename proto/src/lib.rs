@@ -10,6 +10,7 @@
 //! * [`prompt`] — the grounding prompt and the single schema-repair prompt;
 //! * [`schema`] — the contract as a JSON Schema value for `json_schema` mode;
 //! * [`keys`] — zenoh key expressions of every channel;
+//! * [`routing`] — which cloud replica answers a query;
 //! * [`edge_to_cloud`] / [`cloud_to_edge`] — the grounding query and reply,
 //!   their wire encodings and [`PROTOCOL_VERSION`];
 //! * [`sensors`] — the camera, LiDAR and pose streams to the edge.
@@ -26,6 +27,7 @@ pub mod keys;
 mod parse;
 pub mod prompt;
 pub mod relation;
+pub mod routing;
 pub mod schema;
 pub mod sensors;
 mod wire;

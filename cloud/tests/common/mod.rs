@@ -4,6 +4,8 @@
 //! builders. Every wait is bounded.
 #![allow(dead_code, missing_docs, clippy::unwrap_used)]
 
+pub mod routed;
+
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

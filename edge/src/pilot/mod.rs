@@ -387,6 +387,19 @@ impl Pilot {
         ReplyHandling::Applied(Box::new(report))
     }
 
+    /// The outstanding query `request_id` ended at `now` with no reply (the
+    /// replica serving it went away, or zenoh answered an error): it counts
+    /// as missed at once instead of at its deadline, so the next query can go
+    /// out now. False, and nothing changes, when it is not the pending one.
+    pub fn on_query_unanswered(&mut self, now: Nanos, request_id: u64) -> bool {
+        if self.pending_request() != Some(request_id) {
+            return false;
+        }
+        self.counters.queries_unanswered += 1;
+        self.time_out(now);
+        true
+    }
+
     /// One cycle of the flight loop at `now` with the autopilot's latest
     /// state (`None` before its first telemetry).
     pub fn tick(&mut self, now: Nanos, vehicle: Option<&VehicleState>, link: LinkStatus) -> Tick {

@@ -25,8 +25,11 @@ pub struct PilotCounters {
     pub replies: u64,
     /// Replies discarded: late, unknown or for an ended clause.
     pub replies_discarded: u64,
-    /// Queries given up at the edge's deadline.
+    /// Queries given up at the edge's deadline, or earlier when they ended
+    /// with no reply.
     pub deadline_misses: u64,
+    /// Of those, the queries that ended with no reply before the deadline.
+    pub queries_unanswered: u64,
     /// Mission steps refused as bad input.
     pub steps_refused: u64,
     /// Planner steps refused as bad input.

@@ -221,6 +221,27 @@ fn foreign_late_and_missing_replies_are_discarded_and_counted() {
 }
 
 #[test]
+fn a_query_that_ends_unanswered_is_missed_at_once() {
+    let mut p = pilot("fly to the front of the car");
+    let now = take_off(&mut p);
+    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let id = send_query(&mut p, now, here);
+    assert!(!p.on_query_unanswered(now, id + 1), "not the pending query");
+    assert_eq!(p.pending_request(), Some(id));
+    let later = now + secs(0.1);
+    assert!(p.on_query_unanswered(later, id));
+    assert_eq!(p.pending_request(), None);
+    let c = p.counters();
+    assert_eq!((c.deadline_misses, c.queries_unanswered), (1, 1));
+    assert!(!p.on_query_unanswered(later, id), "already given up");
+    // The next query is wanted one elevated period (1 s) after the first
+    // was sent, not after the 2.1 s deadline.
+    let next = now + secs(1.0);
+    let _ = p.tick(next, Some(&flying(here, next)), LinkStatus::Up);
+    assert!(p.capture_wanted(next));
+}
+
+#[test]
 fn a_query_with_no_reply_times_out_and_the_mission_hears_of_it() {
     let mut p = pilot("fly to the front of the car");
     let mut now = take_off(&mut p);

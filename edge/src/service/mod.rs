@@ -7,7 +7,7 @@
 //!  signal (SIGINT/SIGTERM) ── Shutdown ──────────────────────┘
 //!                                                            ▼
 //!                          flight loop thread (50 Hz): Pilot.tick → Px4Link (MAVLink)
-//!                                │  ├─ query ─▶ get fly0/uav/{uav}/grounding
+//!                                │  ├─ query ─▶ get fly0/uav/{uav}/grounding/replica/{owner}
 //!                                │  └─ status ─▶ put fly0/uav/{uav}/status (10 Hz)
 //!                                └─ Recorder (MCAP)
 //! ```
@@ -17,10 +17,12 @@
 //! * [`mission`]: the mission request and its reply;
 //! * [`status`]: the status publication and the service counters;
 //! * [`zenoh_io`]: the session, its declarations and the grounding `get`;
+//! * [`replicas`]: the live cloud replicas and which one a query goes to;
 //! * [`run`]: the flight loop and the exit action.
 
 pub mod config;
 pub mod mission;
+pub mod replicas;
 pub mod run;
 pub mod sensors;
 pub mod status;

@@ -280,6 +280,13 @@ impl Service {
                     }
                     other => tracing::warn!(request_id, failure = ?other, "grounding query failed"),
                 }
+                // With no reply coming, the next query need not wait for
+                // this one's deadline (a timeout is past it already).
+                if matches!(failure, ReplyFailure::Unanswered | ReplyFailure::Error(_)) {
+                    if let Some(m) = &mut self.mission {
+                        m.pilot.on_query_unanswered(monotonic_now(), request_id);
+                    }
+                }
                 return;
             }
         };

@@ -10,7 +10,7 @@
 //! All calls are blocking (`zenoh::Wait`): they run on the loop thread or
 //! in zenoh's own callback threads, never inside an async executor.
 
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::Sender;
 use std::sync::Arc;
 use std::time::Duration;
@@ -22,6 +22,7 @@ use fly0_proto::sensors::{CameraMessage, LidarMessage, PoseMessage};
 use thiserror::Error;
 use zenoh::Wait;
 
+use super::replicas::LiveReplicas;
 use super::status::{bump, ServiceCounters};
 use crate::px4::monotonic_now;
 use crate::time::Nanos;
@@ -52,6 +53,9 @@ pub enum ReplyFailure {
     Error(String),
     /// A reply whose payload is not a `GroundingReply`.
     Malformed(String),
+    /// The query ended with no reply at all: the replica serving it went
+    /// away (the router ends its pending queries) or none was reachable.
+    Unanswered,
 }
 
 /// What the zenoh side hands to the flight loop.
@@ -135,7 +139,8 @@ impl Inbox {
 pub struct ZenohIo {
     session: zenoh::Session,
     status: zenoh::pubsub::Publisher<'static>,
-    grounding_key: String,
+    uav: KeyId,
+    replicas: LiveReplicas,
     inbox: Inbox,
     counters: Arc<ServiceCounters>,
     // Held to keep the declarations alive; undeclared on drop.
@@ -146,8 +151,28 @@ pub struct ZenohIo {
 impl std::fmt::Debug for ZenohIo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ZenohIo")
-            .field("grounding_key", &self.grounding_key)
+            .field("uav", &self.uav)
+            .field("replicas", &self.replicas.ids())
             .finish_non_exhaustive()
+    }
+}
+
+/// Moved into a get's callback: zenoh drops the callback when the query
+/// ends, so a query that ended with no reply is reported then.
+struct Unanswered {
+    inbox: Inbox,
+    request_id: u64,
+    answered: AtomicBool,
+}
+
+impl Drop for Unanswered {
+    fn drop(&mut self) {
+        if !self.answered.load(Ordering::Relaxed) {
+            self.inbox.send(Input::Reply {
+                request_id: self.request_id,
+                result: Err(ReplyFailure::Unanswered),
+            });
+        }
     }
 }
 
@@ -223,6 +248,8 @@ impl ZenohIo {
             .callback(move |query| mission_inbox.send(Input::Mission(query)))
             .wait()
             .map_err(io_error("declaring the mission queryable"))?;
+        let (replicas, replica_watch) = LiveReplicas::watch(&session)?;
+        subscribers.push(replica_watch);
         let status = session
             .declare_publisher(keys::status(uav))
             .wait()
@@ -237,7 +264,8 @@ impl ZenohIo {
         Ok(ZenohIo {
             session,
             status,
-            grounding_key: keys::grounding(uav),
+            uav: uav.clone(),
+            replicas,
             inbox,
             counters,
             _subscribers: subscribers,
@@ -250,16 +278,25 @@ impl ZenohIo {
         &self.inbox
     }
 
-    /// Sends a grounding query; its reply (or failure) comes back as
-    /// [`Input::Reply`]. `timeout` is zenoh's, the budget plus the link
-    /// allowance: past it the pilot has given up anyway.
+    /// Sends a grounding query to the replica that owns it; its reply (or
+    /// failure) comes back as [`Input::Reply`], and a query that ends with no
+    /// reply at all as [`ReplyFailure::Unanswered`]. `timeout` is zenoh's,
+    /// the budget plus the link allowance: past it the pilot has given up
+    /// anyway.
     pub fn ask(&self, query: &GroundingQuery, timeout: Duration) -> Result<(), IoError> {
         let request_id = query.request_id();
         let (payload, attachment) = query.encode();
+        let key = self.replicas.key_for(&self.uav, request_id);
+        tracing::debug!(request_id, %key, "grounding query");
+        let end = Unanswered {
+            inbox: self.inbox.clone(),
+            request_id,
+            answered: AtomicBool::new(false),
+        };
         let inbox = self.inbox.clone();
         let counters = self.counters.clone();
         self.session
-            .get(self.grounding_key.as_str())
+            .get(key.as_str())
             .payload(payload.to_vec())
             .attachment(attachment)
             .timeout(timeout)
@@ -282,10 +319,16 @@ impl ZenohIo {
                 if let Err(ReplyFailure::Malformed(_)) = &result {
                     bump(&counters.reply_malformed);
                 }
+                end.answered.store(true, Ordering::Relaxed);
                 inbox.send(Input::Reply { request_id, result });
             })
             .wait()
             .map_err(io_error("sending a grounding query"))
+    }
+
+    /// The cloud replicas seen alive.
+    pub fn replicas(&self) -> &LiveReplicas {
+        &self.replicas
     }
 
     /// Publishes one status payload.

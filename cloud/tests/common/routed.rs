@@ -1,0 +1,75 @@
+//! Helpers of the tests with replicas behind a router: zenoh configs on
+//! loopback, one query's every reply with the key it came back on, and a
+//! bounded wait for the replicas the edge sees alive.
+
+use std::time::{Duration, Instant};
+
+use fly0_cloud::config::ZenohConfig;
+use fly0_edge::service::replicas::LiveReplicas;
+use fly0_proto::cloud_to_edge::GroundingReply;
+use fly0_proto::keys::KeyId;
+
+use super::{query, T};
+
+/// A free TCP port on loopback.
+pub fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
+/// A session config: `router` listens on `port`, anything else connects to it.
+pub fn zenoh_config(mode: &str, port: u16) -> zenoh::Config {
+    let (connect, listen) = if mode == "router" {
+        (Vec::new(), vec![format!("tcp/127.0.0.1:{port}")])
+    } else {
+        (vec![format!("tcp/127.0.0.1:{port}")], Vec::new())
+    };
+    ZenohConfig {
+        mode: mode.into(),
+        connect,
+        listen,
+        multicast_scouting: false,
+        config_file: None,
+    }
+    .to_zenoh()
+    .unwrap()
+}
+
+/// Every reply to query `id` sent on `key`, with the key each came back on
+/// (the get ends when every queryable it reached is done).
+pub async fn replies_on(
+    edge: &zenoh::Session,
+    key: &str,
+    id: u64,
+) -> Vec<(String, GroundingReply)> {
+    let query = query(id, 2000);
+    let (payload, attachment) = query.encode();
+    let replies = edge
+        .get(key)
+        .payload(payload.to_vec())
+        .attachment(attachment)
+        .timeout(Duration::from_secs(3))
+        .await
+        .unwrap();
+    let mut out = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            let key = sample.key_expr().as_str().to_owned();
+            out.push((
+                key,
+                GroundingReply::decode(&sample.payload().to_bytes()).unwrap(),
+            ));
+        }
+    }
+    out
+}
+
+/// Waits (bounded) until the edge sees exactly `want` alive.
+pub async fn wait_for_replicas(live: &LiveReplicas, want: &[&str]) {
+    let want: Vec<KeyId> = want.iter().map(|r| KeyId::new(*r).unwrap()).collect();
+    let t = Instant::now();
+    while live.ids() != want {
+        assert!(t.elapsed() < T, "replicas {:?}, want {want:?}", live.ids());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
