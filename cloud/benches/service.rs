@@ -7,8 +7,8 @@
 //!   `total_us − model_us` of the replies (decode, prompt, base64, request
 //!   body, parse, reply encode), P50 and P95 over 896×896 JPEGs of 86 KB;
 //! * **sustained**: queries per second through zenoh (edge and service peers
-//!   on loopback) with 32 in flight, and the process's resident memory before
-//!   and after;
+//!   on loopback) with 32 in flight, in five rounds of 10 000, and the
+//!   process's resident memory before and after each round;
 //! * **zenoh round trip** of an 86 KB query on loopback, median and P95
 //!   (the model answers at once, so this is zenoh plus the service).
 //!
@@ -236,18 +236,56 @@ async fn report(full: bool) -> String {
     }
     rtt_ms.sort_by(f64::total_cmp);
 
-    // Sustained: `total` queries, 32 in flight.
-    let total = if full { 10_000 } else { 200 };
+    // Sustained: rounds of `per_round` queries, 32 in flight; the resident
+    // memory after each round shows whether it levels off.
+    let (rounds, per_round) = if full { (5, 10_000) } else { (2, 100) };
+    let total = rounds * per_round;
     let in_flight = 32;
     let rss_before = rss_kib();
+    let mut rss_rounds = Vec::with_capacity(rounds);
     let t = Instant::now();
+    let mut ok = 0;
+    for _ in 0..rounds {
+        ok += sustained_round(&s.edge, &uav, &payload, &attachment, per_round, in_flight).await;
+        rss_rounds.push(rss_kib().to_string());
+    }
+    let elapsed = t.elapsed().as_secs_f64();
+
+    let text = format!(
+        "fly0-cloud service (zero-latency local model, {JPEG_BYTES} B 896x896 JPEGs)\n\
+         overhead excl. model, direct   P50 {:.3} ms  P95 {:.3} ms  ({n} queries)\n\
+         zenoh round trip, loopback     P50 {:.3} ms  P95 {:.3} ms  ({n} queries)\n\
+         sustained through zenoh        {:.0} queries/s  ({ok}/{total} grounded, {in_flight} in flight)\n\
+         resident memory                {} KiB before; after each {per_round}: {} KiB",
+        percentile(&overhead_ms, 0.5),
+        percentile(&overhead_ms, 0.95),
+        percentile(&rtt_ms, 0.5),
+        percentile(&rtt_ms, 0.95),
+        ok as f64 / elapsed,
+        rss_before,
+        rss_rounds.join(", "),
+    );
+    let _ = s.edge.close().await;
+    s.service.close().await;
+    text
+}
+
+/// `count` queries through zenoh, `in_flight` at a time; how many grounded.
+async fn sustained_round(
+    edge: &zenoh::Session,
+    uav: &KeyId,
+    payload: &[u8],
+    attachment: &[u8],
+    count: usize,
+    in_flight: usize,
+) -> usize {
     let mut tasks = Vec::with_capacity(in_flight);
     for worker in 0..in_flight {
-        let edge = s.edge.clone();
-        let (uav, payload, attachment) = (uav.clone(), payload.to_vec(), attachment.clone());
+        let edge = edge.clone();
+        let (uav, payload, attachment) = (uav.clone(), payload.to_vec(), attachment.to_vec());
         tasks.push(tokio::spawn(async move {
             let mut ok = 0usize;
-            for _ in (worker..total).step_by(in_flight) {
+            for _ in (worker..count).step_by(in_flight) {
                 if let Ok(reply) = ask(
                     &edge,
                     &uav,
@@ -267,26 +305,7 @@ async fn report(full: bool) -> String {
     for task in tasks {
         ok += task.await.unwrap_or(0);
     }
-    let elapsed = t.elapsed().as_secs_f64();
-    let rss_after = rss_kib();
-
-    let text = format!(
-        "fly0-cloud service (zero-latency local model, {JPEG_BYTES} B 896x896 JPEGs)\n\
-         overhead excl. model, direct   P50 {:.3} ms  P95 {:.3} ms  ({n} queries)\n\
-         zenoh round trip, loopback     P50 {:.3} ms  P95 {:.3} ms  ({n} queries)\n\
-         sustained through zenoh        {:.0} queries/s  ({ok}/{total} grounded, {in_flight} in flight)\n\
-         resident memory                {} KiB before, {} KiB after the sustained run",
-        percentile(&overhead_ms, 0.5),
-        percentile(&overhead_ms, 0.95),
-        percentile(&rtt_ms, 0.5),
-        percentile(&rtt_ms, 0.95),
-        ok as f64 / elapsed,
-        rss_before,
-        rss_after,
-    );
-    let _ = s.edge.close().await;
-    s.service.close().await;
-    text
+    ok
 }
 
 fn micro(c: &mut Criterion) {
