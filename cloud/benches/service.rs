@@ -246,7 +246,7 @@ async fn report(full: bool) -> String {
     let t = Instant::now();
     let mut ok = 0;
     for _ in 0..rounds {
-        ok += sustained_round(&s.edge, &uav, &payload, &attachment, per_round, in_flight).await;
+        ok += sustained_round(&s.edge, &uav, payload, &attachment, per_round, in_flight).await;
         rss_rounds.push(rss_kib().to_string());
     }
     let elapsed = t.elapsed().as_secs_f64();

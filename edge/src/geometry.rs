@@ -65,6 +65,17 @@ impl Pose {
         })
     }
 
+    /// Rebuilds a recorded pose bit for bit: the same checks as [`Pose::new`]
+    /// but no renormalisation (a recorded rotation is unit already, and
+    /// dividing by a norm of 1 − ε would change its last bits).
+    pub fn from_recorded(translation: DVec3, rotation: DQuat) -> Result<Self, PoseError> {
+        Pose::new(translation, rotation)?;
+        Ok(Pose {
+            translation,
+            rotation,
+        })
+    }
+
     /// A pose from a position and a yaw about world-up (ENU heading, radians,
     /// counter-clockwise from east).
     pub fn from_position_yaw(translation: DVec3, yaw_rad: f64) -> Result<Self, PoseError> {

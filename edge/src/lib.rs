@@ -30,6 +30,8 @@ pub mod schedule;
 
 // The flight loop that strings the core together (sans-I/O).
 pub mod pilot;
+// Record → replay of the core's anchor decisions (sans-I/O).
+pub mod replay;
 
 // Adapters (the only I/O).
 pub mod px4;

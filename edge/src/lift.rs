@@ -466,6 +466,13 @@ fn support_region(point: PixelPoint, bbox: PixelBox, side_px: u32) -> PixelBox {
     }
 }
 
+/// The depth pixels the lifting of a grounding with box `bbox` can read: its
+/// support region lies inside the box, so no pixel outside this rectangle is
+/// read. The replay records exactly these.
+pub fn depth_pixels_of_box(framing: &GroundingFraming, bbox: PixelBox) -> Option<PixelRect> {
+    depth_rect(framing, bbox)
+}
+
 /// The depth pixels whose centres lie in a grounding-pixel region, clipped
 /// to the image; `None` when none does (the region is empty or off-image).
 fn depth_rect(framing: &GroundingFraming, region: PixelBox) -> Option<PixelRect> {

@@ -6,7 +6,15 @@
 //!     [--instruction "fly to the front of the red car"] [--record flight.mcap] [--on-exit hover|land]
 //! ```
 //!
-//! Exit codes:
+//! ```text
+//! fly0-edge replay flight.mcap [--verbose]
+//! ```
+//!
+//! re-runs the interface core on the inputs a flight recorded and checks
+//! every anchor decision against the recording: exit 0 when all match, 4
+//! when one differs, 2 when the file holds no replayable flight.
+//!
+//! Exit codes of `run`:
 //!
 //! | code | meaning |
 //! |---|---|
@@ -25,6 +33,7 @@ use fly0_edge::service::{self, ExitAction, Input, OnExit, Overrides, ServiceConf
 const EXIT_START: u8 = 1;
 const EXIT_USAGE: u8 = 2;
 const EXIT_NOT_CONFIRMED: u8 = 3;
+const EXIT_REPLAY_DIFFERS: u8 = 4;
 
 #[derive(Parser)]
 #[command(
@@ -43,6 +52,18 @@ struct Cli {
 enum Cmd {
     /// Run the service (the default).
     Run(RunArgs),
+    /// Re-run the interface core on a recorded flight and check every
+    /// anchor decision against the recording.
+    Replay(ReplayArgs),
+}
+
+#[derive(Args)]
+struct ReplayArgs {
+    /// The flight's MCAP file (`--record` of `run`).
+    file: PathBuf,
+    /// Print every update, not only those that differ.
+    #[arg(long)]
+    verbose: bool,
 }
 
 #[derive(Args, Clone)]
@@ -172,6 +193,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let args = match &cli.command {
         Some(Cmd::Run(args)) => args,
+        Some(Cmd::Replay(args)) => return ExitCode::from(replay(args)),
         None => &cli.run,
     };
     match run(args) {
@@ -180,5 +202,79 @@ fn main() -> ExitCode {
             eprintln!("fly0-edge: {error:#}");
             ExitCode::from(EXIT_START)
         }
+    }
+}
+
+fn replay(args: &ReplayArgs) -> u8 {
+    use fly0_edge::replay::{read_mcap, replay_all, CoreRecord};
+    let name = args.file.display();
+    let bytes = match std::fs::read(&args.file) {
+        Ok(bytes) => bytes,
+        Err(error) => {
+            eprintln!("fly0-edge replay: reading {name}: {error}");
+            return EXIT_USAGE;
+        }
+    };
+    let (records, cut) = match read_mcap(&bytes) {
+        Ok(read) => read,
+        Err(error) => {
+            eprintln!("fly0-edge replay: {name}: {error}");
+            return EXIT_USAGE;
+        }
+    };
+    if let Some(cut) = &cut {
+        eprintln!("fly0-edge replay: {name} ends early ({cut}); replaying what precedes the cut");
+    }
+    let missions = records
+        .iter()
+        .filter(|r| matches!(r, CoreRecord::Start(_)))
+        .count();
+    if missions == 0 {
+        eprintln!(
+            "fly0-edge replay: {name} records no interface core (recorded by an older fly0-edge?)"
+        );
+        return EXIT_USAGE;
+    }
+    let checks = match replay_all(&records) {
+        Ok(checks) => checks,
+        Err(error) => {
+            eprintln!("fly0-edge replay: {name}: {error}");
+            return EXIT_USAGE;
+        }
+    };
+    let mut differ = 0;
+    for check in &checks {
+        let same = check.matches();
+        differ += usize::from(!same);
+        if args.verbose || !same {
+            println!(
+                "mission {} request {}: {} {}",
+                check.mission_id,
+                check.request_id,
+                check.recorded.kind,
+                if same { "matches" } else { "DIFFERS" }
+            );
+        }
+        if !same {
+            println!("  recorded: {:?}", check.recorded);
+            println!("  replayed: {:?}", check.replayed);
+            if check.unrecorded_questions > 0 {
+                println!(
+                    "  the replay asked the map {} questions the flight did not",
+                    check.unrecorded_questions
+                );
+            }
+        }
+    }
+    println!(
+        "{name}: {missions} missions, {} updates: {} of {} anchor decisions match",
+        checks.len(),
+        checks.len() - differ,
+        checks.len()
+    );
+    if differ == 0 {
+        0
+    } else {
+        EXIT_REPLAY_DIFFERS
     }
 }

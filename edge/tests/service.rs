@@ -15,7 +15,8 @@
 //!   does): the edge counts it and asks again; the test answers the second
 //!   and the status shows the reply applied; a second mission is refused as
 //!   busy; SIGTERM hands the vehicle to PX4's hold (the script
-//!   acknowledges) and exits 0.
+//!   acknowledges) and exits 0; `fly0-edge replay` on its MCAP file
+//!   reproduces the update's decision.
 //!
 //! Every wait is bounded; the child processes are killed on drop.
 #![allow(clippy::unwrap_used, missing_docs)]
@@ -433,6 +434,7 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
         &dir,
         "on_exit = \"hover\"\n[core.mission]\ntakeoff_altitude_m = 0.1\ntakeoff_tolerance_m = 0.1\n",
     );
+    let mcap = dir.join("flight.mcap");
     let mut child = edge(
         port,
         uav.as_str(),
@@ -442,6 +444,8 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
             &format!("udpout:127.0.0.1:{mav_port}"),
             "--instruction",
             "fly to the red car",
+            "--record",
+            mcap.to_str().unwrap(),
         ],
     );
     let s = status_until(&statuses, "the launch mission", |s| s["mission_id"] == 1).await;
@@ -532,6 +536,19 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
         status.code(),
         Some(0),
         "SIGTERM: PX4 acknowledged the hold, exit 0"
+    );
+
+    // The recorded update replays to the same decision.
+    let replay = Command::new(env!("CARGO_BIN_EXE_fly0-edge"))
+        .arg("replay")
+        .arg(&mcap)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&replay.stdout);
+    assert_eq!(replay.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("1 missions, 1 updates: 1 of 1 anchor decisions match"),
+        "{stdout}"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

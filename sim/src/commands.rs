@@ -230,7 +230,27 @@ pub fn demo_live(
         );
     }
     println!("flight log  {}", result.mcap.display());
+    print_replay(&result.mcap);
     println!("truth log   {}", result.truth_log.display());
     println!("top-down    {}", result.picture.display());
     Ok(())
+}
+
+/// Replays the edge's recording and says whether every anchor decision came
+/// out the same (what `fly0-edge replay` checks).
+fn print_replay(mcap: &std::path::Path) {
+    use fly0_edge::replay::{read_mcap, replay_all};
+    let checked = std::fs::read(mcap)
+        .map_err(|e| e.to_string())
+        .and_then(|bytes| read_mcap(&bytes).map_err(|e| e.to_string()))
+        .and_then(|(records, _)| replay_all(&records).map_err(|e| e.to_string()));
+    match checked {
+        Ok(checks) => println!(
+            "            replay: {} of {} anchor decisions reproduced (fly0-edge replay {})",
+            checks.iter().filter(|c| c.matches()).count(),
+            checks.len(),
+            mcap.display()
+        ),
+        Err(error) => println!("            replay: not possible: {error}"),
+    }
 }

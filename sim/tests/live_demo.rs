@@ -2,7 +2,8 @@
 //! `fly0-cloud serve` and `fly0-edge run` as separate processes, real
 //! zenoh on loopback, real MAVLink over UDP, wall clock. One short
 //! instruction; success is asserted from the world's ground truth (within
-//! the episode's 5 m of the red car's front, no collision).
+//! the episode's 5 m of the red car's front, no collision). The edge's
+//! MCAP recording replays to the same anchor decisions.
 //!
 //! `fly0-edge` and `fly0-cloud` are looked up next to `fly0-sim` (a
 //! workspace test run builds them; alone: `cargo build -p fly0-edge -p
@@ -64,6 +65,16 @@ fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
     );
     assert!(m.semantic_queries > 0, "{m:?}");
     assert!(non_empty(&result.mcap), "{}", result.mcap.display());
+    // Record → replay: every anchor decision of the flight comes out the same.
+    let bytes = std::fs::read(&result.mcap).unwrap();
+    let (records, cut) = fly0_edge::replay::read_mcap(&bytes).unwrap();
+    assert_eq!(cut, None, "the edge finished its recording");
+    let checks = fly0_edge::replay::replay_all(&records).unwrap();
+    eprintln!("replay: {} updates", checks.len());
+    assert!(!checks.is_empty(), "the flight recorded its updates");
+    for check in &checks {
+        assert!(check.matches(), "{check:#?}");
+    }
     assert!(non_empty(&result.picture), "{}", result.picture.display());
     let _ = std::fs::remove_dir_all(&out);
 }

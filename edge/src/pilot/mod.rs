@@ -55,6 +55,7 @@ use crate::mission::{
 use crate::occupancy::{ConfigError, OccupancyMap, RecenterError, ScanError, ScanReport};
 use crate::planner::{PlanError, PlanOutcome, Planner, VehicleState as PlanState};
 use crate::px4::{FlightMode, LinkStatus, Setpoint, VehicleState};
+use crate::replay::{CoreInput, Taped};
 use crate::schedule::{ScheduleConfigError, ScheduleInputs, SemanticScheduler};
 use crate::time::{secs, to_secs, Nanos};
 
@@ -194,6 +195,8 @@ pub struct Pilot {
     land_sent: bool,
     was_armed: bool,
     last_outcome: Option<(String, String)>,
+    clause_reset_unrecorded: bool,
+    last_core_input: Option<CoreInput>,
     counters: PilotCounters,
 }
 
@@ -228,6 +231,8 @@ impl Pilot {
             land_sent: false,
             was_armed: false,
             last_outcome: None,
+            clause_reset_unrecorded: false,
+            last_core_input: None,
             counters: PilotCounters::default(),
             config,
         })
@@ -271,6 +276,12 @@ impl Pilot {
     /// True once the mission can change no more.
     pub fn is_finished(&self) -> bool {
         self.mission.mode().is_terminal()
+    }
+
+    /// Everything the last applied reply's update read and decided, for the
+    /// flight recorder (taken once; the replay needs every one of them).
+    pub fn take_core_input(&mut self) -> Option<CoreInput> {
+        self.last_core_input.take()
     }
 
     /// The outstanding query's request id.
@@ -373,9 +384,16 @@ impl Pilot {
         };
         self.finish_query(now);
         self.counters.replies += 1;
-        let report = self
-            .core
-            .process(&reply.outcome, &pending.capture.as_capture(), &self.map);
+        let capture = pending.capture.as_capture();
+        let map = Taped::new(&self.map);
+        let report = self.core.process(&reply.outcome, &capture, &map);
+        self.last_core_input = Some(CoreInput::record(
+            reply,
+            std::mem::take(&mut self.clause_reset_unrecorded),
+            &capture,
+            map.into_tape(),
+            &report,
+        ));
         self.event = Some(report.outcome.semantic_event());
         self.regrounding |= report.regrounding_requested;
         let tau = self.config.core.lift.tau_sigma_m;
@@ -473,6 +491,7 @@ impl Pilot {
             return;
         }
         self.core.reset_clause();
+        self.clause_reset_unrecorded = true;
         self.regrounding = true;
         self.high_depth_uncertainty = false;
         if self.pending.take().is_some() {

@@ -364,3 +364,85 @@ fn an_instruction_with_no_clause_is_refused() {
         }))
     ));
 }
+
+#[test]
+fn recorded_updates_replay_to_the_same_decisions_and_a_changed_input_is_caught() {
+    use crate::recorder::{Recorder, RecorderConfig};
+    use crate::replay::{read_mcap, replay_all, CoreRecord, CoreStart};
+    use base64::Engine;
+
+    let mut p = pilot("fly to the front of the car");
+    let mut now = take_off(&mut p);
+    let mut inputs = Vec::new();
+    for (step, depth_m) in [10.0, 10.2, 9.8, 14.0].into_iter().enumerate() {
+        let here = DVec3::new(0.0, 0.5 * step as f64, ALTITUDE);
+        let pose = Pose::from_position_yaw(here, 0.0).unwrap();
+        p.on_lidar(&open_field(here), &pose, now).unwrap();
+        p.on_camera(frame(here, now, depth_m)).unwrap();
+        let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
+        let id = t.query.expect("a query is due").request_id();
+        now += 300 * MS;
+        let handled = p.on_reply(now, &reply(id, Relation::Front));
+        assert!(matches!(handled, ReplyHandling::Applied(_)), "{handled:?}");
+        inputs.push(p.take_core_input().expect("the update is recorded"));
+        assert!(p.take_core_input().is_none(), "taken once");
+        now += secs(2.5);
+    }
+    let kinds: Vec<&str> = inputs.iter().map(|i| i.decision.kind.as_str()).collect();
+    assert_eq!(kinds[0], "accepted", "{kinds:?}");
+    assert!(
+        inputs.iter().all(|i| !i.free_space.is_empty()),
+        "projection asked the map"
+    );
+    assert!(
+        inputs.iter().all(|i| i.capture.depth.len() == 1),
+        "one crop per box"
+    );
+
+    // Through an MCAP file and back.
+    let start = CoreStart {
+        mission_id: 1,
+        instruction: "fly to the front of the car".into(),
+        config: p.config().core.clone(),
+    };
+    let mut rec =
+        Recorder::new(std::io::Cursor::new(Vec::new()), RecorderConfig::default()).unwrap();
+    rec.core_start(0, &start).unwrap();
+    for input in &inputs {
+        rec.core_input(now, input).unwrap();
+    }
+    let bytes = rec.finish().unwrap().into_inner();
+    let (records, cut) = read_mcap(&bytes).unwrap();
+    assert_eq!(cut, None);
+    assert_eq!(records.len(), 5);
+    let checks = replay_all(&records).unwrap();
+    assert_eq!(checks.len(), 4);
+    assert!(checks.iter().all(|c| c.matches()), "{checks:#?}");
+
+    // Another depth under the second box: that decision differs.
+    let mut changed = records.clone();
+    let CoreRecord::Input(second) = &mut changed[2] else {
+        panic!("an input");
+    };
+    let crop = &mut second.capture.depth[0];
+    let far: Vec<u8> = (0..crop.width * crop.height)
+        .flat_map(|_| 12.5f32.to_le_bytes())
+        .collect();
+    crop.depth_f32_le = base64::engine::general_purpose::STANDARD.encode(far);
+    let checks = replay_all(&changed).unwrap();
+    assert!(checks[0].matches());
+    assert!(!checks[1].matches(), "{:?}", checks[1]);
+
+    // A map answer missing from the tape: the replay says it asked.
+    let mut changed = records.clone();
+    let CoreRecord::Input(first) = &mut changed[1] else {
+        panic!("an input");
+    };
+    first.free_space.clear();
+    let checks = replay_all(&changed).unwrap();
+    assert!(checks[0].unrecorded_questions > 0);
+    assert!(!checks[0].matches());
+
+    // An update with no core start before it is refused.
+    assert!(replay_all(&records[1..]).is_err());
+}

@@ -18,6 +18,8 @@
 //! | `/fly0/map` | `foxglove.PointCloud` | occupied voxel centres (low rate) |
 //! | `/fly0/mission` | `fly0.ModeTransition` | mission mode transitions with their reasons |
 //! | `/fly0/log` | `foxglove.Log` | log lines |
+//! | `/fly0/core/start` | `fly0.CoreStart` | a mission's interface core: its id, instruction and config (for the replay) |
+//! | `/fly0/core/input` | `fly0.CoreInput` | everything one update read and decided (for the replay, [`crate::replay`]) |
 //!
 //! `world` is Fly0's ENU world frame (x east, y north, z up, metres).
 //!
@@ -58,6 +60,7 @@ use crate::anchor::AnchorDecision;
 use crate::geometry::Pose;
 use crate::interface::{UpdateOutcome, UpdateReport};
 use crate::mission::Transition;
+use crate::replay::{CoreInput, CoreStart};
 use crate::time::{secs, Nanos};
 
 use foxglove as fg;
@@ -88,11 +91,15 @@ pub enum Topic {
     Mission,
     /// Log lines.
     Log,
+    /// A mission's interface core starts.
+    CoreStart,
+    /// One update's inputs and decision.
+    CoreInput,
 }
 
 impl Topic {
     /// Every topic, in channel-id order.
-    pub const ALL: [Topic; 9] = [
+    pub const ALL: [Topic; 11] = [
         Topic::GroundingImage,
         Topic::GroundingAnnotations,
         Topic::Outcome,
@@ -102,6 +109,8 @@ impl Topic {
         Topic::Map,
         Topic::Mission,
         Topic::Log,
+        Topic::CoreStart,
+        Topic::CoreInput,
     ];
 
     /// The MCAP topic name.
@@ -116,6 +125,8 @@ impl Topic {
             Topic::Map => "/fly0/map",
             Topic::Mission => "/fly0/mission",
             Topic::Log => "/fly0/log",
+            Topic::CoreStart => crate::replay::START_TOPIC,
+            Topic::CoreInput => crate::replay::INPUT_TOPIC,
         }
     }
 
@@ -130,6 +141,8 @@ impl Topic {
             Topic::Map => "foxglove.PointCloud",
             Topic::Mission => "fly0.ModeTransition",
             Topic::Log => "foxglove.Log",
+            Topic::CoreStart => "fly0.CoreStart",
+            Topic::CoreInput => "fly0.CoreInput",
         }
     }
 
@@ -166,6 +179,25 @@ fn schema_of(name: &str) -> Option<Value> {
                 "to": {"type": "string"},
                 "clause_index": {"type": "integer"},
                 "reason": {},
+            }),
+        )),
+        "fly0.CoreStart" => Some(custom(
+            name,
+            json!({
+                "mission_id": {"type": "integer"},
+                "instruction": {"type": "string"},
+                "config": {"type": "object"},
+            }),
+        )),
+        "fly0.CoreInput" => Some(custom(
+            name,
+            json!({
+                "request_id": {"type": "integer"},
+                "clause_reset": {"type": "boolean"},
+                "reply": {"type": "string"},
+                "capture": {"type": "object"},
+                "free_space": {"type": "array"},
+                "decision": {"type": "object"},
             }),
         )),
         _ => fg::schema(name),
@@ -485,6 +517,18 @@ impl<W: Write + Seek> Recorder<W> {
             line: 0,
         };
         self.write(Topic::Log, stamp, &line)
+    }
+
+    /// A mission's interface core starts (the replay rebuilds it from this).
+    pub fn core_start(&mut self, stamp: Nanos, start: &CoreStart) -> Result<(), RecorderError> {
+        self.time(stamp)?;
+        self.write(Topic::CoreStart, stamp, start)
+    }
+
+    /// One update's inputs and decision (the replay re-runs it).
+    pub fn core_input(&mut self, stamp: Nanos, input: &CoreInput) -> Result<(), RecorderError> {
+        self.time(stamp)?;
+        self.write(Topic::CoreInput, stamp, input)
     }
 
     /// Writes the summary section and returns the sink.

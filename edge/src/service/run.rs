@@ -38,6 +38,7 @@ use crate::px4::{
     Setpoint, StartOrder,
 };
 use crate::recorder::{LogLevel, Recorder, RecorderError};
+use crate::replay::CoreStart;
 use crate::time::{secs, Nanos};
 
 /// The loop period: the planner's 50 Hz.
@@ -174,6 +175,12 @@ impl Service {
             &format!("mission {id} started: {instruction:?} → {clauses:?}"),
         );
         bump(&self.counters.missions_started);
+        let start = CoreStart {
+            mission_id: id,
+            instruction: instruction.to_owned(),
+            config: pilot.config().core.clone(),
+        };
+        self.record(|r| r.core_start(monotonic_now(), &start));
         self.mission = Some(ActiveMission { id, pilot });
         self.asked = None;
         self.last_planned_at = None;
@@ -297,6 +304,7 @@ impl Service {
         };
         let now = monotonic_now();
         let handling = m.pilot.on_reply(now, &reply);
+        let core_input = m.pilot.take_core_input();
         let stamp = match self.asked {
             Some(a) if a.request_id == reply.request_id => a.capture_stamp,
             _ => now,
@@ -319,6 +327,9 @@ impl Service {
                     self.record(|r| r.grounding(stamp, &g, s.as_ref()));
                 }
                 self.record(|r| r.outcome(stamp, &report));
+                if let Some(input) = core_input {
+                    self.record(|r| r.core_input(now, &input));
+                }
             }
             ReplyHandling::Discarded(reason) => {
                 tracing::info!(request_id, ?reason, "grounding reply discarded");
