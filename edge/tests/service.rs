@@ -525,6 +525,11 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
     .await;
     frames.abort();
     assert_eq!(s["pilot"]["counters"]["replies_discarded"], 0, "{s:#}");
+    assert_eq!(s["reply_to_decision"]["count"], 1, "{s:#}");
+    assert!(
+        s["reply_to_decision"]["p95_ms"].as_f64() >= Some(0.0),
+        "{s:#}"
+    );
     assert!(s["pilot"]["last_outcome"].is_string(), "{s:#}");
     assert_eq!(s["vehicle"]["armed"], true);
     assert_eq!(s["vehicle"]["mode"], "Offboard");

@@ -229,6 +229,12 @@ pub fn demo_live(
             u.cpu_percent, u.rss_mean_mb, u.rss_peak_mb, u.sampled_s
         );
     }
+    if let Some(l) = result.reply_to_decision {
+        println!(
+            "fly0-edge: reply arrival → anchor decision P50 {:.3} ms, P95 {:.3} ms, max {:.3} ms ({} replies)",
+            l.p50_ms, l.p95_ms, l.max_ms, l.count
+        );
+    }
     println!("flight log  {}", result.mcap.display());
     print_replay(&result.mcap);
     println!("truth log   {}", result.truth_log.display());

@@ -64,6 +64,13 @@ fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
         5.0, m.navigation_error_m
     );
     assert!(m.semantic_queries > 0, "{m:?}");
+    let latency = result
+        .reply_to_decision
+        .expect("the edge timed its decisions");
+    assert!(
+        latency.count > 0 && latency.p95_ms >= latency.p50_ms,
+        "{latency:?}"
+    );
     assert!(non_empty(&result.mcap), "{}", result.mcap.display());
     // Record → replay: every anchor decision of the flight comes out the same.
     let bytes = std::fs::read(&result.mcap).unwrap();

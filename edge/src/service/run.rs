@@ -29,7 +29,9 @@ use zenoh::Wait;
 use super::config::{OnExit, Settings};
 use super::mission::{parse_request, MissionAccepted, MissionRefusal};
 use super::sensors::{camera_frame, lidar_input, pose_of, LatestEstimate, SensorInputError};
-use super::status::{bump, link_word, ServiceCounters, ServiceStatus, VehicleSummary};
+use super::status::{
+    bump, link_word, LatencyWindow, ServiceCounters, ServiceStatus, VehicleSummary,
+};
 use super::zenoh_io::{Input, ReplyFailure, ZenohIo};
 use crate::mission::Mode;
 use crate::pilot::{Pilot, PilotCommand, PilotConfig, ReplyHandling, Tick};
@@ -96,6 +98,7 @@ pub struct Service {
     next_pose_record: Nanos,
     next_map_record: Nanos,
     last_planned_at: Option<Nanos>,
+    reply_to_decision: LatencyWindow,
 }
 
 impl std::fmt::Debug for Service {
@@ -143,6 +146,7 @@ impl Service {
             next_pose_record: 0,
             next_map_record: 0,
             last_planned_at: None,
+            reply_to_decision: LatencyWindow::default(),
         }
     }
 
@@ -247,7 +251,11 @@ impl Service {
                 Ok(pose) => self.estimate.offer(received, pose),
                 Err(error) => self.sensor_refused("VIO", &error),
             },
-            Input::Reply { request_id, result } => self.on_reply(request_id, result),
+            Input::Reply {
+                request_id,
+                result,
+                received,
+            } => self.on_reply(request_id, result, received),
             Input::Mission(query) => self.on_mission(&query),
             Input::Shutdown => {}
         }
@@ -274,7 +282,12 @@ impl Service {
         }
     }
 
-    fn on_reply(&mut self, request_id: u64, result: Result<GroundingReply, ReplyFailure>) {
+    fn on_reply(
+        &mut self,
+        request_id: u64,
+        result: Result<GroundingReply, ReplyFailure>,
+        received: Nanos,
+    ) {
         let reply = match result {
             Ok(reply) => reply,
             Err(failure) => {
@@ -304,6 +317,9 @@ impl Service {
         };
         let now = monotonic_now();
         let handling = m.pilot.on_reply(now, &reply);
+        if matches!(handling, ReplyHandling::Applied(_)) {
+            self.reply_to_decision.push(monotonic_now() - received);
+        }
         let core_input = m.pilot.take_core_input();
         let stamp = match self.asked {
             Some(a) if a.request_id == reply.request_id => a.capture_stamp,
@@ -469,6 +485,7 @@ impl Service {
             vehicle: vehicle.map(VehicleSummary::from),
             link: link_word(self.link.link_status()).to_owned(),
             counters: self.counters.snapshot(),
+            reply_to_decision: self.reply_to_decision.summary(),
         };
         let json = match serde_json::to_vec(&status) {
             Ok(json) => json,

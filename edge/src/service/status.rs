@@ -92,6 +92,59 @@ pub fn bump(counter: &AtomicU64) -> u64 {
     counter.fetch_add(1, Ordering::Relaxed)
 }
 
+/// The last [`LatencyWindow::CAPACITY`] durations of one step, for the
+/// status: how long a reply waits from its arrival until the pilot has
+/// decided on it.
+#[derive(Debug, Clone, Default)]
+pub struct LatencyWindow {
+    nanos: std::collections::VecDeque<Nanos>,
+    count: u64,
+}
+
+impl LatencyWindow {
+    /// Samples kept.
+    pub const CAPACITY: usize = 512;
+
+    /// Adds one duration (negative ones, from a clock step, count as 0).
+    pub fn push(&mut self, nanos: Nanos) {
+        if self.nanos.len() == Self::CAPACITY {
+            self.nanos.pop_front();
+        }
+        self.nanos.push_back(nanos.max(0));
+        self.count += 1;
+    }
+
+    /// Count, median, P95 and maximum over the window; `None` while empty.
+    pub fn summary(&self) -> Option<LatencySummary> {
+        let mut sorted: Vec<Nanos> = self.nanos.iter().copied().collect();
+        sorted.sort_unstable();
+        let at = |q: f64| {
+            let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+            sorted[i] as f64 / 1e6
+        };
+        let max = *sorted.last()?;
+        Some(LatencySummary {
+            count: self.count,
+            p50_ms: at(0.5),
+            p95_ms: at(0.95),
+            max_ms: max as f64 / 1e6,
+        })
+    }
+}
+
+/// A [`LatencyWindow`] in milliseconds (nearest-rank quantiles).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LatencySummary {
+    /// Samples since the start (the quantiles cover the last 512).
+    pub count: u64,
+    /// Median.
+    pub p50_ms: f64,
+    /// 95th percentile.
+    pub p95_ms: f64,
+    /// Largest.
+    pub max_ms: f64,
+}
+
 /// The vehicle as PX4 reports it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VehicleSummary {
@@ -136,6 +189,10 @@ pub struct ServiceStatus {
     pub link: String,
     /// Service counters.
     pub counters: CounterSnapshot,
+    /// From a reply's arrival in zenoh's callback to the pilot's decision
+    /// on it (anchor updated, or the update rejected): the wait in the
+    /// loop's inbox plus lifting, projection and anchor memory.
+    pub reply_to_decision: Option<LatencySummary>,
 }
 
 /// The wire word of a link status.
@@ -164,6 +221,30 @@ mod tests {
     }
 
     #[test]
+    fn the_latency_window_keeps_the_last_samples_and_ranks_them() {
+        let mut w = LatencyWindow::default();
+        assert_eq!(w.summary(), None);
+        for ms in 1..=100 {
+            w.push(ms * 1_000_000);
+        }
+        let s = w.summary().unwrap();
+        assert_eq!(
+            (s.count, s.p50_ms, s.p95_ms, s.max_ms),
+            (100, 51.0, 95.0, 100.0)
+        );
+        for _ in 0..LatencyWindow::CAPACITY {
+            w.push(-5);
+        }
+        let s = w.summary().unwrap();
+        assert_eq!(s.count, 100 + LatencyWindow::CAPACITY as u64);
+        assert_eq!(
+            (s.p95_ms, s.max_ms),
+            (0.0, 0.0),
+            "old samples left, negatives clamp"
+        );
+    }
+
+    #[test]
     fn status_serialises_with_null_parts() {
         let status = ServiceStatus {
             uav: "uav-1".into(),
@@ -173,6 +254,7 @@ mod tests {
             vehicle: None,
             link: link_word(LinkStatus::Waiting).into(),
             counters: CounterSnapshot::default(),
+            reply_to_decision: None,
         };
         let v = serde_json::to_value(&status).unwrap();
         assert_eq!(v["pilot"], serde_json::Value::Null);

@@ -73,6 +73,8 @@ pub enum Input {
         request_id: u64,
         /// The decoded reply, or why there is none.
         result: Result<GroundingReply, ReplyFailure>,
+        /// When it arrived (edge clock).
+        received: Nanos,
     },
     /// A mission request, answered by the loop.
     Mission(zenoh::query::Query),
@@ -171,6 +173,7 @@ impl Drop for Unanswered {
             self.inbox.send(Input::Reply {
                 request_id: self.request_id,
                 result: Err(ReplyFailure::Unanswered),
+                received: monotonic_now(),
             });
         }
     }
@@ -320,7 +323,11 @@ impl ZenohIo {
                     bump(&counters.reply_malformed);
                 }
                 end.answered.store(true, Ordering::Relaxed);
-                inbox.send(Input::Reply { request_id, result });
+                inbox.send(Input::Reply {
+                    request_id,
+                    result,
+                    received: monotonic_now(),
+                });
             })
             .wait()
             .map_err(io_error("sending a grounding query"))

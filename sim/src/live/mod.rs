@@ -168,6 +168,8 @@ pub struct LiveResult {
     pub edge_usage: Option<EdgeUsage>,
     /// Status publications received.
     pub statuses: usize,
+    /// The edge's reply-arrival → decision latency, from its last status.
+    pub reply_to_decision: Option<fly0_edge::service::status::LatencySummary>,
 }
 
 fn file_err(path: &Path, e: impl std::fmt::Display) -> LiveError {
@@ -538,6 +540,7 @@ pub fn run_live(
         flight_wall_s,
         total_wall_s: started.elapsed().as_secs_f64(),
         edge_usage: edge_usage(&usage),
+        reply_to_decision: statuses.iter().rev().find_map(|(_, s)| s.reply_to_decision),
         statuses: statuses.len(),
     })
 }
