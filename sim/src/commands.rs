@@ -80,6 +80,69 @@ fn progress_bar(done: usize, total: usize, last: &EpisodeMetrics) {
     let _ = std::io::stderr().flush();
 }
 
+/// This executable and the folder holding it (and fly0-edge, fly0-cloud).
+fn executables() -> Result<(PathBuf, PathBuf)> {
+    let sim_exe = std::env::current_exe().context("locating the fly0-sim executable")?;
+    let bin_dir = sim_exe
+        .parent()
+        .map(Path::to_path_buf)
+        .context("the fly0-sim executable has no folder")?;
+    Ok((sim_exe, bin_dir))
+}
+
+/// `fly0-sim run --live`: each episode by the real processes in wall-clock
+/// time, one after another, each in its own folder under `out`.
+pub fn run_episodes_live(
+    episodes_file: &Path,
+    profile: &str,
+    limit: Option<usize>,
+    out: &Path,
+) -> Result<()> {
+    use fly0_sim::live::{run_live, LiveFlight, LiveOptions};
+    let mut episodes = fly0_sim::episode::load(episodes_file)
+        .with_context(|| format!("reading {}", episodes_file.display()))?;
+    episodes.truncate(limit.unwrap_or(usize::MAX));
+    let base_dir = episodes_file
+        .parent()
+        .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+    let (sim_exe, bin_dir) = executables()?;
+    let stop = fly0_sim::live::procs::stop_on_signal().context("installing the Ctrl-C handler")?;
+    let started = Instant::now();
+    let total = episodes.len();
+    eprintln!("{total} episodes live, one at a time, profile {profile}");
+    let mut metrics = Vec::with_capacity(total);
+    for (i, episode) in episodes.into_iter().enumerate() {
+        let id = episode.id.clone();
+        // The budget, plus start-up and the slack a wall-clock flight needs.
+        let timeout = std::time::Duration::from_secs_f64(episode.time_budget_s + 30.0);
+        let options = LiveOptions {
+            flight: LiveFlight::of_episode(episode, &base_dir)?,
+            profile: profile.to_owned(),
+            out: out.join(&id),
+            timeout,
+            sim_exe: sim_exe.clone(),
+            bin_dir: bin_dir.clone(),
+            base_port: None,
+        };
+        let result = run_live(&options, &stop, |_| {})
+            .with_context(|| format!("episode {id} (logs in {})", options.out.display()))?;
+        progress_bar(i + 1, total, &result.metrics);
+        metrics.push(result.metrics);
+    }
+    eprintln!();
+    let (m, summary) = fly0_sim::runner::write_metrics(&metrics, out)?;
+    let minutes = started.elapsed().as_secs_f64() / 60.0;
+    let successes = metrics.iter().filter(|r| r.success).count();
+    println!(
+        "{total} live runs in {:.1} min ({:.2} episodes/min): success {successes}/{total}",
+        minutes,
+        total as f64 / minutes.max(1e-9)
+    );
+    println!("{}\n{}", m.display(), summary.display());
+    print!("{}", std::fs::read_to_string(&summary).unwrap_or_default());
+    Ok(())
+}
+
 /// `fly0-sim demo`.
 pub fn demo(instruction: Option<String>, profile: Profile, seed: u64, out: &Path) -> Result<()> {
     let instruction = instruction.unwrap_or_else(|| DEMO_INSTRUCTION.to_owned());
@@ -163,17 +226,14 @@ pub fn demo_live(
     timeout_s: f64,
     base_port: Option<u16>,
 ) -> Result<()> {
-    use fly0_sim::live::{run_live, LiveOptions, Progress};
-    let sim_exe = std::env::current_exe().context("locating the fly0-sim executable")?;
-    let bin_dir = sim_exe
-        .parent()
-        .map(Path::to_path_buf)
-        .context("the fly0-sim executable has no folder")?;
+    use fly0_sim::live::{run_live, LiveFlight, LiveOptions, Progress};
+    let (sim_exe, bin_dir) = executables()?;
     if !(timeout_s.is_finite() && timeout_s > 0.0) {
         anyhow::bail!("--timeout-s must be a positive number of seconds, not {timeout_s}");
     }
+    let instruction = instruction.unwrap_or_else(|| DEMO_INSTRUCTION.to_owned());
     let options = LiveOptions {
-        instruction: instruction.unwrap_or_else(|| DEMO_INSTRUCTION.to_owned()),
+        flight: LiveFlight::demo(&instruction)?,
         profile: profile.to_owned(),
         out: out.to_owned(),
         timeout: std::time::Duration::from_secs_f64(timeout_s),
@@ -183,7 +243,7 @@ pub fn demo_live(
     };
     println!("Fly0 demo — live: fly0-sim world, fly0-sim mllm ({profile}), fly0-cloud, fly0-edge");
     println!("as separate processes, zenoh on loopback, MAVLink over UDP, wall clock");
-    println!("instruction: \"{}\"", options.instruction);
+    println!("instruction: \"{}\"", options.flight.episode.instruction);
     // Ctrl-C sets the flag; the demo then stops its children before exiting.
     let stop = fly0_sim::live::procs::stop_on_signal().context("installing the Ctrl-C handler")?;
     let result = run_live(&options, &stop, |p: &Progress| {

@@ -168,6 +168,13 @@ enum Cmd {
         /// goes on zenoh or MAVLink.
         #[arg(long)]
         truth_log: Option<PathBuf>,
+        /// Where the vehicle starts: X,Y,Z (m, world ENU; Z 0 is on the ground).
+        #[arg(long, value_delimiter = ',', allow_negative_numbers = true,
+              default_values_t = [0.0, 0.0, 0.0])]
+        start: Vec<f64>,
+        /// Its heading at the start, degrees counter-clockwise from east.
+        #[arg(long, default_value_t = 90.0, allow_negative_numbers = true)]
+        start_yaw_deg: f64,
     },
     /// Generate benchmark episodes (JSONL, format in sim/README.md).
     Episodes {
@@ -243,6 +250,14 @@ enum Cmd {
         /// Output folder (metrics.jsonl, summary.md).
         #[arg(long)]
         out: PathBuf,
+        /// Fly in real time instead: the world, the simulated model,
+        /// fly0-cloud and fly0-edge as separate processes, one episode
+        /// after another (seeds and threads do not apply).
+        #[arg(long)]
+        live: bool,
+        /// With --live: fly only the first N episodes.
+        #[arg(long)]
+        limit: Option<usize>,
     },
     /// The demo flight: the default scene and a two-clause instruction.
     Demo {
@@ -364,12 +379,23 @@ fn main() -> Result<()> {
             zenoh_connect,
             zenoh_listen,
             truth_log,
+            start,
+            start_yaw_deg,
         } => {
             let scene = scene.load()?;
             let name = scene.name.clone();
+            let start_position_m = match start[..] {
+                [x, y, z] if [x, y, z].iter().all(|c| c.is_finite()) => DVec3::new(x, y, z),
+                _ => anyhow::bail!("--start needs three finite numbers X,Y,Z, not {start:?}"),
+            };
+            if !start_yaw_deg.is_finite() {
+                anyhow::bail!("--start-yaw-deg must be finite, not {start_yaw_deg}");
+            }
             let mut config = WorldConfig {
                 camera_rate_hz: camera_hz,
                 seed: noise_seed,
+                start_position_m,
+                start_yaw_rad: start_yaw_deg.to_radians(),
                 ..WorldConfig::default()
             };
             // A frame is rendered inside the loop: use every core so the
@@ -528,7 +554,15 @@ fn main() -> Result<()> {
             profile,
             threads,
             out,
-        } => commands::run_episodes(&episodes, seeds, profile_named(&profile)?, threads, &out)?,
+            live,
+            limit,
+        } => {
+            if live {
+                commands::run_episodes_live(&episodes, &profile, limit, &out)?;
+            } else {
+                commands::run_episodes(&episodes, seeds, profile_named(&profile)?, threads, &out)?;
+            }
+        }
         Cmd::Demo {
             instruction,
             profile,

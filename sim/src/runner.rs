@@ -183,11 +183,19 @@ pub fn run_all(
 
 /// Writes `metrics.jsonl` and `summary.md` into `dir`.
 pub fn write_outputs(runs: &[EpisodeRun], dir: &Path) -> std::io::Result<(PathBuf, PathBuf)> {
-    std::fs::create_dir_all(dir)?;
     let metrics: Vec<EpisodeMetrics> = runs.iter().map(|r| r.metrics.clone()).collect();
+    write_metrics(&metrics, dir)
+}
+
+/// `metrics.jsonl` and `summary.md` in `dir` (created), for any runner.
+pub fn write_metrics(
+    metrics: &[EpisodeMetrics],
+    dir: &Path,
+) -> std::io::Result<(PathBuf, PathBuf)> {
+    std::fs::create_dir_all(dir)?;
     let jsonl =
-        crate::metrics::to_jsonl(&metrics).map_err(|e| std::io::Error::other(e.to_string()))?;
-    let summary = crate::metrics::to_markdown(&crate::metrics::summarize(&metrics));
+        crate::metrics::to_jsonl(metrics).map_err(|e| std::io::Error::other(e.to_string()))?;
+    let summary = crate::metrics::to_markdown(&crate::metrics::summarize(metrics));
     let (m, s) = (dir.join("metrics.jsonl"), dir.join("summary.md"));
     std::fs::write(&m, jsonl)?;
     std::fs::write(&s, summary)?;

@@ -17,7 +17,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use fly0_edge::mission::Mode;
-use fly0_sim::live::{run_live, LiveOptions};
+use fly0_sim::live::{run_live, LiveFlight, LiveOptions};
 
 #[test]
 fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
@@ -33,7 +33,7 @@ fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
     let out = std::env::temp_dir().join(format!("fly0-live-demo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     let options = LiveOptions {
-        instruction: "fly to the front of the red car".into(),
+        flight: LiveFlight::demo("fly to the front of the red car").unwrap(),
         profile: "qwen2.5-vl-32b".into(),
         out: out.clone(),
         timeout: Duration::from_secs(120),
@@ -88,4 +88,72 @@ fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
 
 fn non_empty(path: &Path) -> bool {
     std::fs::metadata(path).is_ok_and(|m| m.len() > 0)
+}
+
+/// `fly0-sim run --live` on one generated episode (the shortest of a seeded
+/// set): the vehicle starts at the episode's start, the edge flies and asks
+/// the cloud, the run is scored into `metrics.jsonl`, and the recording
+/// replays. Success is not asserted: the episode is not chosen to be easy.
+#[test]
+fn a_generated_episode_flies_live_from_its_start_and_is_scored() {
+    let sim_exe = PathBuf::from(env!("CARGO_BIN_EXE_fly0-sim"));
+    let dir = std::env::temp_dir().join(format!("fly0-live-run-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let all = dir.join("episodes.jsonl");
+    let generated = std::process::Command::new(&sim_exe)
+        .args(["episodes", "--count", "30", "--seed", "7", "--out"])
+        .arg(&all)
+        .output()
+        .unwrap();
+    assert!(generated.status.success(), "{generated:?}");
+    let mut episodes = fly0_sim::episode::load(&all).unwrap();
+    episodes.sort_by(|a, b| a.reference_path_m.total_cmp(&b.reference_path_m));
+    let episode = episodes.remove(0);
+    let one = dir.join("one.jsonl");
+    std::fs::write(&one, serde_json::to_string(&episode).unwrap() + "\n").unwrap();
+
+    let out = dir.join("out");
+    let run = std::process::Command::new(&sim_exe)
+        .args(["run", "--live", "--episodes"])
+        .arg(&one)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let metrics = fly0_sim::metrics::parse_jsonl(
+        &std::fs::read_to_string(out.join("metrics.jsonl")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(metrics.len(), 1);
+    let m = &metrics[0];
+    eprintln!("{}: {m:?}", episode.instruction);
+    assert_eq!(m.episode_id, episode.id);
+    assert!(m.semantic_queries > 0, "the edge flew and asked: {m:?}");
+    assert!(out.join("summary.md").is_file());
+
+    // The vehicle was placed at the episode's start.
+    let flight = out.join(&episode.id);
+    let truth = std::fs::read_to_string(flight.join("truth.jsonl")).unwrap();
+    let first: serde_json::Value = serde_json::from_str(truth.lines().next().unwrap()).unwrap();
+    let at = first["position_m"].as_array().expect("a position");
+    for (got, want) in at.iter().zip(episode.start.position_m) {
+        let got = got.as_f64().unwrap();
+        assert!(
+            (got - want).abs() < 0.05,
+            "start {at:?} vs {:?}",
+            episode.start
+        );
+    }
+    let bytes = std::fs::read(flight.join("flight.mcap")).unwrap();
+    let (records, _) = fly0_edge::replay::read_mcap(&bytes).unwrap();
+    let checks = fly0_edge::replay::replay_all(&records).unwrap();
+    assert!(checks.iter().all(|c| c.matches()), "{checks:#?}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

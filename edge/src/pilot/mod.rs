@@ -171,6 +171,9 @@ struct Pending {
     give_up_at: Nanos,
 }
 
+/// Wait before asking PX4 again for the start sequence it refused (s).
+pub const START_RETRY_S: f64 = 2.0;
+
 /// The flight loop of one mission.
 #[derive(Debug)]
 pub struct Pilot {
@@ -192,6 +195,7 @@ pub struct Pilot {
     last_output: Option<StepOutput>,
     position: Option<DVec3>,
     offboard_requested: bool,
+    offboard_retry_at: Option<Nanos>,
     land_sent: bool,
     was_armed: bool,
     last_outcome: Option<(String, String)>,
@@ -228,6 +232,7 @@ impl Pilot {
             last_output: None,
             position: None,
             offboard_requested: false,
+            offboard_retry_at: None,
             land_sent: false,
             was_armed: false,
             last_outcome: None,
@@ -405,6 +410,17 @@ impl Pilot {
         ReplyHandling::Applied(Box::new(report))
     }
 
+    /// PX4 refused the start sequence (OFFBOARD or arming denied, or not
+    /// acknowledged) at `now`: it is asked again [`START_RETRY_S`] later,
+    /// while the mission still waits for the vehicle. PX4 denies OFFBOARD
+    /// until it has seen a setpoint stream for a while, and a busy
+    /// autopilot may take longer than the link's wait.
+    pub fn on_start_refused(&mut self, now: Nanos) {
+        self.counters.start_refusals += 1;
+        self.offboard_requested = false;
+        self.offboard_retry_at = Some(now + secs(START_RETRY_S));
+    }
+
     /// The outstanding query `request_id` ended at `now` with no reply (the
     /// replica serving it went away, or zenoh answered an error): it counts
     /// as missed at once instead of at its deadline, so the next query can go
@@ -509,7 +525,8 @@ impl Pilot {
                 // Warm-up stream: OFFBOARD needs live setpoints before it
                 // may be entered, and they must not move the vehicle.
                 tick.setpoint = hold_here().ok();
-                if !self.offboard_requested && !vehicle.armed {
+                let retry_due = self.offboard_retry_at.is_none_or(|at| now >= at);
+                if !self.offboard_requested && !vehicle.armed && retry_due {
                     self.offboard_requested = true;
                     tick.commands.push(PilotCommand::StartOffboard);
                 }

@@ -30,6 +30,8 @@ pub struct PilotCounters {
     pub deadline_misses: u64,
     /// Of those, the queries that ended with no reply before the deadline.
     pub queries_unanswered: u64,
+    /// Start sequences PX4 refused (each is asked again later).
+    pub start_refusals: u64,
     /// Mission steps refused as bad input.
     pub steps_refused: u64,
     /// Planner steps refused as bad input.

@@ -446,3 +446,29 @@ fn recorded_updates_replay_to_the_same_decisions_and_a_changed_input_is_caught()
     // An update with no core start before it is refused.
     assert!(replay_all(&records[1..]).is_err());
 }
+
+#[test]
+fn a_refused_start_is_asked_again_after_the_retry_wait() {
+    let mut p = pilot("fly to the front of the car");
+    let ground = DVec3::ZERO;
+    let position_mode = FlightMode::Position(PositionSubMode::Position);
+    let on_ground = |t: Nanos| vehicle(ground, false, position_mode, t);
+    let t = p.tick(0, Some(&on_ground(0)), LinkStatus::Up);
+    assert_eq!(t.commands, vec![PilotCommand::StartOffboard]);
+    let t = p.tick(20 * MS, Some(&on_ground(20 * MS)), LinkStatus::Up);
+    assert!(
+        t.commands.is_empty(),
+        "asked once while the answer is pending"
+    );
+    // PX4 says no at 1.2 s: nothing until 2 s later, then the same request.
+    let refused = 1200 * MS;
+    p.on_start_refused(refused);
+    let before = refused + secs(START_RETRY_S) - 20 * MS;
+    let t = p.tick(before, Some(&on_ground(before)), LinkStatus::Up);
+    assert!(t.commands.is_empty(), "{:?}", t.commands);
+    assert!(t.setpoint.is_some(), "the warm-up stream goes on");
+    let after = refused + secs(START_RETRY_S);
+    let t = p.tick(after, Some(&on_ground(after)), LinkStatus::Up);
+    assert_eq!(t.commands, vec![PilotCommand::StartOffboard]);
+    assert_eq!(p.counters().start_refusals, 1);
+}

@@ -466,6 +466,15 @@ impl Service {
                 Event::LinkLost { .. } | Event::SequenceFinished { result: Err(_), .. } => {
                     tracing::warn!(?event, "PX4 link");
                     self.record_log(LogLevel::Warning, &format!("PX4: {event:?}"));
+                    if let Event::SequenceFinished {
+                        sequence: Sequence::StartOffboard(_),
+                        ..
+                    } = event
+                    {
+                        if let Some(m) = &mut self.mission {
+                            m.pilot.on_start_refused(monotonic_now());
+                        }
+                    }
                 }
                 Event::SetpointStale => tracing::debug!(?event, "PX4 link"),
                 _ => {

@@ -1,5 +1,6 @@
-//! The live demo (`fly0-sim demo --live`): the demo flight by the real
-//! system as separate processes, in wall-clock time.
+//! Live flights (`fly0-sim demo --live`, `fly0-sim run --live`): an
+//! episode flown by the real system as separate processes, in wall-clock
+//! time.
 //!
 //! ```text
 //!   fly0-sim world ──zenoh sensors──▶ fly0-edge ◀──zenoh grounding──▶ fly0-cloud ──HTTP──▶ fly0-sim mllm
@@ -8,11 +9,12 @@
 //! ```
 //!
 //! This process writes the scene and the configurations into the output
-//! folder, picks loopback ports, starts the four children, follows the
-//! edge's status until a terminal mode or the timeout, stops the children
-//! (edge first, so that it hands the vehicle to PX4's hold and closes its
-//! MCAP file) and scores the flight from the world's truth log against
-//! [`crate::demo::demo_episode`].
+//! folder, picks loopback ports, starts the four children (the vehicle at
+//! the episode's start), follows the edge's status until a terminal mode or
+//! the timeout, stops the children (edge first, so that it hands the
+//! vehicle to PX4's hold and closes its MCAP file) and scores the flight
+//! from the world's truth log against the episode ([`LiveFlight`]: the demo
+//! episode, or one from an episode file).
 
 pub mod procs;
 pub mod truth;
@@ -83,11 +85,39 @@ pub enum LiveError {
     Interrupted,
 }
 
+/// An episode and its scene.
+#[derive(Debug, Clone)]
+pub struct LiveFlight {
+    /// What to fly, from where, and its ground truth.
+    pub episode: Episode,
+    /// The world.
+    pub scene: crate::scene::Scene,
+}
+
+impl LiveFlight {
+    /// The demo scene, scored as [`episode_for`] says.
+    pub fn demo(instruction: &str) -> Result<Self, LiveError> {
+        Ok(LiveFlight {
+            episode: episode_for(instruction)?,
+            scene: demo_scene()?,
+        })
+    }
+
+    /// An episode of a file; relative scene paths are found in `base_dir`.
+    pub fn of_episode(episode: Episode, base_dir: &Path) -> Result<Self, LiveError> {
+        let scene = episode.scene.load(base_dir).map_err(|e| LiveError::File {
+            path: base_dir.to_owned(),
+            detail: format!("episode {}: {e}", episode.id),
+        })?;
+        Ok(LiveFlight { episode, scene })
+    }
+}
+
 /// What to fly and where the parts are.
 #[derive(Debug, Clone)]
 pub struct LiveOptions {
-    /// The instruction.
-    pub instruction: String,
+    /// The episode.
+    pub flight: LiveFlight,
     /// Simulated model profile name.
     pub profile: String,
     /// Output folder: scene, configurations, logs, truth log, MCAP, picture.
@@ -323,8 +353,10 @@ fn start_backends(
     let out = &options.out;
     let logs = out.join("logs");
     std::fs::create_dir_all(&logs).map_err(|e| file_err(&logs, e))?;
-    let scene_file = out.join("demo.toml");
-    write(&scene_file, crate::demo::DEMO_SCENE)?;
+    let scene_file = out.join("scene.json");
+    crate::scene::file::save(&options.flight.scene, &scene_file)
+        .map_err(|e| file_err(&scene_file, e))?;
+    let start = &options.flight.episode.start;
     let cloud_file = out.join("cloud.toml");
     write(&cloud_file, &cloud_config(ports, model))?;
     let log_env = || vec![("RUST_LOG", "info,zenoh=warn".to_owned())];
@@ -338,6 +370,12 @@ fn start_backends(
             scene_file.display().to_string(),
             s("--uav"),
             s(UAV),
+            // One argument each: a negative coordinate must not read as a flag.
+            format!(
+                "--start={}",
+                start.position_m.map(|c| c.to_string()).join(",")
+            ),
+            format!("--start-yaw-deg={}", start.yaw_deg),
             s("--zenoh-listen"),
             tcp(ports.world_zenoh),
             s("--camera-hz"),
@@ -398,7 +436,7 @@ pub fn run_live(
             path: PathBuf::from(&options.profile),
             detail: format!("unknown profile; one of {}", crate::mllm::NAMES.join(", ")),
         })?;
-    let episode = episode_for(&options.instruction)?;
+    let episode = &options.flight.episode;
     std::fs::create_dir_all(&options.out).map_err(|e| file_err(&options.out, e))?;
     let ports = Ports::pick(options.base_port)?;
     let mut children = start_backends(options, &ports, &cloud_exe, profile.model)?;
@@ -440,7 +478,7 @@ pub fn run_live(
             s("--uav"),
             s(UAV),
             s("--instruction"),
-            options.instruction.clone(),
+            episode.instruction.clone(),
             s("--zenoh-connect"),
             tcp(ports.world_zenoh),
             s("--zenoh-connect"),
@@ -516,7 +554,7 @@ pub fn run_live(
     let truth_path = options.out.join("truth.jsonl");
     let truth = truth::read(&truth_path)?;
     let record = flight_record(
-        &episode,
+        episode,
         &truth,
         &statuses,
         edge_start_wall,
@@ -524,13 +562,12 @@ pub fn run_live(
         timed_out,
         final_mode,
     )?;
-    let metrics = crate::metrics::evaluate(&episode, &record)
+    let metrics = crate::metrics::evaluate(episode, &record)
         .map_err(|e| LiveError::Metrics(e.to_string()))?;
     let picture = options.out.join("topdown.png");
-    let scene = demo_scene()?;
     // Anchors are in the edge's VIO frame, drawn as given (drift is
     // centimetres over a demo flight).
-    TopDown::of_flight(&scene, &episode, &record).write_png(&picture)?;
+    TopDown::of_flight(&options.flight.scene, episode, &record).write_png(&picture)?;
     Ok(LiveResult {
         metrics,
         final_mode,
