@@ -24,6 +24,9 @@ use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::keys::{self, KeyId};
 
+/// zenoh's timeout of the tests' gets.
+const GET: Duration = Duration::from_secs(3);
+
 fn replica_config(url: &str, replica: &str, port: u16) -> Config {
     let mut c = config(url, "Qwen/Qwen2.5-VL-7B-Instruct");
     c.replica = replica.into();
@@ -57,7 +60,7 @@ async fn queries_spread_over_two_replicas_each_answered_once_and_survive_a_loss(
     let served = |m: &Fixture| m.seen().len();
     // The plain key: once each, by the replica zenoh picks.
     for id in 0..10 {
-        let replies = within!(T, replies_on(&edge, &keys::grounding(&uav), id));
+        let replies = within!(T, replies_on(&edge, &keys::grounding(&uav), id, GET)).ok;
         assert_eq!(replies.len(), 1, "answered exactly once: {replies:?}");
         assert_eq!(replies[0].1.request_id, id);
     }
@@ -68,7 +71,7 @@ async fn queries_spread_over_two_replicas_each_answered_once_and_survive_a_loss(
     // The edge's choice: once each, by the owner, both take a share.
     for id in 100..140 {
         let key = live.key_for(&uav, id);
-        let replies = within!(T, replies_on(&edge, &key, id));
+        let replies = within!(T, replies_on(&edge, &key, id, GET)).ok;
         assert_eq!(replies.len(), 1, "answered exactly once: {replies:?}");
         let (reply_key, reply) = &replies[0];
         assert_eq!(reply_key, &key, "answered by the replica it was sent to");
@@ -87,14 +90,14 @@ async fn queries_spread_over_two_replicas_each_answered_once_and_survive_a_loss(
     for id in 200..220 {
         let key = live.key_for(&uav, id);
         assert_eq!(key, keys::grounding_at_replica(&uav, b.replica()));
-        let replies = within!(T, replies_on(&edge, &key, id));
+        let replies = within!(T, replies_on(&edge, &key, id, GET)).ok;
         assert_eq!(replies.len(), 1, "answered exactly once: {replies:?}");
     }
     assert_eq!(served(&model_b) - before, 20);
 
     // A query addressed to the replica that left ends with no reply.
     let gone = keys::grounding_at_replica(&uav, &KeyId::new("cloud-a").unwrap());
-    assert!(within!(T, replies_on(&edge, &gone, 300)).is_empty());
+    assert!(within!(T, replies_on(&edge, &gone, 300, GET)).ok.is_empty());
 
     within!(T, edge.close()).unwrap();
     within!(T, b.close());

@@ -92,27 +92,6 @@ struct Sent {
     answered_by: Vec<String>,
 }
 
-/// A get on `key` with a long timeout: how many replies and errors it got.
-async fn replies_and_errors(edge: &zenoh::Session, key: &str, id: u64) -> (usize, Vec<String>) {
-    let query = query(id, 2000);
-    let (payload, attachment) = query.encode();
-    let replies = edge
-        .get(key)
-        .payload(payload.to_vec())
-        .attachment(attachment)
-        .timeout(Duration::from_secs(60))
-        .await
-        .unwrap();
-    let (mut ok, mut errors) = (0, Vec::new());
-    while let Ok(reply) = replies.recv_async().await {
-        match reply.result() {
-            Ok(_) => ok += 1,
-            Err(e) => errors.push(format!("{:?}", e.payload().try_to_string())),
-        }
-    }
-    (ok, errors)
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
     let uav = KeyId::new("uav-1").unwrap();
@@ -146,7 +125,7 @@ async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
         let key = live.key_for(&uav, id);
         let edge = &edge;
         async move {
-            let replies = within!(T, replies_on(edge, &key, id));
+            let replies = within!(T, replies_on(edge, &key, id, Duration::from_secs(3))).ok;
             for (_, reply) in &replies {
                 assert_eq!(reply.request_id, id);
                 assert!(matches!(reply.outcome, Outcome::Grounded { .. }));
@@ -178,7 +157,9 @@ async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
     assert_eq!(live.key_for(&uav, in_flight), at_a);
     let asked = {
         let (edge, key) = (edge.clone(), at_a.clone());
-        tokio::spawn(async move { replies_and_errors(&edge, &key, in_flight).await })
+        tokio::spawn(
+            async move { replies_on(&edge, &key, in_flight, Duration::from_secs(60)).await },
+        )
     };
     let t = Instant::now();
     while model_a.seen().len() <= share_a {
@@ -186,11 +167,10 @@ async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     a.start_kill().unwrap();
-    let (ok, errors) = within!(T, asked).unwrap();
-    assert_eq!(
-        (ok, errors),
-        (0, Vec::<String>::new()),
-        "ended with no reply, no timeout"
+    let ended = within!(T, asked).unwrap();
+    assert!(
+        ended.ok.is_empty() && ended.errors.is_empty(),
+        "ended with no reply, no timeout: {ended:?}"
     );
 
     // Queries keep going until 30 have been answered after the edge saw

@@ -35,30 +35,39 @@ pub fn zenoh_config(mode: &str, port: u16) -> zenoh::Config {
     .unwrap()
 }
 
-/// Every reply to query `id` sent on `key`, with the key each came back on
-/// (the get ends when every queryable it reached is done).
-pub async fn replies_on(
-    edge: &zenoh::Session,
-    key: &str,
-    id: u64,
-) -> Vec<(String, GroundingReply)> {
+/// What one get brought back.
+#[derive(Debug, Default)]
+pub struct Replies {
+    /// Each reply with the key it came back on.
+    pub ok: Vec<(String, GroundingReply)>,
+    /// Error replies (zenoh's `Timeout` among them), as text.
+    pub errors: Vec<String>,
+}
+
+/// Every reply to query `id` sent on `key` within `timeout` (the get ends
+/// when every queryable it reached is done).
+pub async fn replies_on(edge: &zenoh::Session, key: &str, id: u64, timeout: Duration) -> Replies {
     let query = query(id, 2000);
     let (payload, attachment) = query.encode();
     let replies = edge
         .get(key)
         .payload(payload.to_vec())
         .attachment(attachment)
-        .timeout(Duration::from_secs(3))
+        .timeout(timeout)
         .await
         .unwrap();
-    let mut out = Vec::new();
+    let mut out = Replies::default();
     while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            let key = sample.key_expr().as_str().to_owned();
-            out.push((
-                key,
+        match reply.result() {
+            Ok(sample) => out.ok.push((
+                sample.key_expr().as_str().to_owned(),
                 GroundingReply::decode(&sample.payload().to_bytes()).unwrap(),
-            ));
+            )),
+            Err(e) => out.errors.push(
+                e.payload()
+                    .try_to_string()
+                    .map_or_else(|_| "?".into(), |t| t.into_owned()),
+            ),
         }
     }
     out
