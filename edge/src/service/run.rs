@@ -407,7 +407,7 @@ impl Service {
         }
     }
 
-    fn apply(&self, tick: &Tick) {
+    fn apply(&mut self, tick: &Tick) {
         match tick.setpoint {
             Some(setpoint) => self.link.set_setpoint(setpoint),
             None => self.link.stop_setpoints(),
@@ -418,7 +418,12 @@ impl Service {
                     let start = Sequence::StartOffboard(StartOrder::OffboardThenArm);
                     match self.link.start_sequence(start) {
                         Ok(()) => tracing::info!("asking PX4 for OFFBOARD, then arming"),
-                        Err(error) => tracing::warn!(%error, "offboard start refused"),
+                        Err(error) => {
+                            tracing::warn!(%error, "offboard start refused");
+                            if let Some(m) = &mut self.mission {
+                                m.pilot.on_start_refused(monotonic_now());
+                            }
+                        }
                     }
                 }
                 PilotCommand::Land => {

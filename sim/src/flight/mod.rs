@@ -37,7 +37,9 @@ use std::sync::Arc;
 use fly0_cloud::{Config as CloudConfig, Grounder, Metrics};
 use fly0_edge::pilot::{CameraFrame, Pilot, PilotCommand, PilotConfig, Tick};
 use fly0_edge::px4::wire::Encoder;
-use fly0_edge::px4::{Command, OffboardSession, Px4Config, Sequence, StartOrder, VehicleState};
+use fly0_edge::px4::{
+    Command, Event, OffboardSession, Px4Config, Sequence, StartOrder, VehicleState,
+};
 use fly0_edge::time::{secs, Nanos};
 use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, RejectionReason};
 use fly0_proto::edge_to_cloud::GroundingQuery;
@@ -258,7 +260,17 @@ impl Flight {
         for datagram in &out.mavlink {
             self.session.handle_datagram(now, datagram);
         }
-        self.session.take_events();
+        for event in self.session.take_events() {
+            // As the edge service does: a refused start is asked again later.
+            if let Event::SequenceFinished {
+                sequence: Sequence::StartOffboard(_),
+                result: Err(error),
+            } = event
+            {
+                tracing::warn!(?error, "PX4 refused the start sequence");
+                self.pilot.on_start_refused(now);
+            }
+        }
         if let (Some(scan), Some(state)) = (out.lidar, self.session.vehicle_state()) {
             if let Err(error) =
                 self.pilot
@@ -325,6 +337,7 @@ impl Flight {
                     let start = Sequence::StartOffboard(StartOrder::OffboardThenArm);
                     if let Err(error) = self.session.start_sequence(now, start) {
                         tracing::warn!(%error, "offboard start refused");
+                        self.pilot.on_start_refused(now);
                     }
                 }
                 PilotCommand::Land => {
