@@ -590,6 +590,219 @@ mod tests {
         assert!(one.depth_frame().is_ok());
     }
 
+    /// The renderer as it was before the per-pixel culling and the
+    /// hoisted noise hash (kept as the oracle): per 16 × 16 tile the cone's
+    /// candidate list, every pixel cast among all of it, then shading and
+    /// the depth pass written out plainly. The frames must stay equal bit
+    /// for bit: the simulated MLLM is calibrated on these pixels and the
+    /// flight determinism tests on them. (Not the full-BVH `cast`: where
+    /// two surfaces tie exactly, such as overlapping road slabs, the tile's
+    /// sorted list decides which instance is seen, and that is the frame
+    /// everything downstream was tuned on.)
+    fn render_reference(
+        config: &CameraConfig,
+        snapshot: &Snapshot<'_>,
+        world_from_body: &Pose,
+        stamp: Nanos,
+    ) -> RgbdFrame {
+        let k = config.intrinsics;
+        let (width, height) = (k.width as usize, k.height as usize);
+        let world_from_camera = world_from_body.compose(&config.body_from_camera);
+        let origin = world_from_camera.translation();
+        let rotation = glam::DMat3::from_quat(world_from_camera.rotation());
+        let sun = SUN.normalize();
+        let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
+        let ray_cam =
+            |u: f64, v: f64| DVec3::new((u - k.cx) * inv_fx, (v - k.cy) * inv_fy, 1.0).normalize();
+        let n = width * height;
+        let mut rgb = vec![0u8; n * 3];
+        let mut true_depth = vec![f32::INFINITY; n];
+        let mut instance = vec![SKY_ID; n];
+        let mut candidates = Vec::new();
+        for v0 in (0..height).step_by(TILE) {
+            let v1 = (v0 + TILE).min(height);
+            for u0 in (0..width).step_by(TILE) {
+                let u1 = (u0 + TILE).min(width);
+                let axis = rotation * ray_cam((u0 + u1) as f64 * 0.5, (v0 + v1) as f64 * 0.5);
+                let corners = [(u0, v0), (u1, v0), (u0, v1), (u1, v1)]
+                    .map(|(u, v)| rotation * ray_cam(u as f64, v as f64));
+                let half = cone_half_angle(axis, corners) + 1e-6;
+                snapshot.cone_candidates(
+                    origin,
+                    axis,
+                    half,
+                    config.render_range_m,
+                    &mut candidates,
+                );
+                for v in v0..v1 {
+                    for u in u0..u1 {
+                        let su = (u as f64 + 0.5 - k.cx) * inv_fx;
+                        let sv = (v as f64 + 0.5 - k.cy) * inv_fy;
+                        let cos_axis = 1.0 / (su * su + sv * sv + 1.0).sqrt();
+                        let dir = (su * rotation.x_axis + (sv * rotation.y_axis + rotation.z_axis))
+                            * cos_axis;
+                        let i = v * width + u;
+                        match snapshot.cast_among(&candidates, origin, dir, config.render_range_m) {
+                            None => {
+                                let sky = sky_color(dir).map(|c| c as u8);
+                                rgb[3 * i..3 * i + 3].copy_from_slice(&sky);
+                            }
+                            Some(hit) => {
+                                let light = 0.45 + 0.55 * hit.normal.dot(sun).max(0.0);
+                                let x = hit.range_m / FOG_RANGE_M;
+                                let fog = x / (1.0 + x);
+                                for c in 0..3 {
+                                    let lit = f64::from(hit.color[c]) * light;
+                                    rgb[3 * i + c] =
+                                        (lit + (SKY_HORIZON[c] - lit) * fog + 0.5) as u8;
+                                }
+                                true_depth[i] = (hit.range_m * cos_axis) as f32;
+                                instance[i] = hit.instance;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut depth_m = vec![f32::NAN; n];
+        let jump = config.edge_jump_fraction as f32;
+        let is_edge = |z: f32, zn: f32| !zn.is_finite() || (z - zn).abs() > jump * z.min(zn) + 0.05;
+        for v in 0..height {
+            for u in 0..width {
+                let i = v * width + u;
+                let z = true_depth[i];
+                if !(z >= config.depth_min_m as f32 && z <= config.depth_max_m as f32) {
+                    continue;
+                }
+                let mut neighbours = Vec::new();
+                if u > 0 {
+                    neighbours.push(i - 1);
+                }
+                if u + 1 < width {
+                    neighbours.push(i + 1);
+                }
+                if v > 0 {
+                    neighbours.push(i - width);
+                }
+                if v + 1 < height {
+                    neighbours.push(i + width);
+                }
+                if neighbours.iter().any(|&j| is_edge(z, true_depth[j])) {
+                    continue;
+                }
+                let zd = f64::from(z);
+                let sigma = config.depth_noise_k * zd * zd;
+                let g =
+                    crate::rng::hash_gaussian_fast(config.seed, stamp as u64, u as u64, v as u64);
+                depth_m[i] = (zd + sigma * g).max(config.depth_min_m) as f32;
+            }
+        }
+        RgbdFrame {
+            width: k.width,
+            height: k.height,
+            rgb,
+            depth_m,
+            instance,
+            stamp,
+            world_from_camera,
+        }
+    }
+
+    fn assert_same_frame(a: &RgbdFrame, b: &RgbdFrame, what: &str) {
+        assert_eq!((a.width, a.height), (b.width, b.height), "{what}");
+        let first_rgb = a.rgb.iter().zip(&b.rgb).position(|(x, y)| x != y);
+        assert_eq!(first_rgb, None, "{what}: rgb byte differs");
+        let first_id = a.instance.iter().zip(&b.instance).position(|(x, y)| x != y);
+        assert_eq!(first_id, None, "{what}: instance differs");
+        let first_depth =
+            (a.depth_m.iter().zip(&b.depth_m)).position(|(x, y)| x.to_bits() != y.to_bits());
+        assert_eq!(first_depth, None, "{what}: depth differs");
+        assert_eq!(a.world_from_camera, b.world_from_camera, "{what}");
+    }
+
+    /// A camera of `width × height` px with the default 72° field (focal
+    /// length scaled) and the principal point at `centre` (fractions).
+    fn sized(width: u32, height: u32, centre: [f64; 2], seed: u64) -> CameraConfig {
+        let f = f64::from(width) * 0.5 / 36f64.to_radians().tan();
+        CameraConfig {
+            intrinsics: Intrinsics {
+                fx: f,
+                fy: f,
+                cx: f64::from(width) * centre[0],
+                cy: f64::from(height) * centre[1],
+                width,
+                height,
+            },
+            seed,
+            ..CameraConfig::default()
+        }
+    }
+
+    /// The fast renderer gives the reference's frame, bit for bit, on
+    /// poses that see sky, open ground, road slabs, thin poles and posts
+    /// close by, building edges (depth holes), moving people and bicycles,
+    /// from near the ground, looking down, rolled, and with image sizes
+    /// that are not whole tiles.
+    #[test]
+    fn frames_equal_the_reference_renderer() {
+        use glam::DQuat;
+        let mut rng = crate::rng::Rng::new(21);
+        for (kind, seed) in [
+            (SceneKind::Campus, 1),
+            (SceneKind::Park, 3),
+            (SceneKind::Street, 2),
+        ] {
+            let scene = crate::scene::generate::generate(kind, seed).expect("gen");
+            let tracer = Tracer::new(&scene);
+            // Hand-picked: level at 3 m (the benchmark pose), at 0.4 m,
+            // straight down from 25 m, up at the sky, then random ones.
+            let mut poses = vec![
+                (DVec3::new(0.0, -5.0, 3.0), DQuat::from_rotation_z(1.57)),
+                (DVec3::new(1.0, 2.0, 0.4), DQuat::from_rotation_z(-0.6)),
+                (DVec3::new(3.0, -2.0, 25.0), DQuat::from_rotation_y(1.5)),
+                (DVec3::new(0.0, 0.0, 2.0), DQuat::from_rotation_y(-0.9)),
+            ];
+            for _ in 0..6 {
+                let [ex, ey] = scene.extent_m;
+                poses.push((
+                    DVec3::new(
+                        rng.range(-0.4 * ex, 0.4 * ex),
+                        rng.range(-0.4 * ey, 0.4 * ey),
+                        rng.range(0.4, 12.0),
+                    ),
+                    DQuat::from_rotation_z(rng.range(-3.2, 3.2))
+                        * DQuat::from_rotation_y(rng.range(-0.6, 1.0))
+                        * DQuat::from_rotation_x(rng.range(-0.3, 0.3)),
+                ));
+            }
+            for (i, (position, rotation)) in poses.into_iter().enumerate() {
+                let body = Pose::new(position, rotation).expect("pose");
+                let config = match i % 3 {
+                    0 => sized(256, 256, [0.5, 0.5], i as u64),
+                    1 => sized(200, 150, [0.47, 0.55], i as u64),
+                    _ => sized(224, 224, [0.5, 0.5], i as u64),
+                };
+                let snapshot = tracer.at(0.8 * i as f64);
+                let stamp = 1_000_000_007 * i as i64;
+                let fast = render(&config, &snapshot, &body, stamp);
+                let reference = render_reference(&config, &snapshot, &body, stamp);
+                assert_same_frame(&fast, &reference, &format!("{kind:?} pose {i}"));
+            }
+        }
+    }
+
+    /// The same at the full 896 × 896 size on the benchmark's frame.
+    #[test]
+    fn full_size_frame_equals_the_reference_renderer() {
+        let scene = crate::scene::generate::generate(SceneKind::Campus, 1).expect("gen");
+        let tracer = Tracer::new(&scene);
+        let body = Pose::from_position_yaw(DVec3::new(0.0, -5.0, 3.0), 1.57).expect("pose");
+        let config = CameraConfig::default();
+        let fast = render(&config, &tracer.at(1.0), &body, 3);
+        let reference = render_reference(&config, &tracer.at(1.0), &body, 3);
+        assert_same_frame(&fast, &reference, "896 x 896");
+    }
+
     #[test]
     fn png_files_are_written() {
         let dir = std::env::temp_dir().join(format!("fly0-sim-png-{}", std::process::id()));
