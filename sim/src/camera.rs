@@ -33,9 +33,10 @@ use fly0_edge::time::Nanos;
 use glam::DVec3;
 use thiserror::Error;
 
-use crate::rng::hash_gaussian_fast;
+use crate::geometry::Aabb;
+use crate::rng::mix64;
 use crate::scene::SKY_ID;
-use crate::trace::{cone_half_angle, Snapshot};
+use crate::trace::{cone_half_angle, Candidate, Snapshot};
 
 /// Why an image could not be written.
 #[derive(Debug, Error)]
@@ -147,10 +148,177 @@ fn sky_color(dir: DVec3) -> [f64; 3] {
     [0, 1, 2].map(|i| SKY_HORIZON[i] + (SKY_ZENITH[i] - SKY_HORIZON[i]) * f)
 }
 
-struct Pixel {
-    rgb: [u8; 3],
-    true_depth: f32,
-    instance: u32,
+/// A box nearer the camera than this (m) may be hit by any pixel's ray
+/// (its hits can be at any tiny range, even 0 from inside).
+const NEAR_BOX_M: f64 = 1e-3;
+
+/// The pixels (inclusive column and row ranges) whose centre rays may meet
+/// an axis-aligned box, widened by a pixel against rounding.
+#[derive(Debug, Clone)]
+struct PixelRect {
+    columns: Span,
+    rows: Span,
+}
+
+/// Inclusive pixel indices `first..=last`; empty when `first > last`.
+#[derive(Debug, Clone, Copy)]
+struct Span {
+    first: usize,
+    last: usize,
+}
+
+impl Span {
+    const ALL: Span = Span {
+        first: 0,
+        last: usize::MAX,
+    };
+    const EMPTY: Span = Span { first: 1, last: 0 };
+
+    #[inline]
+    fn contains(self, i: usize) -> bool {
+        self.first <= i && i <= self.last
+    }
+}
+
+/// What [`PixelRect::of`] needs of the camera.
+struct Projector {
+    origin: DVec3,
+    rotation: glam::DMat3,
+    k: Intrinsics,
+    /// Every point a pixel's ray reaches beyond [`NEAR_BOX_M`] lies at
+    /// least this far (m) in front of the camera plane.
+    z_clip_m: f64,
+}
+
+impl Projector {
+    fn new(origin: DVec3, rotation: glam::DMat3, k: Intrinsics) -> Self {
+        // The ray of largest angle to the axis goes through an image
+        // corner; a point at range r along a ray lies r·cos(angle) in front.
+        let (w, h) = (f64::from(k.width), f64::from(k.height));
+        let cos_min = [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
+            .map(|(u, v)| {
+                let (su, sv) = ((u - k.cx) / k.fx, (v - k.cy) / k.fy);
+                1.0 / (su * su + sv * sv + 1.0).sqrt()
+            })
+            .into_iter()
+            .fold(1.0, f64::min);
+        Projector {
+            origin,
+            rotation,
+            k,
+            z_clip_m: 0.5 * NEAR_BOX_M * cos_min,
+        }
+    }
+}
+
+impl PixelRect {
+    /// The bounding rectangle of the box's image: its corners in front of
+    /// the plane `z = z_clip` and, where an edge crosses that plane, the
+    /// crossing, projected. The box is convex, so its part beyond the
+    /// plane (all that a pixel ray can reach) projects inside the hull of
+    /// those points. A box within [`NEAR_BOX_M`] of the camera may cover
+    /// any pixel.
+    fn of(bounds: &Aabb, camera: &Projector) -> PixelRect {
+        let everywhere = PixelRect {
+            columns: Span::ALL,
+            rows: Span::ALL,
+        };
+        let gap_m = camera
+            .origin
+            .clamp(bounds.min, bounds.max)
+            .distance(camera.origin);
+        if gap_m.is_nan() || gap_m < NEAR_BOX_M {
+            return everywhere;
+        }
+        // Corner `i` takes max x, y, z where bits 0, 1, 2 of `i` are set;
+        // in the optical frame (x right, y down, z forward; the matrix's
+        // columns are those axes in the world).
+        let r = camera.rotation;
+        let corners: [DVec3; 8] = std::array::from_fn(|i| {
+            let p = DVec3::new(
+                if i & 1 == 0 {
+                    bounds.min.x
+                } else {
+                    bounds.max.x
+                },
+                if i & 2 == 0 {
+                    bounds.min.y
+                } else {
+                    bounds.max.y
+                },
+                if i & 4 == 0 {
+                    bounds.min.z
+                } else {
+                    bounds.max.z
+                },
+            ) - camera.origin;
+            DVec3::new(p.dot(r.x_axis), p.dot(r.y_axis), p.dot(r.z_axis))
+        });
+        if corners.iter().any(|c| !c.is_finite()) {
+            return everywhere;
+        }
+        let k = &camera.k;
+        let z_clip = camera.z_clip_m;
+        let (mut u_min, mut u_max) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut v_min, mut v_max) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut finite = true;
+        let mut extend = |x: f64, y: f64, z: f64| {
+            let u = k.cx + k.fx * x / z;
+            let v = k.cy + k.fy * y / z;
+            // min and max would drop a NaN silently.
+            finite &= u.is_finite() && v.is_finite();
+            u_min = u_min.min(u);
+            u_max = u_max.max(u);
+            v_min = v_min.min(v);
+            v_max = v_max.max(v);
+        };
+        for (i, a) in corners.iter().enumerate() {
+            if a.z >= z_clip {
+                extend(a.x, a.y, a.z);
+            }
+            // The 12 edges: corner i to the corner one bit above it.
+            for bit in [1, 2, 4] {
+                if i & bit != 0 {
+                    continue;
+                }
+                let b = corners[i | bit];
+                if (a.z >= z_clip) != (b.z >= z_clip) {
+                    let s = (z_clip - a.z) / (b.z - a.z);
+                    let p = *a + (b - *a) * s;
+                    extend(p.x, p.y, z_clip);
+                }
+            }
+        }
+        if !finite {
+            return everywhere;
+        }
+        // Pixel `u`'s centre ray projects to u + 0.5; one pixel of margin.
+        // No point in front (u_min = ∞, u_max = −∞): an empty span.
+        let range = |lo: f64, hi: f64, size: u32| {
+            let size = f64::from(size);
+            let first = (lo - 1.5).floor().clamp(-1.0, size + 1.0);
+            let last = (hi + 0.5).ceil().clamp(-1.0, size + 1.0);
+            if first > last || last < 0.0 || first > size {
+                return Span::EMPTY;
+            }
+            Span {
+                first: first.max(0.0) as usize,
+                last: last as usize,
+            }
+        };
+        PixelRect {
+            columns: range(u_min, u_max, k.width),
+            rows: range(v_min, v_max, k.height),
+        }
+    }
+
+    /// Whether it shares a pixel with columns `u0..u1` and rows `v0..v1`.
+    fn meets(&self, u0: usize, u1: usize, v0: usize, v1: usize) -> bool {
+        self.columns.first < u1
+            && self.columns.last >= u0
+            && self.rows.first < v1
+            && self.rows.last >= v0
+    }
 }
 
 /// Renders the scene snapshot from `world_from_body` at `stamp`.
@@ -177,41 +345,18 @@ pub fn render(
     let slope_v: Vec<f64> = (0..height)
         .map(|v| (v as f64 + 0.5 - k.cy) * inv_fy)
         .collect();
-    // `cos_axis` is the cosine between the ray and the optical axis: z-depth
-    // = range · cos_axis.
-    let shade = |hit: Option<crate::trace::SurfaceHit>, dir: DVec3, cos_axis: f64| match hit {
-        None => Pixel {
-            rgb: sky_color(dir).map(|c| c as u8),
-            true_depth: f32::INFINITY,
-            instance: SKY_ID,
-        },
-        Some(hit) => {
-            let lambert = hit.normal.dot(sun).max(0.0);
-            let light = 0.45 + 0.55 * lambert;
-            // Fog x/(1+x) with x = range/350 m: the shape of 1 − e^(−x)
-            // without the exponential.
-            let x = hit.range_m / FOG_RANGE_M;
-            let fog = x / (1.0 + x);
-            // Fog takes the horizon colour.
-            let sky = SKY_HORIZON;
-            let rgb = [0, 1, 2].map(|i| {
-                let c = f64::from(hit.color[i]) * light;
-                // `as u8` saturates; + 0.5 rounds the non-negative value.
-                (c + (sky[i] - c) * fog + 0.5) as u8
-            });
-            Pixel {
-                rgb,
-                true_depth: (hit.range_m * cos_axis) as f32,
-                instance: hit.instance,
-            }
-        }
-    };
-    // One band of TILE rows: per TILE × TILE tile, the primitives its cone
-    // of rays may hit, then each pixel among those only.
-    let shade_band = |band: usize, out: &mut [Pixel]| {
+    let projector = Projector::new(origin, rotation, k);
+    // One band of TILE rows (`rgb`, `true_depth`, `instance` are its
+    // slices of the frame's buffers; sky is what they start as, bar the
+    // colour): per TILE × TILE tile, the primitives its cone of rays may
+    // hit, then each pixel among those only.
+    let shade_band = |band: usize, rgb: &mut [u8], true_depth: &mut [f32], instance: &mut [u32]| {
         let mut candidates = Vec::new();
+        let mut in_tile: Vec<(Candidate, PixelRect)> = Vec::new();
+        let mut row: Vec<Candidate> = Vec::new();
+        let mut row_columns: Vec<Span> = Vec::new();
         let v0 = band * TILE;
-        let rows = out.len() / width.max(1);
+        let rows = true_depth.len() / width.max(1);
         for u0 in (0..width).step_by(TILE) {
             let u1 = (u0 + TILE).min(width);
             let v1 = v0 + rows;
@@ -225,38 +370,99 @@ pub fn render(
             .map(|(u, v)| rotation * ray_cam(u, v));
             let half = cone_half_angle(axis, corners) + 1e-6;
             snapshot.cone_candidates(origin, axis, half, config.render_range_m, &mut candidates);
+            // The cone test is loose (bounding spheres, a round cone round a
+            // square tile): most candidates cover only part of the tile, or
+            // none of it. Keep those whose pixel rectangle meets the tile,
+            // in their order (the order settles exact ties).
+            in_tile.clear();
+            for c in &candidates {
+                let rect = PixelRect::of(&snapshot.candidate_bounds(c), &projector);
+                if rect.meets(u0, u1, v0, v1) {
+                    in_tile.push((*c, rect));
+                }
+            }
             for r in 0..rows {
-                let sv = slope_v[v0 + r];
-                // R·(su, sv, 1) = su·R₀ + (sv·R₁ + R₂), normalised.
+                let v = v0 + r;
+                let sv = slope_v[v];
+                row.clear();
+                row_columns.clear();
+                for (c, rect) in &in_tile {
+                    if rect.rows.contains(v) {
+                        row.push(*c);
+                        row_columns.push(rect.columns);
+                    }
+                }
+                // R·(su, sv, 1) = su·R₀ + (sv·R₁ + R₂), normalised; for the
+                // row's pixels of the tile at once, a loop the compiler can
+                // vectorise (the same operations, so the same bits).
                 let row_base = sv * rotation.y_axis + rotation.z_axis;
-                for u in u0..u1 {
-                    let su = slope_u[u];
-                    let cos_axis = 1.0 / (su * su + sv * sv + 1.0).sqrt();
-                    let dir = (su * rotation.x_axis + row_base) * cos_axis;
-                    let hit = snapshot.cast_among(&candidates, origin, dir, config.render_range_m);
-                    out[r * width + u] = shade(hit, dir, cos_axis);
+                let columns = u1 - u0;
+                // The cosine between the ray and the optical axis: z-depth
+                // = range · cos_axis.
+                let mut cos_axis = [0.0; TILE];
+                for (c, su) in cos_axis.iter_mut().zip(&slope_u[u0..u1]) {
+                    *c = 1.0 / (su * su + sv * sv + 1.0).sqrt();
+                }
+                let mut dirs = [DVec3::ZERO; TILE];
+                for ((d, su), c) in dirs.iter_mut().zip(&slope_u[u0..u1]).zip(&cos_axis) {
+                    *d = (*su * rotation.x_axis + row_base) * *c;
+                }
+                for j in 0..columns {
+                    let u = u0 + j;
+                    let (dir, cos_axis) = (dirs[j], cos_axis[j]);
+                    // A candidate whose rectangle misses this pixel cannot
+                    // be hit by its ray: skipping it gives the same hit.
+                    let hit =
+                        snapshot.cast_among_where(&row, origin, dir, config.render_range_m, |i| {
+                            row_columns[i].contains(u)
+                        });
+                    let i = r * width + u;
+                    let out = &mut rgb[3 * i..3 * i + 3];
+                    let Some(hit) = hit else {
+                        for (o, c) in out.iter_mut().zip(sky_color(dir)) {
+                            *o = c as u8;
+                        }
+                        continue;
+                    };
+                    let lambert = hit.normal.dot(sun).max(0.0);
+                    let light = 0.45 + 0.55 * lambert;
+                    // Fog x/(1+x) with x = range/350 m: the shape of
+                    // 1 − e^(−x) without the exponential; it takes the
+                    // horizon colour.
+                    let x = hit.range_m / FOG_RANGE_M;
+                    let fog = x / (1.0 + x);
+                    for ((o, surface), sky) in out.iter_mut().zip(hit.color).zip(SKY_HORIZON) {
+                        let c = f64::from(surface) * light;
+                        // `as u8` saturates; + 0.5 rounds the non-negative value.
+                        *o = (c + (sky - c) * fog + 0.5) as u8;
+                    }
+                    true_depth[i] = (hit.range_m * cos_axis) as f32;
+                    instance[i] = hit.instance;
                 }
             }
         }
     };
-    let blank = || Pixel {
-        rgb: [0; 3],
-        true_depth: f32::INFINITY,
-        instance: SKY_ID,
-    };
-    let mut pixels: Vec<Pixel> = (0..width * height).map(|_| blank()).collect();
-    let bands: Vec<(usize, &mut [Pixel])> = pixels
-        .chunks_mut((TILE * width).max(1))
+    let n = width * height;
+    let mut rgb = vec![0u8; n * 3];
+    // The true z-depth (∞ for sky) until the depth pass below turns it,
+    // row by row, into the measured depth.
+    let mut depth_m = vec![f32::INFINITY; n];
+    let mut instance = vec![SKY_ID; n];
+    let band_px = (TILE * width).max(1);
+    let bands: Vec<_> = rgb
+        .chunks_mut(3 * band_px)
+        .zip(depth_m.chunks_mut(band_px))
+        .zip(instance.chunks_mut(band_px))
         .enumerate()
         .collect();
     let threads = config.threads.clamp(1, 64);
     if threads == 1 || bands.len() < 2 {
-        for (band, chunk) in bands {
-            shade_band(band, chunk);
+        for (band, ((rgb, depth), ids)) in bands {
+            shade_band(band, rgb, depth, ids);
         }
     } else {
         let per_thread = bands.len().div_ceil(threads);
-        let mut groups: Vec<Vec<(usize, &mut [Pixel])>> = Vec::new();
+        let mut groups: Vec<Vec<_>> = Vec::new();
         for (i, b) in bands.into_iter().enumerate() {
             if i % per_thread == 0 {
                 groups.push(Vec::new());
@@ -269,44 +475,44 @@ pub fn render(
             for group in groups {
                 let shade_band = &shade_band;
                 scope.spawn(move || {
-                    for (band, chunk) in group {
-                        shade_band(band, chunk);
+                    for (band, ((rgb, depth), ids)) in group {
+                        shade_band(band, rgb, depth, ids);
                     }
                 });
             }
         });
     }
-    // Depth validity, edges and noise.
-    let n = width * height;
-    let mut rgb = vec![0u8; n * 3];
-    let mut depth_m = vec![f32::NAN; n];
-    let mut instance = vec![SKY_ID; n];
+    // Depth validity, edges and noise, in place: row v's true depths and
+    // row v − 1's are kept aside (`here`, `above`) before they are
+    // overwritten; row v + 1 is still the true depth in the frame.
     let jump = config.edge_jump_fraction as f32;
     let (z_min, z_max) = (config.depth_min_m as f32, config.depth_max_m as f32);
-    let stamp_key = stamp as u64;
+    let noise = PixelNoise::new(config.seed, stamp as u64, width);
     let is_edge = |z: f32, zn: f32| !zn.is_finite() || (z - zn).abs() > jump * z.min(zn) + 0.05;
+    let mut above = vec![f32::INFINITY; width];
+    let mut here = vec![f32::INFINITY; width];
     for v in 0..height {
+        here.copy_from_slice(&depth_m[v * width..(v + 1) * width]);
         for u in 0..width {
             let i = v * width + u;
-            let p = &pixels[i];
-            rgb[3 * i..3 * i + 3].copy_from_slice(&p.rgb);
-            instance[i] = p.instance;
-            let z = p.true_depth;
+            let z = here[u];
+            depth_m[i] = f32::NAN;
             if !(z >= z_min && z <= z_max) {
                 continue;
             }
-            let edge = (u > 0 && is_edge(z, pixels[i - 1].true_depth))
-                || (u + 1 < width && is_edge(z, pixels[i + 1].true_depth))
-                || (v > 0 && is_edge(z, pixels[i - width].true_depth))
-                || (v + 1 < height && is_edge(z, pixels[i + width].true_depth));
+            let edge = (u > 0 && is_edge(z, here[u - 1]))
+                || (u + 1 < width && is_edge(z, here[u + 1]))
+                || (v > 0 && is_edge(z, above[u]))
+                || (v + 1 < height && is_edge(z, depth_m[i + width]));
             if edge {
                 continue;
             }
             let zd = f64::from(z);
             let sigma = config.depth_noise_k * zd * zd;
-            let noisy = zd + sigma * hash_gaussian_fast(config.seed, stamp_key, u as u64, v as u64);
+            let noisy = zd + sigma * noise.gaussian(u, v);
             depth_m[i] = noisy.max(config.depth_min_m) as f32;
         }
+        std::mem::swap(&mut above, &mut here);
     }
     RgbdFrame {
         width: k.width,
@@ -316,6 +522,43 @@ pub fn render(
         instance,
         stamp,
         world_from_camera,
+    }
+}
+
+/// `hash_gaussian_fast(seed, stamp, u, v)` for every pixel of a frame, with
+/// the hash's rounds that do not depend on the row done once: `hash3`
+/// folds its arguments in one by one (a SplitMix64 finaliser after each),
+/// so the seed's and the stamp's rounds are the frame's and the column's
+/// round is the column's, leaving one round per pixel instead of four.
+/// The values are the same bits (tested against `hash_gaussian_fast`).
+struct PixelNoise {
+    /// The state after the seed, stamp and column rounds, per column.
+    column: Vec<u64>,
+}
+
+impl PixelNoise {
+    // The constants of `crate::rng::hash3`.
+    const SEED: u64 = 0x51_7CC1_B727_220A;
+    const A: u64 = 0x9E37_79B9_7F4A_7C15;
+    const B: u64 = 0xC2B2_AE3D_27D4_EB4F;
+    const C: u64 = 0x1656_67B1_9E37_79F9;
+
+    fn new(seed: u64, stamp: u64, width: usize) -> Self {
+        let frame = mix64(mix64(seed ^ Self::SEED) ^ stamp.wrapping_mul(Self::A));
+        PixelNoise {
+            column: (0..width as u64)
+                .map(|u| mix64(frame ^ u.wrapping_mul(Self::B)))
+                .collect(),
+        }
+    }
+
+    /// As `hash_gaussian_fast(seed, stamp, u, v)`.
+    #[inline]
+    fn gaussian(&self, u: usize, v: usize) -> f64 {
+        let h = mix64(self.column[u] ^ (v as u64).wrapping_mul(Self::C));
+        let sum = (h & 0xFFFF) + ((h >> 16) & 0xFFFF) + ((h >> 32) & 0xFFFF) + (h >> 48);
+        // Four uniforms on [0, 1): mean 2, variance 4/12.
+        (sum as f64 / 65_536.0 - 2.0) * 3f64.sqrt()
     }
 }
 
@@ -787,6 +1030,22 @@ mod tests {
                 let fast = render(&config, &snapshot, &body, stamp);
                 let reference = render_reference(&config, &snapshot, &body, stamp);
                 assert_same_frame(&fast, &reference, &format!("{kind:?} pose {i}"));
+            }
+        }
+    }
+
+    /// The per-column split of the noise hash gives `hash_gaussian_fast`'s
+    /// bits.
+    #[test]
+    fn pixel_noise_is_hash_gaussian_fast() {
+        let mut rng = crate::rng::Rng::new(5);
+        for _ in 0..200 {
+            let (seed, stamp) = (rng.next_u64(), rng.next_u64());
+            let noise = PixelNoise::new(seed, stamp, 900);
+            for _ in 0..20 {
+                let (u, v) = (rng.below(900), rng.below(5000));
+                let want = crate::rng::hash_gaussian_fast(seed, stamp, u as u64, v as u64);
+                assert_eq!(noise.gaussian(u, v).to_bits(), want.to_bits());
             }
         }
     }

@@ -586,26 +586,61 @@ impl Snapshot<'_> {
         dir: DVec3,
         max_range_m: f64,
     ) -> Option<SurfaceHit> {
+        self.cast_among_where(candidates, origin, dir, max_range_m, |_| true)
+    }
+
+    /// [`Snapshot::cast_among`] that skips the candidates `i` for which
+    /// `may_hit(i)` is false. The caller promises that the ray cannot hit
+    /// those (the camera knows which pixels a primitive's bounds cover);
+    /// then the hit is the same, bit for bit, as with every candidate:
+    /// a primitive the ray misses never changes the nearest hit nor where
+    /// the sorted walk stops, and the others keep their order, which is
+    /// what settles exact ties.
+    #[inline]
+    pub fn cast_among_where(
+        &self,
+        candidates: &[Candidate],
+        origin: DVec3,
+        dir: DVec3,
+        max_range_m: f64,
+        may_hit: impl Fn(usize) -> bool,
+    ) -> Option<SurfaceHit> {
         let mut nearest = match Nearest::ground(origin, dir, max_range_m) {
             Ok(nearest) => nearest,
             Err(underground) => return Some(underground),
         };
-        if candidates.first().is_none_or(|c| c.near_m > nearest.limit) {
-            return nearest.best;
-        }
-        let inv = DVec3::ONE / dir;
-        for c in candidates {
+        // The inverse direction (three divisions) only once a candidate is
+        // to be tested: most camera rays test none.
+        let mut inv = None;
+        for (i, c) in candidates.iter().enumerate() {
             if c.near_m > nearest.limit {
                 break;
+            }
+            if !may_hit(i) {
+                continue;
             }
             let item = if c.moving {
                 &self.moving[c.index as usize]
             } else {
                 &self.tracer.items[c.index as usize]
             };
+            let inv = *inv.get_or_insert_with(|| DVec3::ONE / dir);
             nearest.offer(item, origin, dir, inv);
         }
         nearest.best
+    }
+}
+
+impl Snapshot<'_> {
+    /// The axis-aligned bounds of a candidate's primitive: every hit on it
+    /// lies inside.
+    pub fn candidate_bounds(&self, candidate: &Candidate) -> Aabb {
+        let item = if candidate.moving {
+            &self.moving[candidate.index as usize]
+        } else {
+            &self.tracer.items[candidate.index as usize]
+        };
+        item.bounds
     }
 }
 
