@@ -6,7 +6,12 @@
 //! ```sh
 //! cargo run --release -p fly0-sim --example render_timing            # timing (30 frames)
 //! cargo run --release -p fly0-sim --example render_timing -- hash    # fingerprints
+//! cargo run --release -p fly0-sim --example render_timing -- flight  # the flight's frames
 //! ```
+//!
+//! `flight` flies the 30 s lock-step flight of `lockstep_timing` with the
+//! camera off and times `World::render_camera` every 2 s of it (the 15
+//! frames the flight renders at 0.5 Hz, from the ground to the hover).
 //!
 //! `hash` renders 40 random poses in each generated scene kind (positions
 //! across the scene, heights 0.4–20 m, pitch −70°…+40°, some roll, moving
@@ -14,6 +19,11 @@
 //! colour, depth bits and ids per scene kind and one over all.
 
 use std::time::Instant;
+
+use fly0_edge::px4::wire::Encoder;
+use fly0_edge::px4::{OffboardSession, Px4Config, Sequence, Setpoint, StartOrder};
+use fly0_edge::time::secs;
+use fly0_sim::world::{World, WorldConfig};
 
 use fly0_edge::geometry::Pose;
 use fly0_sim::camera::{render, CameraConfig, RgbdFrame};
@@ -79,10 +89,60 @@ fn hashes() {
     println!("all: {all:016x}");
 }
 
+/// The 15 camera frames of the lock-step flight, timed one by one.
+fn flight() {
+    let scene = generate(SceneKind::Campus, 1).expect("scene");
+    let mut world = World::new(
+        scene,
+        WorldConfig {
+            camera_rate_hz: 0.0,
+            ..WorldConfig::default()
+        },
+    );
+    let mut session = OffboardSession::new(Px4Config::default()).expect("session");
+    let mut encoder = Encoder::new(1, 191);
+    let goal = DVec3::new(0.0, 4.0, 4.0);
+    let mut flying = false;
+    let mut ms = Vec::new();
+    while world.now() < secs(30.0) {
+        let now = world.now();
+        if now % secs(2.0) == 0 {
+            let started = Instant::now();
+            std::hint::black_box(world.render_camera());
+            ms.push(started.elapsed().as_secs_f64() * 1e3);
+        }
+        if session.vehicle_state().is_some() && (!flying || now % 20_000_000 == 0) {
+            session.set_setpoint(now, Setpoint::hold(goal, 1.57).expect("setpoint"));
+            if !flying {
+                let _ = session
+                    .start_sequence(now, Sequence::StartOffboard(StartOrder::OffboardThenArm));
+                flying = true;
+            }
+        }
+        for m in session.poll(now) {
+            world.receive(&encoder.encode(&m));
+        }
+        let out = world.step();
+        for d in &out.mavlink {
+            session.handle_datagram(world.now(), d);
+        }
+    }
+    let total: f64 = ms.iter().sum();
+    let line: Vec<String> = ms.iter().map(|t| format!("{t:.1}")).collect();
+    println!("flight frames (ms): {}", line.join(" "));
+    ms.sort_by(f64::total_cmp);
+    println!(
+        "{} frames: total {total:.0} ms, median {:.1} ms",
+        ms.len(),
+        ms[ms.len() / 2]
+    );
+}
+
 fn main() {
-    if std::env::args().nth(1).as_deref() == Some("hash") {
-        hashes();
-        return;
+    match std::env::args().nth(1).as_deref() {
+        Some("hash") => return hashes(),
+        Some("flight") => return flight(),
+        _ => {}
     }
     let scene = generate(SceneKind::Campus, 1).expect("scene");
     let tracer = Tracer::new(&scene);
