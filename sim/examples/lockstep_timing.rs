@@ -8,40 +8,15 @@
 
 use std::time::Instant;
 
-use fly0_edge::px4::wire::Encoder;
-use fly0_edge::px4::{OffboardSession, Px4Config, Sequence, Setpoint, StartOrder};
-use fly0_edge::time::secs;
-use fly0_sim::scene::generate::generate;
-use fly0_sim::scene::SceneKind;
 use fly0_sim::world::{World, WorldConfig};
-use glam::DVec3;
+
+#[path = "common/setpoint_flight.rs"]
+mod setpoint_flight;
 
 fn run(config: WorldConfig) -> (f64, World) {
-    let scene = generate(SceneKind::Campus, 1).expect("scene");
+    let scene = setpoint_flight::campus();
     let started = Instant::now();
-    let mut world = World::new(scene, config);
-    let mut session = OffboardSession::new(Px4Config::default()).expect("session");
-    let mut encoder = Encoder::new(1, 191);
-    let goal = DVec3::new(0.0, 4.0, 4.0);
-    let mut flying = false;
-    while world.now() < secs(30.0) {
-        let now = world.now();
-        if session.vehicle_state().is_some() && (!flying || now % 20_000_000 == 0) {
-            session.set_setpoint(now, Setpoint::hold(goal, 1.57).expect("setpoint"));
-            if !flying {
-                let _ = session
-                    .start_sequence(now, Sequence::StartOffboard(StartOrder::OffboardThenArm));
-                flying = true;
-            }
-        }
-        for m in session.poll(now) {
-            world.receive(&encoder.encode(&m));
-        }
-        let out = world.step();
-        for d in &out.mavlink {
-            session.handle_datagram(world.now(), d);
-        }
-    }
+    let world = setpoint_flight::fly_30s(scene, config, |_, _| {});
     (started.elapsed().as_secs_f64(), world)
 }
 

@@ -20,10 +20,11 @@
 
 use std::time::Instant;
 
-use fly0_edge::px4::wire::Encoder;
-use fly0_edge::px4::{OffboardSession, Px4Config, Sequence, Setpoint, StartOrder};
 use fly0_edge::time::secs;
-use fly0_sim::world::{World, WorldConfig};
+use fly0_sim::world::WorldConfig;
+
+#[path = "common/setpoint_flight.rs"]
+mod setpoint_flight;
 
 use fly0_edge::geometry::Pose;
 use fly0_sim::camera::{render, CameraConfig, RgbdFrame};
@@ -91,42 +92,18 @@ fn hashes() {
 
 /// The 15 camera frames of the lock-step flight, timed one by one.
 fn flight() {
-    let scene = generate(SceneKind::Campus, 1).expect("scene");
-    let mut world = World::new(
-        scene,
-        WorldConfig {
-            camera_rate_hz: 0.0,
-            ..WorldConfig::default()
-        },
-    );
-    let mut session = OffboardSession::new(Px4Config::default()).expect("session");
-    let mut encoder = Encoder::new(1, 191);
-    let goal = DVec3::new(0.0, 4.0, 4.0);
-    let mut flying = false;
     let mut ms = Vec::new();
-    while world.now() < secs(30.0) {
-        let now = world.now();
+    let config = WorldConfig {
+        camera_rate_hz: 0.0,
+        ..WorldConfig::default()
+    };
+    setpoint_flight::fly_30s(setpoint_flight::campus(), config, |world, now| {
         if now % secs(2.0) == 0 {
             let started = Instant::now();
             std::hint::black_box(world.render_camera());
             ms.push(started.elapsed().as_secs_f64() * 1e3);
         }
-        if session.vehicle_state().is_some() && (!flying || now % 20_000_000 == 0) {
-            session.set_setpoint(now, Setpoint::hold(goal, 1.57).expect("setpoint"));
-            if !flying {
-                let _ = session
-                    .start_sequence(now, Sequence::StartOffboard(StartOrder::OffboardThenArm));
-                flying = true;
-            }
-        }
-        for m in session.poll(now) {
-            world.receive(&encoder.encode(&m));
-        }
-        let out = world.step();
-        for d in &out.mavlink {
-            session.handle_datagram(world.now(), d);
-        }
-    }
+    });
     let total: f64 = ms.iter().sum();
     let line: Vec<String> = ms.iter().map(|t| format!("{t:.1}")).collect();
     println!("flight frames (ms): {}", line.join(" "));
