@@ -24,6 +24,7 @@
 //! time.
 
 pub mod answer;
+pub mod bars;
 pub mod calibrate;
 pub mod clause;
 pub mod faults;

@@ -82,7 +82,7 @@ const KEYS: [Key; 22] = [
 /// lit from straight above, so its shading range is narrow; dark variants
 /// of parts (bench legs, fence posts at 0.45 of the colour, car cabins at
 /// 0.8) widen the lower bound of their key.
-const PALETTE: [([f64; 3], Key, f64, f64); 25] = [
+const PALETTE: [([f64; 3], Key, f64, f64); 22] = [
     ([46.0, 125.0, 50.0], Key::Tree, 0.30, 0.97),
     ([104.0, 159.0, 56.0], Key::Bush, 0.30, 0.97),
     ([141.0, 85.0, 36.0], Key::Bench, 0.35, 0.97),
@@ -102,10 +102,6 @@ const PALETTE: [([f64; 3], Key, f64, f64); 25] = [
     ([250.0, 240.0, 200.0], Key::LampHead, 0.80, 1.00),
     ([200.0, 30.0, 30.0], Key::Red, 0.25, 0.97),
     ([30.0, 140.0, 60.0], Key::GreenPaint, 0.25, 0.97),
-    ([120.0, 180.0, 80.0], Key::Grass, 0.85, 0.97),
-    ([70.0, 70.0, 75.0], Key::Road, 0.90, 0.97),
-    // The bare ground plane (the tracer's ground colour), lit from above.
-    ([128.0, 112.0, 92.0], Key::Ground, 0.86, 0.97),
     ([255.0, 255.0, 255.0], Key::Neutral, 0.03, 0.97),
     ([255.0, 255.0, 240.0], Key::Neutral, 0.03, 0.97),
     ([235.0, 235.0, 255.0], Key::Neutral, 0.03, 0.97),
@@ -115,9 +111,6 @@ const PALETTE: [([f64; 3], Key, f64, f64); 25] = [
 const HORIZON: [f64; 3] = [205.0, 222.0, 240.0];
 const ZENITH: [f64; 3] = [95.0, 150.0, 225.0];
 const FOG_STEPS: [f64; 7] = [0.0, 0.02, 0.04, 0.07, 0.1, 0.14, 0.18];
-const FAR_FOG_STEPS: [f64; 12] = [
-    0.22, 0.26, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.8,
-];
 /// Quantisation of the lookup table: 6 bits a channel.
 const Q_SHIFT: u32 = 2;
 /// Components smaller than this are JPEG edge noise, not objects.
@@ -127,8 +120,44 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
+/// Light on an upward face: `0.45 + 0.55 · sun_z` for the renderer's sun
+/// `(0.35, 0.25, 0.9)` normalised.
+const TOP_LIGHT: f64 = 0.9462;
+
+/// Flat ground cover (`colour`, key): lit from straight above, so one
+/// shading, and only the fog free.
+const GROUND_COVER: [([f64; 3], Key); 3] = [
+    ([128.0, 112.0, 92.0], Key::Ground),
+    ([70.0, 70.0, 75.0], Key::Road),
+    ([120.0, 180.0, 80.0], Key::Grass),
+];
+
+/// Ground cover fits closer than this (JPEG noise on a flat area) win
+/// before any object colour is tried.
+const GROUND_COVER_TOLERANCE: f64 = 6.0;
+
+/// The distance of `p` to the colours ground cover of colour `c` takes
+/// under any fog: `p(f) = (1 − f)·L·c + f·h`, a line in colour space.
+fn ground_cover_distance(p: [f64; 3], c: [f64; 3]) -> f64 {
+    let lit = c.map(|v| v * TOP_LIGHT);
+    let dir = [0, 1, 2].map(|i| HORIZON[i] - lit[i]);
+    let rel = [0, 1, 2].map(|i| p[i] - lit[i]);
+    let dd: f64 = dir.iter().map(|v| v * v).sum();
+    let f = ([0, 1, 2].map(|i| rel[i] * dir[i]).iter().sum::<f64>() / dd).clamp(0.0, 0.95);
+    dist(rel, dir.map(|v| v * f))
+}
+
 /// The key of one colour (the slow path behind the lookup table).
 fn classify_color(p: [f64; 3]) -> Key {
+    let ground = GROUND_COVER
+        .iter()
+        .map(|(c, key)| (ground_cover_distance(p, *c), *key))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    if let Some((d, key)) = ground {
+        if d <= GROUND_COVER_TOLERANCE {
+            return key;
+        }
+    }
     let norm = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
     let tolerance = 9.0 + 0.07 * norm;
     let mut best = (f64::INFINITY, Key::None);
@@ -148,24 +177,12 @@ fn classify_color(p: [f64; 3]) -> Key {
     }
     for (c, key, s_min, s_max) in PALETTE {
         let cc: f64 = c.iter().map(|v| v * v).sum();
-        // Ground cover reaches the horizon, where fog nearly hides it.
-        let far: &[f64] = if matches!(key, Key::Ground | Key::Road | Key::Grass) {
-            &FAR_FOG_STEPS
-        } else {
-            &[]
-        };
-        for &f in FOG_STEPS.iter().chain(far) {
+        for &f in &FOG_STEPS {
             let q = [0, 1, 2].map(|i| p[i] - f * HORIZON[i]);
             let s = ([0, 1, 2].map(|i| q[i] * c[i]).iter().sum::<f64>() / cc)
                 .clamp(s_min * (1.0 - f), s_max * (1.0 - f) + 0.02);
-            // Grey fits everything a little: specific colours win ties.
-            // Grey fits every colour a little, and the bare ground has the
-            // building's beige at one shading: objects win close calls.
-            let bias = match key {
-                Key::Neutral => 4.0,
-                Key::Ground => 3.0,
-                _ => 0.0,
-            };
+            // Grey fits every colour a little: specific colours win ties.
+            let bias = if key == Key::Neutral { 4.0 } else { 0.0 };
             let d = dist(q, c.map(|v| v * s)) + bias;
             if d < best.0 {
                 best = (d, key);
@@ -174,10 +191,18 @@ fn classify_color(p: [f64; 3]) -> Key {
     }
     if best.0 <= tolerance {
         best.1
+    } else if norm < DARK_NORM {
+        // Dark and thin (a lamp post, a tyre seen edge on): 4:2:0 JPEG
+        // bleeds the neighbours' chroma into it, but it stays dark.
+        Key::Neutral
     } else {
         Key::None
     }
 }
+
+/// Colours darker than this (norm of the RGB vector) count as dark grey
+/// whatever their chroma.
+const DARK_NORM: f64 = 75.0;
 
 fn lut() -> &'static [u8] {
     static LUT: OnceLock<Vec<u8>> = OnceLock::new();
@@ -251,6 +276,9 @@ struct Comp {
     x1: usize,
     y1: usize,
     luma_sum: f64,
+    /// Pixels whose four neighbours share the key: JPEG seams along an
+    /// edge are one or two pixels thick and have almost none.
+    interior: usize,
     class: Option<Class>,
     /// Merged into another component.
     parent: Option<usize>,
@@ -273,6 +301,7 @@ impl Comp {
         self.x1 = self.x1.max(other.x1);
         self.y1 = self.y1.max(other.y1);
         self.luma_sum += other.luma_sum;
+        self.interior += other.interior;
     }
 }
 
@@ -305,6 +334,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
             x1: 0,
             y1: 0,
             luma_sum: 0.0,
+            interior: 0,
             class: None,
             parent: None,
         };
@@ -318,6 +348,12 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
             comp.x1 = comp.x1.max(x);
             comp.y1 = comp.y1.max(y);
             comp.luma_sum += luma(image.pixel(x, y));
+            let inside = x > 0
+                && x + 1 < w
+                && y > 0
+                && y + 1 < h
+                && [i - 1, i + 1, i - w, i + w].iter().all(|j| keys[*j] == key);
+            comp.interior += usize::from(inside);
             let mut visit = |j: usize| {
                 if keys[j] == key && label[j] == u32::MAX {
                     label[j] = id;
@@ -386,7 +422,36 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
         list.sort_unstable_by(|p, q| q.1.cmp(&p.1).then(p.0.cmp(&q.0)));
     }
     classify(&mut comps, &neighbours);
-    candidates(image, &label, &comps)
+    with_lamp_posts(candidates(image, &label, &comps), image)
+}
+
+/// Lamp posts come from the bar detector ([`super::bars`]): a component
+/// that overlaps one is a piece of it, and a thin pole with a cap that is
+/// not dark is a flag pole.
+fn with_lamp_posts(mut out: Vec<Candidate>, image: &RgbImage) -> Vec<Candidate> {
+    let posts = super::bars::lamp_posts(image);
+    let overlaps = |a: &Candidate, b: &Candidate| {
+        a.bbox[0] < b.bbox[2]
+            && b.bbox[0] < a.bbox[2]
+            && a.bbox[1] < b.bbox[3]
+            && b.bbox[1] < a.bbox[3]
+    };
+    out.retain(|c| {
+        !(matches!(c.class, Class::LampPost | Class::Pole) && posts.iter().any(|p| overlaps(c, p)))
+    });
+    for c in &mut out {
+        if c.class == Class::LampPost {
+            c.class = Class::Pole;
+        }
+    }
+    out.extend(posts);
+    out.sort_by(|a, b| {
+        b.area
+            .cmp(&a.area)
+            .then(a.bbox[0].total_cmp(&b.bbox[0]))
+            .then(a.bbox[1].total_cmp(&b.bbox[1]))
+    });
+    out
 }
 
 /// The root of a merged component.
@@ -561,6 +626,14 @@ fn color_word(comp: &Comp) -> &'static str {
     }
 }
 
+/// Classes whose parts can be a few pixels wide in a whole view.
+fn thin_shaped(class: Class) -> bool {
+    matches!(
+        class,
+        Class::Pole | Class::LampPost | Class::Sign | Class::Fence | Class::Bicycle
+    )
+}
+
 fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate> {
     let (w, h) = (image.width, image.height);
     let roots: Vec<usize> = (0..comps.len()).map(|i| root(comps, i)).collect();
@@ -594,6 +667,10 @@ fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate>
         .filter(|(i, c)| c.parent.is_none() && roots[*i] == *i && c.area >= MIN_AREA_PX)
         .filter_map(|(i, c)| {
             let class = c.class?;
+            if !thin_shaped(class) && c.interior * 10 < c.area * 3 {
+                // A seam of edge pixels, not an object.
+                return None;
+            }
             Some(Candidate {
                 class,
                 color: color_word(c),

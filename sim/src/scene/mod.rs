@@ -130,7 +130,7 @@ impl Class {
         match self {
             Class::Tree => [46, 125, 50],
             Class::Bush => [104, 159, 56],
-            Class::LampPost => [120, 120, 130],
+            Class::LampPost => [52, 54, 60],
             Class::Pole => [160, 160, 160],
             Class::Sign => [30, 90, 200],
             Class::Bench => [141, 85, 36],

@@ -1,0 +1,226 @@
+//! Lamp posts from pixels: thin dark vertical bars.
+//!
+//! A lamp post's pole is a few pixels wide in most views, so colour keys
+//! fail on it: 4:2:0 JPEG bleeds the background's chroma into it and rings
+//! bright on both sides. Its brightness survives: the dark-grey pole is a
+//! luma valley much darker than whatever lies behind it. So the pole is
+//! found row by row as a short dark run with brighter pixels on both sides,
+//! runs that continue each other downwards become a bar, and a tall,
+//! narrow, grey (not brown, like a trunk) bar is a pole. The lamp head on
+//! top (a bright box, beige when seen from below) joins the pole's
+//! candidate, so that its box and point cover the whole lamp post.
+
+use crate::scene::Class;
+
+use super::image::RgbImage;
+use super::segment::Candidate;
+
+/// Pixels darker than this (luma) can be part of a pole.
+const DARK_LUMA: f64 = 58.0;
+/// How much brighter both sides of a run must be.
+const SIDE_CONTRAST: f64 = 22.0;
+/// Widest run (px) a pole can be.
+const MAX_WIDTH: usize = 18;
+/// Shortest bar (rows).
+const MIN_HEIGHT: usize = 24;
+/// Rows a bar may skip (a JPEG block edge, a bright object behind it).
+const MAX_GAP: usize = 2;
+/// Largest `|r − b|` and `|r − g|` of a grey bar's mean colour: trunks and
+/// dark bench legs are brown.
+const MAX_TINT: f64 = 12.0;
+
+fn luma(p: [u8; 3]) -> f64 {
+    0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2])
+}
+
+/// One dark run of a row.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    y: usize,
+    x0: usize,
+    /// Exclusive.
+    x1: usize,
+}
+
+/// Runs stacked into a bar.
+#[derive(Debug, Clone, Default)]
+struct Bar {
+    runs: Vec<Run>,
+}
+
+impl Bar {
+    fn last(&self) -> Option<Run> {
+        self.runs.last().copied()
+    }
+    fn height(&self) -> usize {
+        match (self.runs.first(), self.runs.last()) {
+            (Some(a), Some(b)) => b.y + 1 - a.y,
+            _ => 0,
+        }
+    }
+    fn median_width(&self) -> usize {
+        let mut w: Vec<usize> = self.runs.iter().map(|r| r.x1 - r.x0).collect();
+        w.sort_unstable();
+        w.get(w.len() / 2).copied().unwrap_or(0)
+    }
+}
+
+/// The dark runs of row `y` with bright pixels on both sides.
+fn runs_of_row(image: &RgbImage, lumas: &[f64], y: usize) -> Vec<Run> {
+    let w = image.width;
+    let row = &lumas[y * w..(y + 1) * w];
+    let mut out = Vec::new();
+    let mut x = 0;
+    while x < w {
+        if row[x] >= DARK_LUMA {
+            x += 1;
+            continue;
+        }
+        let x0 = x;
+        while x < w && row[x] < DARK_LUMA {
+            x += 1;
+        }
+        let x1 = x;
+        if x1 - x0 > MAX_WIDTH || x0 < 2 || x1 + 2 > w {
+            continue;
+        }
+        let mean = row[x0..x1].iter().sum::<f64>() / (x1 - x0) as f64;
+        let left = row[x0 - 1].max(row[x0 - 2]);
+        let right = row[x1].max(row[x1 + 1]);
+        if left - mean >= SIDE_CONTRAST && right - mean >= SIDE_CONTRAST {
+            out.push(Run { y, x0, x1 });
+        }
+    }
+    out
+}
+
+/// Stacks the runs of all rows into bars (a run continues the bar whose
+/// last run it overlaps, a few rows up at most).
+fn stack(image: &RgbImage, lumas: &[f64]) -> Vec<Bar> {
+    let mut open: Vec<Bar> = Vec::new();
+    let mut done: Vec<Bar> = Vec::new();
+    for y in 0..image.height {
+        for run in runs_of_row(image, lumas, y) {
+            let continues = open.iter_mut().find(|b| {
+                b.last().is_some_and(|l| {
+                    l.y < y && y - l.y <= MAX_GAP + 1 && run.x0 <= l.x1 && l.x0 <= run.x1
+                })
+            });
+            match continues {
+                Some(bar) => bar.runs.push(run),
+                None => open.push(Bar { runs: vec![run] }),
+            }
+        }
+        let (still, closed): (Vec<Bar>, Vec<Bar>) = open
+            .into_iter()
+            .partition(|b| b.last().is_some_and(|l| y - l.y <= MAX_GAP));
+        open = still;
+        done.extend(closed);
+    }
+    done.extend(open);
+    done
+}
+
+/// Whether a bar is a pole: tall, narrow and grey.
+fn is_pole(image: &RgbImage, bar: &Bar) -> bool {
+    let width = bar.median_width().max(1);
+    if bar.height() < MIN_HEIGHT || bar.height() < 5 * width {
+        return false;
+    }
+    let (mut sum, mut n) = ([0.0f64; 3], 0usize);
+    for r in &bar.runs {
+        for x in r.x0..r.x1 {
+            let p = image.pixel(x, r.y);
+            for (s, v) in sum.iter_mut().zip(p) {
+                *s += f64::from(v);
+            }
+            n += 1;
+        }
+    }
+    let [r, g, b] = sum.map(|s| s / n.max(1) as f64);
+    (r - b).abs() <= MAX_TINT && (r - g).abs() <= MAX_TINT
+}
+
+/// The lamp head's pixels: bright, not sky-blue, just above the bar's top
+/// within a few pole widths.
+fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)> {
+    let (Some(top), w) = (bar.runs.first(), image.width) else {
+        return Vec::new();
+    };
+    let width = bar.median_width().max(1);
+    let cx = (top.x0 + top.x1) / 2;
+    let reach = 4 * width + 3;
+    let (x_lo, x_hi) = (cx.saturating_sub(reach), (cx + reach + 1).min(w));
+    let (y_lo, y_hi) = (top.y.saturating_sub(3 * width + 3), top.y + 1);
+    let mut out = Vec::new();
+    for y in y_lo..y_hi {
+        for x in x_lo..x_hi {
+            let p = image.pixel(x, y);
+            let [r, _, b] = p.map(f64::from);
+            // The head is beige or white-yellow; the sky behind it is blue.
+            if lumas[y * w + x] >= 85.0 && r >= b + 8.0 {
+                out.push((x, y));
+            }
+        }
+    }
+    out
+}
+
+/// Lamp-post candidates of an image.
+pub fn lamp_posts(image: &RgbImage) -> Vec<Candidate> {
+    let (w, h) = (image.width, image.height);
+    if w < 8 || h < 8 {
+        return Vec::new();
+    }
+    let lumas: Vec<f64> = (0..w * h)
+        .map(|i| luma(image.pixel(i % w, i / w)))
+        .collect();
+    stack(image, &lumas)
+        .into_iter()
+        .filter(|bar| is_pole(image, bar))
+        .map(|bar| {
+            let mut pixels: Vec<(usize, usize)> = bar
+                .runs
+                .iter()
+                .flat_map(|r| (r.x0..r.x1).map(move |x| (x, r.y)))
+                .collect();
+            let head = head_pixels(image, &lumas, &bar);
+            // A few bright pixels are JPEG ringing, not a head.
+            if head.len() >= bar.median_width().max(2).pow(2) {
+                pixels.extend(head);
+            }
+            candidate(&pixels, w, h)
+        })
+        .collect()
+}
+
+fn candidate(pixels: &[(usize, usize)], w: usize, h: usize) -> Candidate {
+    let n = pixels.len().max(1) as f64;
+    let (sx, sy) = pixels
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + *x as f64, b + *y as f64));
+    let c = [sx / n, sy / n];
+    let mut bbox = [f64::INFINITY, f64::INFINITY, 0.0f64, 0.0f64];
+    let mut best = (f64::INFINITY, [0.0, 0.0]);
+    for (x, y) in pixels {
+        let (x, y) = (*x as f64, *y as f64);
+        bbox = [
+            bbox[0].min(x),
+            bbox[1].min(y),
+            bbox[2].max(x + 1.0),
+            bbox[3].max(y + 1.0),
+        ];
+        let d = (x - c[0]).powi(2) + (y - c[1]).powi(2);
+        if d < best.0 {
+            best = (d, [x + 0.5, y + 0.5]);
+        }
+    }
+    Candidate {
+        class: Class::LampPost,
+        color: "black",
+        bbox,
+        point: best.1,
+        area: pixels.len(),
+        at_border: bbox[0] <= 0.0 || bbox[1] <= 0.0 || bbox[2] >= w as f64 || bbox[3] >= h as f64,
+    }
+}
