@@ -25,6 +25,8 @@ const MAX_WIDTH: usize = 18;
 const MIN_HEIGHT: usize = 24;
 /// Rows a bar may skip (a JPEG block edge, a bright object behind it).
 const MAX_GAP: usize = 2;
+/// Longest break (rows) between two pieces of one pole.
+const JOIN_GAP: usize = 20;
 /// Largest `|r − b|` and `|r − g|` of a grey bar's mean colour: trunks and
 /// dark bench legs are brown.
 const MAX_TINT: f64 = 12.0;
@@ -57,6 +59,22 @@ impl Bar {
             (Some(a), Some(b)) => b.y + 1 - a.y,
             _ => 0,
         }
+    }
+    /// Mean x of a run's centre, doubled (integers).
+    fn centre2(run: Run) -> usize {
+        run.x0 + run.x1
+    }
+    /// Whether the bar leans more than a pole can: a lamp post is nearly
+    /// vertical in the image; a dark edge drifting sideways is not one.
+    fn upright(&self) -> bool {
+        let (Some(a), Some(b)) = (self.runs.first(), self.runs.last()) else {
+            return false;
+        };
+        let drift = Bar::centre2(*a).abs_diff(Bar::centre2(*b)) as f64 / 2.0;
+        let x0 = self.runs.iter().map(|r| r.x0).min().unwrap_or(0);
+        let x1 = self.runs.iter().map(|r| r.x1).max().unwrap_or(0);
+        let width = self.median_width() as f64;
+        drift <= 0.12 * self.height() as f64 + 2.0 * width && (x1 - x0) as f64 <= 3.0 * width + 6.0
     }
     fn median_width(&self) -> usize {
         let mut w: Vec<usize> = self.runs.iter().map(|r| r.x1 - r.x0).collect();
@@ -118,13 +136,39 @@ fn stack(image: &RgbImage, lumas: &[f64]) -> Vec<Bar> {
         done.extend(closed);
     }
     done.extend(open);
-    done
+    join_aligned(done)
+}
+
+/// Joins a bar to the one continuing it below across a short break (a
+/// dark object behind the pole hides its contrast for a few rows).
+fn join_aligned(mut bars: Vec<Bar>) -> Vec<Bar> {
+    bars.sort_by_key(|b| b.runs.first().map_or(0, |r| r.y));
+    let mut out: Vec<Bar> = Vec::new();
+    for bar in bars {
+        let (Some(first), width) = (bar.runs.first().copied(), bar.median_width()) else {
+            continue;
+        };
+        let joins = out.iter_mut().find(|b| {
+            b.last().is_some_and(|l| {
+                let gap = first.y.saturating_sub(l.y);
+                let reach = 2 * width.max(b.median_width()) + 2;
+                l.y < first.y
+                    && gap <= JOIN_GAP.max(3 * width)
+                    && Bar::centre2(first).abs_diff(Bar::centre2(l)) <= 2 * reach
+            })
+        });
+        match joins {
+            Some(b) => b.runs.extend(bar.runs),
+            None => out.push(bar),
+        }
+    }
+    out
 }
 
 /// Whether a bar is a pole: tall, narrow and grey.
 fn is_pole(image: &RgbImage, bar: &Bar) -> bool {
     let width = bar.median_width().max(1);
-    if bar.height() < MIN_HEIGHT || bar.height() < 5 * width {
+    if bar.height() < MIN_HEIGHT || bar.height() < 5 * width || !bar.upright() {
         return false;
     }
     let (mut sum, mut n) = ([0.0f64; 3], 0usize);
@@ -141,7 +185,7 @@ fn is_pole(image: &RgbImage, bar: &Bar) -> bool {
     (r - b).abs() <= MAX_TINT && (r - g).abs() <= MAX_TINT
 }
 
-/// The lamp head's pixels: bright, not sky-blue, just above the bar's top
+/// The lamp head's pixels: cream-coloured, just above the bar's top
 /// within a few pole widths.
 fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)> {
     let (Some(top), w) = (bar.runs.first(), image.width) else {
@@ -155,10 +199,11 @@ fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)
     let mut out = Vec::new();
     for y in y_lo..y_hi {
         for x in x_lo..x_hi {
-            let p = image.pixel(x, y);
-            let [r, _, b] = p.map(f64::from);
-            // The head is beige or white-yellow; the sky behind it is blue.
-            if lumas[y * w + x] >= 85.0 && r >= b + 8.0 {
+            let [r, g, b] = image.pixel(x, y).map(f64::from);
+            // The head's cream [250, 240, 200] is yellower than the beige
+            // of buildings and ground behind it (g − b well above r − g),
+            // and the sky is blue.
+            if lumas[y * w + x] >= 70.0 && r >= b + 8.0 && g - b >= r - g + 8.0 {
                 out.push((x, y));
             }
         }

@@ -227,11 +227,11 @@ pub fn case_for(
     if area < 300 || bbox[2] - bbox[0] < 12.0 || bbox[3] - bbox[1] < 12.0 {
         return Ok(None);
     }
-    let visible = |cls: Class| -> Vec<u32> {
+    let visible = |cls: Class, min_area: usize| -> Vec<u32> {
         let mut ids: Vec<u32> = areas
             .iter()
             .filter(|(i, a)| {
-                **a >= 150
+                **a >= min_area
                     && object_index(**i)
                         .and_then(|k| scene.objects.get(k))
                         .is_some_and(|o| o.class == cls)
@@ -241,7 +241,13 @@ pub fn case_for(
         ids.sort_unstable();
         ids
     };
-    let repeats: Vec<u32> = visible(object.class)
+    let repeats: Vec<u32> = visible(object.class, 150)
+        .into_iter()
+        .filter(|i| *i != id)
+        .collect();
+    // "Leftmost" and "rightmost" are judged against every instance a model
+    // could see, however small.
+    let seen: Vec<u32> = visible(object.class, super::segment::MIN_AREA_PX)
         .into_iter()
         .filter(|i| *i != id)
         .collect();
@@ -252,19 +258,19 @@ pub fn case_for(
     let mut phrase = noun.to_owned();
     if object.class == Class::Car {
         let word = paint_word(object.color);
-        let same_paint = repeats.iter().any(|r| {
+        let same_paint = seen.iter().any(|r| {
             object_index(*r)
                 .and_then(|k| scene.objects.get(k))
                 .is_some_and(|o| paint_word(o.color) == word)
         });
-        if !repeats.is_empty() && same_paint {
+        if same_paint {
             return Ok(None);
         }
         phrase = format!("{word} {noun}");
-    } else if !repeats.is_empty() {
+    } else if !seen.is_empty() {
         let cx = |i: u32| truth_box(&frame, i).map_or(0.0, |(b, _)| 0.5 * (b[0] + b[2]));
         let me = cx(id);
-        let others: Vec<f64> = repeats.iter().map(|r| cx(*r)).collect();
+        let others: Vec<f64> = seen.iter().map(|r| cx(*r)).collect();
         if others.iter().all(|o| *o > me + 40.0) {
             phrase = format!("leftmost {noun}");
         } else if others.iter().all(|o| *o < me - 40.0) {

@@ -578,10 +578,11 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
                 };
                 let owner = |c: &Comp| match c.class {
                     Some(Class::Sign) => thin,
-                    Some(Class::Car | Class::Bicycle | Class::Bench) => {
-                        dark && me.area <= 2 * c.area
-                    }
-                    Some(Class::Fountain) => me.area <= 2 * c.area,
+                    Some(Class::Car | Class::Bench) => dark && me.area <= 2 * c.area,
+                    // A bicycle's dark wheels outweigh its thin frame.
+                    Some(Class::Bicycle) => dark,
+                    // The grey basin is wider than the blue jet above it.
+                    Some(Class::Fountain) => me.area <= 12 * c.area,
                     _ => false,
                 };
                 if let Some(j) = pick(&head, comps) {
