@@ -18,7 +18,9 @@ use super::segment::Candidate;
 /// Pixels darker than this (luma) can be part of a pole.
 const DARK_LUMA: f64 = 58.0;
 /// How much brighter both sides of a run must be.
-const SIDE_CONTRAST: f64 = 22.0;
+const SIDE_CONTRAST: f64 = 12.0;
+/// Largest channel spread of a pole pixel (JPEG tints its edges).
+const MAX_SPREAD: f64 = 22.0;
 /// Widest run (px) a pole can be.
 const MAX_WIDTH: usize = 18;
 /// Shortest bar (rows).
@@ -83,19 +85,28 @@ impl Bar {
     }
 }
 
-/// The dark runs of row `y` with bright pixels on both sides.
+/// Whether a pixel can be part of a pole: dark and nearly grey (a tree's
+/// shaded crown is as dark, but green).
+fn pole_like(p: [u8; 3], luma: f64) -> bool {
+    let max = p.iter().max().copied().unwrap_or(0);
+    let min = p.iter().min().copied().unwrap_or(0);
+    luma < DARK_LUMA && f64::from(max - min) < MAX_SPREAD
+}
+
+/// The dark runs of row `y` with brighter pixels on both sides.
 fn runs_of_row(image: &RgbImage, lumas: &[f64], y: usize) -> Vec<Run> {
     let w = image.width;
     let row = &lumas[y * w..(y + 1) * w];
+    let like = |x: usize| pole_like(image.pixel(x, y), row[x]);
     let mut out = Vec::new();
     let mut x = 0;
     while x < w {
-        if row[x] >= DARK_LUMA {
+        if !like(x) {
             x += 1;
             continue;
         }
         let x0 = x;
-        while x < w && row[x] < DARK_LUMA {
+        while x < w && like(x) {
             x += 1;
         }
         let x1 = x;
@@ -103,6 +114,8 @@ fn runs_of_row(image: &RgbImage, lumas: &[f64], y: usize) -> Vec<Run> {
             continue;
         }
         let mean = row[x0..x1].iter().sum::<f64>() / (x1 - x0) as f64;
+        // JPEG blurs the edge over a pixel: the brighter of the two
+        // pixels beside the run counts.
         let left = row[x0 - 1].max(row[x0 - 2]);
         let right = row[x1].max(row[x1 + 1]);
         if left - mean >= SIDE_CONTRAST && right - mean >= SIDE_CONTRAST {
@@ -202,8 +215,8 @@ fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)
             let [r, g, b] = image.pixel(x, y).map(f64::from);
             // The head's cream [250, 240, 200] is yellower than the beige
             // of buildings and ground behind it (g − b well above r − g),
-            // and the sky is blue.
-            if lumas[y * w + x] >= 70.0 && r >= b + 8.0 && g - b >= r - g + 8.0 {
+            // the sky is blue and trees are green.
+            if lumas[y * w + x] >= 70.0 && r >= b + 8.0 && r + 6.0 >= g && g - b >= r - g + 8.0 {
                 out.push((x, y));
             }
         }

@@ -11,12 +11,21 @@
 //! makes the match depend on chromaticity, not on brightness, so shading
 //! does not split an object.
 //!
-//! Connected regions of one key become components. Keys shared by several
+//! Flat ground cover (bare ground, road, grass) is lit from straight above,
+//! so it has one shading and only its fog is free: a pixel on that line in
+//! colour space (within JPEG noise) is ground cover before any object colour
+//! is tried. Without that rule the ground's beige fits building walls, fences
+//! and skin at some shading and fog, and the ground swallows what stands
+//! on it. Very dark pixels whose chroma JPEG has bled are dark grey.
+//!
+//! Connected regions of one key become components; a component with
+//! almost no interior pixels is a seam along an edge, not an object. Keys shared by several
 //! classes are resolved by shape (a blue *wide* blob with a grey pole below
 //! is a car, not a sign; a thin tall grey blob is a pole), and part
 //! components (trunks, tyres, lamp heads, sign posts, fountain basins) are
 //! merged into the object they touch, so that a box covers the whole
-//! object as a human annotator would draw it.
+//! object as a human annotator would draw it. Lamp posts, a few pixels
+//! wide, come from the bar detector of [`super::bars`] instead.
 
 use std::collections::HashMap;
 use std::sync::OnceLock;
@@ -78,8 +87,8 @@ const KEYS: [Key; 22] = [
     Key::Ground,
 ];
 
-/// `(colour, key, lowest shading, highest shading)`. Flat ground cover is
-/// lit from straight above, so its shading range is narrow; dark variants
+/// `(colour, key, lowest shading, highest shading)` of object parts. Dark
+/// variants
 /// of parts (bench legs, fence posts at 0.45 of the colour, car cabins at
 /// 0.8) widen the lower bound of their key.
 const PALETTE: [([f64; 3], Key, f64, f64); 22] = [
@@ -699,4 +708,71 @@ fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate>
 /// The palette key's name of a colour (for diagnostics).
 pub fn key_name(rgb: [u8; 3]) -> String {
     format!("{:?}", key_of(rgb))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rendered(c: [f64; 3], light: f64, fog: f64) -> [f64; 3] {
+        [0, 1, 2].map(|i| c[i] * light * (1.0 - fog) + HORIZON[i] * fog)
+    }
+
+    #[test]
+    fn ground_cover_keys_at_any_fog_and_building_faces_stay_buildings() {
+        for fog in [0.0, 0.03, 0.1, 0.3, 0.6] {
+            let ground = rendered([128.0, 112.0, 92.0], TOP_LIGHT, fog);
+            assert_eq!(classify_color(ground), Key::Ground, "fog {fog}");
+            let road = rendered([70.0, 70.0, 75.0], TOP_LIGHT, fog);
+            assert_eq!(classify_color(road), Key::Road, "fog {fog}");
+        }
+        // A wall facing away from the sun has nearly the ground's beige;
+        // ground cover is only ever lit from above, so the wall is a wall.
+        // (The sunniest wall, light 0.69, is the ground's colour at fog
+        // 0.12, about 48 m away: no rule on one pixel tells them apart.)
+        for light in [0.5, 0.6] {
+            let wall = rendered([190.0, 170.0, 150.0], light, 0.02);
+            assert_eq!(classify_color(wall), Key::Building, "light {light}");
+        }
+    }
+
+    fn image(w: usize, h: usize, paint: impl Fn(usize, usize) -> [u8; 3]) -> RgbImage {
+        let mut rgb = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                rgb.extend_from_slice(&paint(x, y));
+            }
+        }
+        RgbImage {
+            width: w,
+            height: h,
+            rgb,
+        }
+    }
+
+    #[test]
+    fn a_two_pixel_seam_is_not_an_object_and_a_blob_is() {
+        let grass = [114, 170, 76];
+        let bush = [94, 143, 50];
+        let seam = image(
+            200,
+            120,
+            |_, y| if y == 60 || y == 61 { bush } else { grass },
+        );
+        let found = segment(&seam);
+        assert!(found.iter().all(|c| c.class != Class::Bush), "{found:?}");
+        let blob = image(200, 120, |x, y| {
+            if (80..120).contains(&x) && (40..80).contains(&y) {
+                bush
+            } else {
+                grass
+            }
+        });
+        let bushes: Vec<Candidate> = segment(&blob)
+            .into_iter()
+            .filter(|c| c.class == Class::Bush)
+            .collect();
+        assert_eq!(bushes.len(), 1, "{bushes:?}");
+        assert_eq!(bushes[0].bbox, [80.0, 40.0, 120.0, 80.0]);
+    }
 }

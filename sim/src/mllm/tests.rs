@@ -98,6 +98,33 @@ fn segmentation_boxes_the_instance_of_unambiguous_clauses() {
 }
 
 #[test]
+fn lamp_posts_are_found_whole_and_a_trunk_is_not_one() {
+    // Camera 2 m up looking east: the posts' heads (5 m) are above the
+    // horizon, against the sky, and the trunk is a dark bar too.
+    let s = scene(vec![
+        object(Class::LampPost, 12.0, 3.0),
+        object(Class::LampPost, 16.0, -2.5),
+        object(Class::Tree, 18.0, 6.0),
+        object(Class::Building, 40.0, 0.0),
+    ]);
+    let (frame, jpeg) = frame_and_jpeg(&s);
+    let posts: Vec<Candidate> = segment(&decode_jpeg(&jpeg).unwrap())
+        .into_iter()
+        .filter(|c| c.class == Class::LampPost)
+        .collect();
+    assert_eq!(posts.len(), 2, "{posts:?}");
+    assert_boxes(&s, &jpeg, &frame, "fly to the leftmost lamp post", 0);
+    assert_boxes(&s, &jpeg, &frame, "go to the rightmost street lamp", 1);
+    // The box reaches the head, not only the pole.
+    let (truth, _) = truth_box(&frame, object_id(0)).unwrap();
+    let got = picked(&jpeg, "fly to the leftmost lamp post");
+    assert!(
+        (got.bbox[1] - truth[1]).abs() <= 4.0,
+        "{got:?} vs {truth:?}"
+    );
+}
+
+#[test]
 fn colour_and_second_referent_pick_the_right_one_of_two() {
     let mut blue = object(Class::Car, 15.0, -4.0);
     blue.color = [30, 60, 200];
