@@ -13,7 +13,7 @@
 use crate::scene::Class;
 
 use super::image::RgbImage;
-use super::segment::Candidate;
+use super::segment::{luma, Candidate};
 
 /// Pixels darker than this (luma) can be part of a pole.
 const DARK_LUMA: f64 = 58.0;
@@ -32,10 +32,6 @@ const JOIN_GAP: usize = 20;
 /// Largest `|r − b|` and `|r − g|` of a grey bar's mean colour: trunks and
 /// dark bench legs are brown.
 const MAX_TINT: f64 = 12.0;
-
-fn luma(p: [u8; 3]) -> f64 {
-    0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2])
-}
 
 /// One dark run of a row.
 #[derive(Debug, Clone, Copy)]

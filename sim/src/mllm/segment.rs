@@ -314,11 +314,13 @@ impl Comp {
     }
 }
 
-fn luma(p: [u8; 3]) -> f64 {
+/// Rec. 601 luma.
+pub(super) fn luma(p: [u8; 3]) -> f64 {
     0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2])
 }
 
-/// Segments an image into candidate objects (largest first).
+/// Segments an image into candidate objects (largest first; the order
+/// [`with_lamp_posts`] sorts them in).
 pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     let (w, h) = (image.width, image.height);
     let n = w * h;
@@ -671,7 +673,7 @@ fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate>
             }
         }
     }
-    let mut out: Vec<Candidate> = comps
+    comps
         .iter()
         .enumerate()
         .filter(|(i, c)| c.parent.is_none() && roots[*i] == *i && c.area >= MIN_AREA_PX)
@@ -695,14 +697,7 @@ fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate>
                 at_border: c.x0 == 0 || c.y0 == 0 || c.x1 + 1 >= w || c.y1 + 1 >= h,
             })
         })
-        .collect();
-    out.sort_by(|a, b| {
-        b.area
-            .cmp(&a.area)
-            .then(a.bbox[0].total_cmp(&b.bbox[0]))
-            .then(a.bbox[1].total_cmp(&b.bbox[1]))
-    });
-    out
+        .collect()
 }
 
 /// The palette key's name of a colour (for diagnostics).
