@@ -220,6 +220,29 @@ fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)
     out
 }
 
+/// Whether the bar ends under a blue sign plate (a sign's post, which
+/// the segmenter joins to the plate): darker than the sky, and blue.
+fn under_plate(image: &RgbImage, lumas: &[f64], bar: &Bar) -> bool {
+    let (Some(top), w) = (bar.runs.first(), image.width) else {
+        return false;
+    };
+    let width = bar.median_width().max(1);
+    let cx = (top.x0 + top.x1) / 2;
+    let reach = 4 * width + 3;
+    let (x_lo, x_hi) = (cx.saturating_sub(reach), (cx + reach + 1).min(w));
+    let (y_lo, y_hi) = (top.y.saturating_sub(3 * width + 3), top.y + 1);
+    let mut blue = 0;
+    for y in y_lo..y_hi {
+        for x in x_lo..x_hi {
+            let [r, g, b] = image.pixel(x, y).map(f64::from);
+            if b >= r + 40.0 && b >= g + 15.0 && lumas[y * w + x] < 120.0 {
+                blue += 1;
+            }
+        }
+    }
+    blue >= width.max(2).pow(2)
+}
+
 /// Lamp-post candidates of an image.
 pub fn lamp_posts(image: &RgbImage) -> Vec<Candidate> {
     let (w, h) = (image.width, image.height);
@@ -231,7 +254,7 @@ pub fn lamp_posts(image: &RgbImage) -> Vec<Candidate> {
         .collect();
     stack(image, &lumas)
         .into_iter()
-        .filter(|bar| is_pole(image, bar))
+        .filter(|bar| is_pole(image, bar) && !under_plate(image, &lumas, bar))
         .map(|bar| {
             let mut pixels: Vec<(usize, usize)> = bar
                 .runs

@@ -679,8 +679,10 @@ fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate>
         .filter(|(i, c)| c.parent.is_none() && roots[*i] == *i && c.area >= MIN_AREA_PX)
         .filter_map(|(i, c)| {
             let class = c.class?;
-            if !thin_shaped(class) && c.interior * 10 < c.area * 3 {
-                // A seam of edge pixels, not an object.
+            // A seam of edge pixels, not an object: almost no interior
+            // (a thin pole of 3 px still has a third).
+            let min_interior = if thin_shaped(class) { 1 } else { 3 };
+            if c.interior * 10 < c.area * min_interior {
                 return None;
             }
             Some(Candidate {
