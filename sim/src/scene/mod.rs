@@ -335,7 +335,14 @@ impl SceneObject {
             Class::Sign => {
                 let plate_h = (sy * 0.8).min(sz * 0.35);
                 vec![
-                    cylinder(0.0, 0.0, 0.0, 0.04, sz - plate_h * 0.5, Class::LampPost.default_color()),
+                    cylinder(
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.04,
+                        sz - plate_h * 0.5,
+                        Class::LampPost.default_color(),
+                    ),
                     cuboid(
                         DVec3::new(0.0, 0.0, sz - plate_h * 0.5),
                         DVec3::new(sx.min(0.05), sy, plate_h),
