@@ -10,6 +10,8 @@
 //! top (a bright box, beige when seen from below) joins the pole's
 //! candidate, so that its box and point cover the whole lamp post.
 
+use std::ops::Range;
+
 use crate::scene::Class;
 
 use super::image::RgbImage;
@@ -194,20 +196,29 @@ fn is_pole(image: &RgbImage, bar: &Bar) -> bool {
     (r - b).abs() <= MAX_TINT && (r - g).abs() <= MAX_TINT
 }
 
-/// The lamp head's pixels: cream-coloured, just above the bar's top
-/// within a few pole widths.
-fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)> {
-    let (Some(top), w) = (bar.runs.first(), image.width) else {
-        return Vec::new();
-    };
+/// The pixels where whatever caps a pole lies (a lamp head, a sign
+/// plate): a few pole widths around the top of the bar and above it.
+fn cap_window(image: &RgbImage, bar: &Bar) -> Option<(Range<usize>, Range<usize>)> {
+    let top = bar.runs.first()?;
     let width = bar.median_width().max(1);
     let cx = (top.x0 + top.x1) / 2;
     let reach = 4 * width + 3;
-    let (x_lo, x_hi) = (cx.saturating_sub(reach), (cx + reach + 1).min(w));
-    let (y_lo, y_hi) = (top.y.saturating_sub(3 * width + 3), top.y + 1);
+    Some((
+        cx.saturating_sub(reach)..(cx + reach + 1).min(image.width),
+        top.y.saturating_sub(3 * width + 3)..top.y + 1,
+    ))
+}
+
+/// The lamp head's pixels: cream-coloured, just above the bar's top
+/// within a few pole widths.
+fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)> {
+    let Some((xs, ys)) = cap_window(image, bar) else {
+        return Vec::new();
+    };
+    let w = image.width;
     let mut out = Vec::new();
-    for y in y_lo..y_hi {
-        for x in x_lo..x_hi {
+    for y in ys {
+        for x in xs.clone() {
             let [r, g, b] = image.pixel(x, y).map(f64::from);
             // The head's cream [250, 240, 200] is yellower than the beige
             // of buildings and ground behind it (g − b well above r − g),
@@ -223,24 +234,20 @@ fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)
 /// Whether the bar ends under a blue sign plate (a sign's post, which
 /// the segmenter joins to the plate): darker than the sky, and blue.
 fn under_plate(image: &RgbImage, lumas: &[f64], bar: &Bar) -> bool {
-    let (Some(top), w) = (bar.runs.first(), image.width) else {
+    let Some((xs, ys)) = cap_window(image, bar) else {
         return false;
     };
-    let width = bar.median_width().max(1);
-    let cx = (top.x0 + top.x1) / 2;
-    let reach = 4 * width + 3;
-    let (x_lo, x_hi) = (cx.saturating_sub(reach), (cx + reach + 1).min(w));
-    let (y_lo, y_hi) = (top.y.saturating_sub(3 * width + 3), top.y + 1);
+    let w = image.width;
     let mut blue = 0;
-    for y in y_lo..y_hi {
-        for x in x_lo..x_hi {
+    for y in ys {
+        for x in xs.clone() {
             let [r, g, b] = image.pixel(x, y).map(f64::from);
             if b >= r + 40.0 && b >= g + 15.0 && lumas[y * w + x] < 120.0 {
                 blue += 1;
             }
         }
     }
-    blue >= width.max(2).pow(2)
+    blue >= bar.median_width().max(2).pow(2)
 }
 
 /// Lamp-post candidates of an image.
