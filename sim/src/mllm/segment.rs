@@ -19,8 +19,8 @@
 //! on it. Very dark pixels whose chroma JPEG has bled are dark grey.
 //!
 //! Connected regions of one key become components; a component with
-//! almost no interior pixels is a seam along an edge, not an object. Keys shared by several
-//! classes are resolved by shape (a blue *wide* blob with a grey pole below
+//! almost no interior pixels is a seam along an edge, not an object. Keys
+//! shared by several classes are resolved by shape (a blue *wide* blob with a grey pole below
 //! is a car, not a sign; a thin tall grey blob is a pole), and part
 //! components (trunks, tyres, lamp heads, sign posts, fountain basins) are
 //! merged into the object they touch, so that a box covers the whole
@@ -88,9 +88,8 @@ const KEYS: [Key; 22] = [
 ];
 
 /// `(colour, key, lowest shading, highest shading)` of object parts. Dark
-/// variants
-/// of parts (bench legs, fence posts at 0.45 of the colour, car cabins at
-/// 0.8) widen the lower bound of their key.
+/// variants of parts (bench legs, fence posts at 0.45 of the colour, car
+/// cabins at 0.8) widen the lower bound of their key.
 const PALETTE: [([f64; 3], Key, f64, f64); 22] = [
     ([46.0, 125.0, 50.0], Key::Tree, 0.30, 0.97),
     ([104.0, 159.0, 56.0], Key::Bush, 0.30, 0.97),
