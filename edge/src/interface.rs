@@ -14,7 +14,7 @@ use crate::config::{CoreConfig, CoreConfigError};
 use crate::goal::{raw_target, GoalConfig, GoalRejection, RawTarget, RelationFrame};
 use crate::lift::{lift, Capture, LiftConfig, LiftRejection, Lifted, RoiScratch};
 use crate::mission::{ReplyOutcome, SemanticEvent};
-use crate::projection::{FreeSpace, Projector};
+use crate::projection::{FreeSpace, Projected, Projector};
 use crate::time::Nanos;
 
 /// Why a semantic update did not touch the anchor.
@@ -169,8 +169,9 @@ pub struct UpdateReport {
     pub lifted: Vec<Lifted>,
     /// The raw relation target's first point, when one was produced.
     pub raw_target: Option<DVec3>,
-    /// g_nav, when free-space projection succeeded.
-    pub goal: Option<DVec3>,
+    /// g_nav, when free-space projection succeeded, or the unobserved raw
+    /// target flown towards instead.
+    pub goal: Option<Projected>,
     /// The anchor after the update.
     pub anchor: Option<Anchor>,
 }
@@ -312,7 +313,7 @@ impl InterfaceCore {
             None => (first.weight, first.confidence),
         };
         Ok(self.memory.update(Candidate {
-            position: goal,
+            position: goal.position(),
             object: first.object_world,
             weight,
             confidence,
@@ -328,7 +329,7 @@ impl InterfaceCore {
 struct Trace {
     lifted: Vec<Lifted>,
     raw_target: Option<DVec3>,
-    goal: Option<DVec3>,
+    goal: Option<Projected>,
 }
 
 fn groundings<'o>(

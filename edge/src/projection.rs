@@ -1,21 +1,56 @@
 //! Free-space projection Π_F: the navigable lattice point nearest to a raw
 //! relation target, with a small pull towards the current anchor.
+//!
+//! The local map is a 30 m window around the UAV, and an object the camera
+//! sees 25 m away lies beyond it: no point near it can be known free. Such a
+//! target is not rejected, or the UAV would hover forever in sight of it. When
+//! no navigable point is found and the map holds no evidence at the raw target
+//! itself, the raw target becomes the goal, marked [`Projected::Unobserved`].
+//! The planner flies towards it and comes to rest at the last known-free
+//! point on the way; an update made from closer projects the target again.
+//! A target the map has seen, with no free point near it, is still rejected.
 
 use glam::DVec3;
 
 use crate::goal::{GoalConfig, GoalRejection, RawTarget};
-use crate::occupancy::OccupancyMap;
+use crate::occupancy::{OccupancyMap, VoxelState};
 
 /// What the projection asks of the map: known free and outside inflated
 /// obstacles. Unknown space is never navigable.
 pub trait FreeSpace {
     /// Whether `p_world` may be a goal.
     fn is_navigable(&self, p_world: DVec3) -> bool;
+    /// Whether the map holds evidence about `p_world`: inside the window and
+    /// passed or hit by a ray.
+    fn is_observed(&self, p_world: DVec3) -> bool;
 }
 
 impl FreeSpace for OccupancyMap {
     fn is_navigable(&self, p_world: DVec3) -> bool {
         OccupancyMap::is_navigable(self, p_world)
+    }
+
+    fn is_observed(&self, p_world: DVec3) -> bool {
+        self.state(p_world) != VoxelState::Unknown
+    }
+}
+
+/// Where Π_F put the goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Projected {
+    /// A navigable lattice point: g_nav.
+    Free(DVec3),
+    /// The raw target, where the map has no evidence yet and no navigable
+    /// point is near it: flown towards, never into (module docs).
+    Unobserved(DVec3),
+}
+
+impl Projected {
+    /// The goal point.
+    pub fn position(self) -> DVec3 {
+        match self {
+            Projected::Free(p) | Projected::Unobserved(p) => p,
+        }
     }
 }
 
@@ -90,43 +125,62 @@ impl Projector {
         best.map(|(p, _)| p)
     }
 
-    /// Resolves a raw target to a navigable goal. For a ring (`around`), the
-    /// free candidate with the least cost wins, where cost is the arc from the
+    /// Resolves a raw target to a goal. For a ring (`around`), the free
+    /// candidate with the least cost wins, where cost is the arc from the
     /// incoming direction plus λ·(anchor motion); when no candidate is free
-    /// itself, the incoming-side candidate is projected.
+    /// itself, the incoming-side candidate is projected. A target with no
+    /// navigable point near it is [`Projected::Unobserved`] when the map
+    /// has not seen it, else rejected.
     pub fn resolve(
         &self,
         raw: &RawTarget,
         anchor: Option<DVec3>,
         map: &impl FreeSpace,
-    ) -> Result<DVec3, GoalRejection> {
-        let no_goal = GoalRejection::NoFreeGoal {
-            radius_m: self.config.max_search_radius_m,
-        };
-        match raw {
-            RawTarget::Point(p) => self.project(*p, anchor, map).ok_or(no_goal),
+    ) -> Result<Projected, GoalRejection> {
+        let target = match raw {
+            RawTarget::Point(p) => *p,
             RawTarget::Ring(candidates) => {
-                let step = std::f64::consts::TAU * self.config.around_radius_m
-                    / candidates.len().max(1) as f64;
-                let lambda = self.config.smoothness_weight;
-                let free = candidates
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, c)| self.config.in_band(**c) && map.is_navigable(**c))
-                    .map(|(i, c)| {
-                        // Candidate i sits ⌈i/2⌉ steps from the incoming direction.
-                        let arc = step * i.div_ceil(2) as f64;
-                        let cost = arc + anchor.map_or(0.0, |a| lambda * (*c - a).length());
-                        (*c, cost)
-                    })
-                    .min_by(|a, b| a.1.total_cmp(&b.1));
-                if let Some((c, _)) = free {
-                    return Ok(c);
+                if let Some(c) = self.free_on_ring(candidates, anchor, map) {
+                    return Ok(Projected::Free(c));
                 }
-                let first = candidates.first().ok_or(no_goal.clone())?;
-                self.project(*first, anchor, map).ok_or(no_goal)
+                *candidates.first().ok_or(GoalRejection::NoFreeGoal {
+                    radius_m: self.config.max_search_radius_m,
+                })?
             }
+        };
+        if let Some(p) = self.project(target, anchor, map) {
+            Ok(Projected::Free(p))
+        } else if !map.is_observed(target) {
+            Ok(Projected::Unobserved(target))
+        } else {
+            Err(GoalRejection::NoFreeGoal {
+                radius_m: self.config.max_search_radius_m,
+            })
         }
+    }
+
+    /// The least-cost ring candidate that is navigable itself.
+    fn free_on_ring(
+        &self,
+        candidates: &[DVec3],
+        anchor: Option<DVec3>,
+        map: &impl FreeSpace,
+    ) -> Option<DVec3> {
+        let step =
+            std::f64::consts::TAU * self.config.around_radius_m / candidates.len().max(1) as f64;
+        let lambda = self.config.smoothness_weight;
+        candidates
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| self.config.in_band(**c) && map.is_navigable(**c))
+            .map(|(i, c)| {
+                // Candidate i sits ⌈i/2⌉ steps from the incoming direction.
+                let arc = step * i.div_ceil(2) as f64;
+                let cost = arc + anchor.map_or(0.0, |a| lambda * (*c - a).length());
+                (*c, cost)
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(c, _)| c)
     }
 
     /// Number of lattice offsets searched at most.

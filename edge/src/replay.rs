@@ -59,12 +59,16 @@ pub struct CoreInput {
     pub capture: RecordedCapture,
     /// Every free-space question of the update, in order, with its answer.
     pub free_space: Vec<FreeSpaceAnswer>,
+    /// Every "has the map seen this point" question, in order (absent in
+    /// recordings made before the question existed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub observed: Vec<FreeSpaceAnswer>,
     /// What the core decided.
     pub decision: Decision,
 }
 
-/// One free-space question: `[x, y, z]` in the world frame, and whether it
-/// was navigable.
+/// One map question: `[x, y, z]` in the world frame, and the answer
+/// (navigable, or observed).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FreeSpaceAnswer(pub [f64; 3], pub bool);
 
@@ -134,7 +138,7 @@ impl Decision {
         Decision {
             kind: report.outcome.kind().to_owned(),
             outcome: format!("{:?}", report.outcome),
-            goal: report.goal.map(|g| g.to_array()),
+            goal: report.goal.map(|g| g.position().to_array()),
             anchor: report.anchor.map(|a| a.position.to_array()),
             regrounding_requested: report.regrounding_requested,
         }
@@ -162,7 +166,16 @@ impl RecordedPose {
 /// question. `is_navigable` takes `&self`, hence the `RefCell`.
 pub struct Taped<'a, M: FreeSpace> {
     map: &'a M,
-    tape: RefCell<Vec<FreeSpaceAnswer>>,
+    tape: RefCell<Tape>,
+}
+
+/// The questions one update asked of the map, with their answers.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Tape {
+    /// `is_navigable`, in order.
+    pub navigable: Vec<FreeSpaceAnswer>,
+    /// `is_observed`, in order.
+    pub observed: Vec<FreeSpaceAnswer>,
 }
 
 impl<'a, M: FreeSpace> Taped<'a, M> {
@@ -170,12 +183,12 @@ impl<'a, M: FreeSpace> Taped<'a, M> {
     pub fn new(map: &'a M) -> Self {
         Taped {
             map,
-            tape: RefCell::new(Vec::new()),
+            tape: RefCell::new(Tape::default()),
         }
     }
 
     /// The questions and answers, in order.
-    pub fn into_tape(self) -> Vec<FreeSpaceAnswer> {
+    pub fn into_tape(self) -> Tape {
         self.tape.into_inner()
     }
 }
@@ -185,24 +198,45 @@ impl<M: FreeSpace> FreeSpace for Taped<'_, M> {
         let answer = self.map.is_navigable(p_world);
         self.tape
             .borrow_mut()
+            .navigable
+            .push(FreeSpaceAnswer(p_world.to_array(), answer));
+        answer
+    }
+
+    fn is_observed(&self, p_world: DVec3) -> bool {
+        let answer = self.map.is_observed(p_world);
+        self.tape
+            .borrow_mut()
+            .observed
             .push(FreeSpaceAnswer(p_world.to_array(), answer));
         answer
     }
 }
 
 /// The map of a replay: answers from the tape; a question the recording
-/// does not hold is answered "not navigable" and counted.
+/// does not hold is answered "not navigable" (or "observed": the answer that
+/// keeps the old rejection) and counted.
 struct Played {
-    answers: HashMap<[u64; 3], bool>,
+    navigable: HashMap<[u64; 3], bool>,
+    observed: HashMap<[u64; 3], bool>,
     unrecorded: Cell<usize>,
 }
 
 impl Played {
-    fn new(tape: &[FreeSpaceAnswer]) -> Self {
+    fn new(input: &CoreInput) -> Self {
+        let table = |tape: &[FreeSpaceAnswer]| tape.iter().map(|a| (bits(a.0), a.1)).collect();
         Played {
-            answers: tape.iter().map(|a| (bits(a.0), a.1)).collect(),
+            navigable: table(&input.free_space),
+            observed: table(&input.observed),
             unrecorded: Cell::new(0),
         }
+    }
+
+    fn answer(&self, table: &HashMap<[u64; 3], bool>, p: DVec3, unrecorded: bool) -> bool {
+        table.get(&bits(p.to_array())).copied().unwrap_or_else(|| {
+            self.unrecorded.set(self.unrecorded.get() + 1);
+            unrecorded
+        })
     }
 }
 
@@ -212,13 +246,11 @@ fn bits(p: [f64; 3]) -> [u64; 3] {
 
 impl FreeSpace for Played {
     fn is_navigable(&self, p_world: DVec3) -> bool {
-        match self.answers.get(&bits(p_world.to_array())) {
-            Some(answer) => *answer,
-            None => {
-                self.unrecorded.set(self.unrecorded.get() + 1);
-                false
-            }
-        }
+        self.answer(&self.navigable, p_world, false)
+    }
+
+    fn is_observed(&self, p_world: DVec3) -> bool {
+        self.answer(&self.observed, p_world, true)
     }
 }
 
@@ -229,7 +261,7 @@ impl CoreInput {
         reply: &GroundingReply,
         clause_reset: bool,
         capture: &Capture<'_>,
-        free_space: Vec<FreeSpaceAnswer>,
+        tape: Tape,
         report: &UpdateReport,
     ) -> Self {
         let grounding = capture.framing.grounding_size();
@@ -245,7 +277,8 @@ impl CoreInput {
                 world_from_body: RecordedPose::of(&capture.world_from_body),
                 depth: depth_under_boxes(&reply.outcome, capture),
             },
-            free_space,
+            free_space: tape.navigable,
+            observed: tape.observed,
             decision: Decision::of(report),
         }
     }
@@ -372,7 +405,7 @@ impl Replayer {
         if input.clause_reset {
             core.reset_clause();
         }
-        let map = Played::new(&input.free_space);
+        let map = Played::new(input);
         let report = core.process(&reply.outcome, &capture, &map);
         Ok(UpdateCheck {
             request_id: input.request_id,

@@ -147,7 +147,9 @@ fn front_of_an_object_is_accepted_at_the_hand_computed_goal() {
     assert!((lifted.object_world - DVec3::new(9.0, 0.0, 2.0)).length() < 2e-3);
     let raw = report.raw_target.unwrap();
     assert!((raw - DVec3::new(7.0, 0.0, 2.0)).length() < 2e-3);
-    let goal = report.goal.unwrap();
+    let Some(Projected::Free(goal)) = report.goal else {
+        panic!("{report:?}");
+    };
     assert!((goal - raw).length() < 0.3, "{goal:?}");
     assert!(map.is_navigable(goal));
     assert_eq!(report.anchor.unwrap().position, goal);
@@ -169,13 +171,58 @@ fn behind_an_obstacle_is_projected_into_seen_free_space() {
     assert_eq!(map.state(DVec3::new(11.0, 0.0, 2.0)), VoxelState::Unknown);
     match report.outcome {
         UpdateOutcome::Anchor(AnchorDecision::Accepted) => {
-            let goal = report.goal.unwrap();
+            let Some(Projected::Free(goal)) = report.goal else {
+                panic!("{report:?}");
+            };
             assert!(map.is_navigable(goal));
             assert!((goal - report.raw_target.unwrap()).length() <= 6.0);
         }
         UpdateOutcome::Rejected(RejectReason::Goal(GoalRejection::NoFreeGoal { .. })) => {}
         other => panic!("{other:?}"),
     }
+}
+
+#[test]
+fn an_object_beyond_the_map_window_is_flown_towards_and_projected_once_seen() {
+    // Seen 25 m ahead: the 30 m window around the UAV ends 15 m out, so
+    // nothing near the object can be known free.
+    let map = mapped(&[]);
+    let depth = plane(25.0);
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
+    let report = core.process(
+        &grounded(Relation::Front, [448.0, 448.0], 0.9),
+        &capture(&depth, 0),
+        &map,
+    );
+    assert_eq!(report.outcome.kind(), "accepted", "{report:?}");
+    let raw = report.raw_target.unwrap();
+    assert!(
+        (raw - DVec3::new(23.0, 0.0, 2.0)).length() < 1e-2,
+        "{raw:?}"
+    );
+    assert!(!map.contains(raw));
+    assert_eq!(report.goal, Some(Projected::Unobserved(raw)));
+    assert_eq!(report.anchor.unwrap().position, raw);
+    // The same view from 12 m closer, with the map around it seen: the
+    // goal is projected into free space and fused into the anchor.
+    let closer = DVec3::new(12.0, 0.0, UAV.z);
+    let mut seen = OccupancyMap::new(OccupancyConfig::default()).unwrap();
+    seen.recenter(closer).unwrap();
+    let lidar = Pose::new(closer, DQuat::IDENTITY).unwrap();
+    seen.insert_scan(&sweep(&[], closer), &lidar, 0).unwrap();
+    let depth = plane(13.0);
+    let mut near = capture(&depth, 1);
+    near.world_from_body = Pose::from_position_yaw(closer, 0.0).unwrap();
+    let report = core.process(
+        &grounded(Relation::Front, [448.0, 448.0], 0.9),
+        &near,
+        &seen,
+    );
+    let Some(Projected::Free(goal)) = report.goal else {
+        panic!("{report:?}");
+    };
+    assert!(seen.is_navigable(goal));
+    assert_eq!(report.outcome.kind(), "fused", "{report:?}");
 }
 
 #[test]
@@ -354,7 +401,7 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
 
     #[test]
-    fn produced_goals_are_known_free_outside_inflation_and_in_the_band(
+    fn produced_goals_are_known_free_outside_inflation_and_in_the_band_or_unseen(
         blocks in prop::collection::vec(any_block(), 0..6),
         relation in any_relation(),
         u in 200.0f64..700.0,
@@ -365,13 +412,21 @@ proptest! {
         let depth = plane(depth_m);
         let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
         let report = core.process(&grounded(relation, [u, v], 0.9), &capture(&depth, 0), &map);
-        if let Some(goal) = report.goal {
-            prop_assert_eq!(map.state(goal), VoxelState::Free);
-            prop_assert!(!map.is_inflated_occupied(goal));
-            prop_assert!(map.distance_to_obstacle(goal, 1.0) > 0.45 - 0.2 * 3f64.sqrt() / 2.0);
-            prop_assert!((0.8..=8.0).contains(&goal.z));
-        } else {
+        match report.goal {
+            Some(Projected::Free(goal)) => {
+                prop_assert_eq!(map.state(goal), VoxelState::Free);
+                prop_assert!(!map.is_inflated_occupied(goal));
+                prop_assert!(map.distance_to_obstacle(goal, 1.0) > 0.45 - 0.2 * 3f64.sqrt() / 2.0);
+                prop_assert!((0.8..=8.0).contains(&goal.z));
+            }
+            // Flown towards only: the map knows nothing there.
+            Some(Projected::Unobserved(goal)) => {
+                prop_assert_eq!(map.state(goal), VoxelState::Unknown);
+                prop_assert!((0.8..=8.0).contains(&goal.z));
+            }
+            None => {
             prop_assert!(matches!(report.outcome, UpdateOutcome::Rejected(_)));
+            }
         }
     }
 }

@@ -54,6 +54,7 @@ use crate::mission::{
 };
 use crate::occupancy::{ConfigError, OccupancyMap, RecenterError, ScanError, ScanReport};
 use crate::planner::{PlanError, PlanOutcome, Planner, VehicleState as PlanState};
+use crate::projection::Projected;
 use crate::px4::{FlightMode, LinkStatus, Setpoint, VehicleState};
 use crate::replay::{CoreInput, Taped};
 use crate::schedule::{ScheduleConfigError, ScheduleInputs, SemanticScheduler};
@@ -399,6 +400,10 @@ impl Pilot {
             map.into_tape(),
             &report,
         ));
+        if let Some(Projected::Unobserved(goal)) = report.goal {
+            self.counters.goals_unobserved += 1;
+            tracing::debug!(?goal, "target beyond the map's evidence: flown towards");
+        }
         self.event = Some(report.outcome.semantic_event());
         self.regrounding |= report.regrounding_requested;
         let tau = self.config.core.lift.tau_sigma_m;

@@ -23,6 +23,11 @@ pub struct PilotCounters {
     pub queries_failed: u64,
     /// Replies applied to the anchor memory (any outcome).
     pub replies: u64,
+    /// Applied replies whose target lay where the map had no evidence yet
+    /// (beyond the window or unseen), so the goal is flown towards
+    /// unverified.
+    #[serde(default)]
+    pub goals_unobserved: u64,
     /// Replies discarded: late, unknown or for an ended clause.
     pub replies_discarded: u64,
     /// Queries given up at the edge's deadline, or earlier when they ended

@@ -3,11 +3,29 @@ use crate::geometry::Pose;
 use crate::occupancy::{OccupancyConfig, OccupancyMap};
 use glam::Vec3;
 
-/// A map given by a predicate, for exact tests of the search.
+/// A map given by a predicate, for exact tests of the search; it has seen
+/// everything.
 struct Predicate<F: Fn(DVec3) -> bool>(F);
 
 impl<F: Fn(DVec3) -> bool> FreeSpace for Predicate<F> {
     fn is_navigable(&self, p: DVec3) -> bool {
+        (self.0)(p)
+    }
+
+    fn is_observed(&self, _: DVec3) -> bool {
+        true
+    }
+}
+
+/// A map that has seen only the points `seen` admits, none of them free.
+struct Unseen<F: Fn(DVec3) -> bool>(F);
+
+impl<F: Fn(DVec3) -> bool> FreeSpace for Unseen<F> {
+    fn is_navigable(&self, _: DVec3) -> bool {
+        false
+    }
+
+    fn is_observed(&self, p: DVec3) -> bool {
         (self.0)(p)
     }
 }
@@ -58,9 +76,37 @@ fn no_free_point_within_six_metres_rejects() {
         .unwrap_err();
     assert_eq!(err, GoalRejection::NoFreeGoal { radius_m: 6.0 });
     let map = Predicate(move |p: DVec3| (p - raw).length() > 5.9);
-    assert!(projector()
-        .resolve(&RawTarget::Point(raw), None, &map)
-        .is_ok());
+    assert!(matches!(
+        projector().resolve(&RawTarget::Point(raw), None, &map),
+        Ok(Projected::Free(_))
+    ));
+}
+
+#[test]
+fn a_target_the_map_has_not_seen_is_flown_towards_and_a_seen_one_is_rejected() {
+    let raw = DVec3::new(20.0, 0.0, 3.0);
+    // Nothing near it is free: unseen, it is kept as the goal …
+    let goal = projector().resolve(&RawTarget::Point(raw), None, &Unseen(|_| false));
+    assert_eq!(goal, Ok(Projected::Unobserved(raw)));
+    // … but a blocked target the map has seen has no goal.
+    let goal = projector().resolve(&RawTarget::Point(raw), None, &Unseen(|_| true));
+    assert_eq!(goal, Err(GoalRejection::NoFreeGoal { radius_m: 6.0 }));
+    // Only the raw target's own voxel decides: seen neighbours do not.
+    let goal = projector().resolve(
+        &RawTarget::Point(raw),
+        None,
+        &Unseen(move |p: DVec3| p != raw),
+    );
+    assert_eq!(goal, Ok(Projected::Unobserved(raw)));
+}
+
+#[test]
+fn an_unseen_ring_keeps_its_incoming_side_candidate() {
+    let ring: Vec<DVec3> = (0..8)
+        .map(|i| DVec3::new(20.0 + f64::from(i), 0.0, 2.0))
+        .collect();
+    let goal = projector().resolve(&RawTarget::Ring(ring.clone()), None, &Unseen(|_| false));
+    assert_eq!(goal, Ok(Projected::Unobserved(ring[0])));
 }
 
 #[test]
@@ -111,30 +157,29 @@ fn around_picks_the_free_candidate_nearest_the_incoming_side() {
     // step away, the anchor decides; 3 is two steps away.
     let blocked = ring[0];
     let map = Predicate(move |p: DVec3| (p - blocked).length() > 1e-6);
-    let goal = projector()
-        .resolve(&RawTarget::Ring(ring.clone()), Some(ring[2]), &map)
-        .unwrap();
-    assert_eq!(goal, ring[2]);
-    let goal = projector()
-        .resolve(&RawTarget::Ring(ring.clone()), Some(ring[1]), &map)
-        .unwrap();
-    assert_eq!(goal, ring[1]);
+    let goal = projector().resolve(&RawTarget::Ring(ring.clone()), Some(ring[2]), &map);
+    assert_eq!(goal, Ok(Projected::Free(ring[2])));
+    let goal = projector().resolve(&RawTarget::Ring(ring.clone()), Some(ring[1]), &map);
+    assert_eq!(goal, Ok(Projected::Free(ring[1])));
     // All blocked: the incoming-side candidate is projected.
     let ring_copy = ring.clone();
     let map = Predicate(move |p: DVec3| ring_copy.iter().all(|c| (p - *c).length() > 1e-6));
     let goal = projector()
         .resolve(&RawTarget::Ring(ring.clone()), None, &map)
-        .unwrap();
+        .unwrap()
+        .position();
     assert!(((goal - ring[0]).length() - 0.25).abs() < 1e-9);
 }
 
 #[test]
-fn unknown_space_of_a_real_map_is_never_a_goal() {
+fn unknown_space_of_a_real_map_is_never_projected_into() {
+    // A map with no scan: no lattice point is free, so the raw target is
+    // only flown towards, and says so.
     let map = OccupancyMap::new(OccupancyConfig::default()).unwrap();
-    let err = projector()
-        .resolve(&RawTarget::Point(DVec3::new(1.0, 0.0, 2.0)), None, &map)
-        .unwrap_err();
-    assert!(matches!(err, GoalRejection::NoFreeGoal { .. }));
+    let raw = DVec3::new(1.0, 0.0, 2.0);
+    assert_eq!(projector().project(raw, None, &map), None);
+    let goal = projector().resolve(&RawTarget::Point(raw), None, &map);
+    assert_eq!(goal, Ok(Projected::Unobserved(raw)));
 }
 
 #[test]
@@ -150,9 +195,11 @@ fn on_a_real_map_the_goal_is_known_free_and_outside_inflation() {
     }
     map.insert_scan(&points, &lidar, 0).unwrap();
     // Raw target on the wall: pushed back into free space, out of the 0.45 m inflation.
-    let goal = projector()
-        .resolve(&RawTarget::Point(DVec3::new(6.0, 0.0, 2.0)), None, &map)
-        .unwrap();
+    let Ok(Projected::Free(goal)) =
+        projector().resolve(&RawTarget::Point(DVec3::new(6.0, 0.0, 2.0)), None, &map)
+    else {
+        panic!("the wall is seen: the goal must be projected");
+    };
     assert!(map.is_navigable(goal));
     assert!(goal.x < 6.0 - 0.45, "{goal:?}");
     assert!(map.distance_to_obstacle(goal, 2.0) >= 0.45);

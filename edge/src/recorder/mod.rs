@@ -60,6 +60,7 @@ use crate::anchor::AnchorDecision;
 use crate::geometry::Pose;
 use crate::interface::{UpdateOutcome, UpdateReport};
 use crate::mission::Transition;
+use crate::projection::Projected;
 use crate::replay::{CoreInput, CoreStart};
 use crate::time::{secs, Nanos};
 
@@ -167,6 +168,7 @@ fn schema_of(name: &str) -> Option<Value> {
                 "referents": {"type": "array", "items": {"type": "object"}},
                 "raw_target": vec3(),
                 "goal": vec3(),
+                "goal_observed": {"type": ["boolean", "null"]},
                 "anchor": vec3(),
                 "anchor_refreshed_at_ns": {"type": ["integer", "null"]},
             }),
@@ -405,7 +407,8 @@ impl<W: Write + Seek> Recorder<W> {
             "regrounding_requested": report.regrounding_requested,
             "referents": referents,
             "raw_target": report.raw_target.map(xyz),
-            "goal": report.goal.map(xyz),
+            "goal": report.goal.map(|g| xyz(g.position())),
+            "goal_observed": report.goal.map(|g| matches!(g, Projected::Free(_))),
             "anchor": report.anchor.map(|a| xyz(a.position)),
             "anchor_refreshed_at_ns": report.anchor.map(|a| a.refreshed_at),
         });
@@ -417,8 +420,8 @@ impl<W: Write + Seek> Recorder<W> {
         if let Some(p) = report.raw_target {
             spheres.push(sphere(p, 0.3, RAW_TARGET));
         }
-        if let Some(p) = report.goal {
-            spheres.push(sphere(p, 0.35, GOAL));
+        if let Some(g) = report.goal {
+            spheres.push(sphere(g.position(), 0.35, GOAL));
         }
         if let Some(a) = report.anchor {
             spheres.push(sphere(a.position, 0.6, ANCHOR));

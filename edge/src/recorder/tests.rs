@@ -106,7 +106,7 @@ fn report() -> UpdateReport {
         regrounding_requested: false,
         lifted: Vec::new(),
         raw_target: Some(DVec3::new(10.0, 2.0, 1.5)),
-        goal: Some(DVec3::new(10.0, 2.25, 1.5)),
+        goal: Some(Projected::Free(DVec3::new(10.0, 2.25, 1.5))),
         anchor: Some(Anchor {
             position: DVec3::new(9.8, 2.1, 1.5),
             refreshed_at: 3 * S,

@@ -100,6 +100,11 @@ impl FreeSpace for EndpointSpace<'_> {
     fn is_navigable(&self, p_world: DVec3) -> bool {
         endpoint_free(self.world, self.band, p_world)
     }
+
+    /// The truth knows the whole scene.
+    fn is_observed(&self, _: DVec3) -> bool {
+        true
+    }
 }
 
 /// Whether `p` may be an endpoint (see [`EndpointSpace`]).
@@ -307,7 +312,8 @@ impl Truth {
         let goal = self
             .projector
             .resolve(&raw, None, &space)
-            .map_err(|_| TruthError::NoFreeEndpoint)?;
+            .map_err(|_| TruthError::NoFreeEndpoint)?
+            .position();
         let wanted = match &raw {
             RawTarget::Point(p) => *p,
             // The ring's cost is the arc from the incoming side; the shift
