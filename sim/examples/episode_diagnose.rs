@@ -19,7 +19,7 @@ use fly0_sim::episode::Episode;
 use fly0_sim::flight::{FlightConfig, FlightLog};
 use fly0_sim::metrics::EpisodeMetrics;
 use fly0_sim::mllm::Profile;
-use fly0_sim::runner::{fly_episode, run_seed, RunOptions};
+use fly0_sim::runner::{fly_episode, run_all, run_seed, RunOptions};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -34,35 +34,65 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let options = RunOptions {
         seeds: 1,
         profile: Profile::default_profile(),
-        threads: 1,
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         flight,
         base_dir: file
             .parent()
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf),
     };
-    let mut ends: BTreeMap<String, u32> = BTreeMap::new();
-    for (index, episode) in episodes.iter().enumerate() {
-        if !ids.is_empty() && !ids.contains(&episode.id) {
-            continue;
+    // Each episode keeps the seed its index gives it in `fly0-sim run`.
+    let flown: Vec<(usize, FlightLog, EpisodeMetrics)> = if ids.is_empty() {
+        run_all(&episodes, &options, |_, _, _| {})?
+            .into_iter()
+            .map(|r| (r.episode, r.log, r.metrics))
+            .collect()
+    } else {
+        let mut flown = Vec::new();
+        for (index, episode) in episodes.iter().enumerate() {
+            if ids.contains(&episode.id) {
+                let (log, metrics) = fly_episode(episode, run_seed(index, 0), 0, &options)?;
+                flown.push((index, log, metrics));
+            }
         }
-        let (log, metrics) = fly_episode(episode, run_seed(index, 0), 0, &options)?;
-        let end = verdict(&log, &metrics);
+        flown
+    };
+    let mut ends: BTreeMap<String, u32> = BTreeMap::new();
+    for (index, log, metrics) in &flown {
+        let episode = &episodes[*index];
+        let end = verdict(log, metrics);
         *ends.entry(end.clone()).or_default() += 1;
         println!(
-            "{} {:?} {end}: NE {:.1} m, {:.1} s, {} queries, outcomes {:?}",
+            "{} {:?} {end}: NE {:.1} m, {:.1} s, {} queries, last anchor off by {}, last transition {}, outcomes {:?}",
             episode.id,
             episode.instruction_type,
             metrics.navigation_error_m,
             log.duration_s,
             metrics.semantic_queries,
+            last_anchor_error(episode, log).map_or("-".to_owned(), |e| format!("{e:.1} m")),
+            log.transitions
+                .last()
+                .map_or("-".to_owned(), |t| format!("{:?}", t.reason)),
             log.outcomes
         );
         if !ids.is_empty() {
-            details(episode, &log);
+            details(episode, log);
         }
     }
     println!("ends: {ends:?}");
     Ok(())
+}
+
+/// How far the last anchor held was from its clause's true endpoint.
+fn last_anchor_error(episode: &Episode, log: &FlightLog) -> Option<f64> {
+    let sample = log.samples.iter().rev().find(|s| s.anchor_m.is_some())?;
+    let truth = episode.clauses.get(sample.clause)?.endpoint_m;
+    let anchor = sample.anchor_m?;
+    Some(
+        (0..3)
+            .map(|i| (anchor[i] - truth[i]).powi(2))
+            .sum::<f64>()
+            .sqrt(),
+    )
 }
 
 /// One word for how the flight ended.
@@ -100,6 +130,22 @@ fn details(episode: &Episode, log: &FlightLog) {
             .map(|a| format!("[{:.1}, {:.1}, {:.1}]", a[0], a[1], a[2]))
             .unwrap_or_default();
         println!("  {:7.2} s  reply: {} {anchor}", to_secs(d.t_nanos), d.kind);
+    }
+    if let Some(tight) = log
+        .samples
+        .iter()
+        .min_by(|a, b| a.clearance_m.total_cmp(&b.clearance_m))
+    {
+        let p = tight.position_m;
+        println!(
+            "  least clearance {:.2} m at {:.2} s, [{:.1}, {:.1}, {:.1}], mode {:?}",
+            tight.clearance_m,
+            to_secs(tight.t_nanos),
+            p[0],
+            p[1],
+            p[2],
+            tight.mode
+        );
     }
     if let Some(last) = log.samples.last() {
         let p = last.position_m;
