@@ -142,6 +142,30 @@ pub enum GoalRejection {
     },
 }
 
+/// Where a relation's offset starts. `left` and `right` start at the side of
+/// the grounded region, `half_width_m` out along ±e_l: a 2 m standoff to the
+/// side of a 10 m building is beside the building, not in front of its face
+/// (the paper's offsets are from g_obj, which for an object wider than the
+/// standoff leaves the target in front of it). Every other relation starts
+/// at g_obj.
+pub fn relation_origin(
+    relation: Relation,
+    object: DVec3,
+    half_width_m: f64,
+    frame: &RelationFrame,
+) -> DVec3 {
+    let reach = if half_width_m.is_finite() {
+        half_width_m.max(0.0)
+    } else {
+        0.0
+    };
+    match relation {
+        Relation::Left => object + reach * frame.left,
+        Relation::Right => object - reach * frame.left,
+        _ => object,
+    }
+}
+
 /// The raw relation target `g_obj + Δ(r, ψ, R)`, clamped to the altitude band.
 pub fn raw_target(
     relation: Relation,

@@ -11,7 +11,9 @@ use thiserror::Error;
 
 use crate::anchor::{Anchor, AnchorDecision, AnchorMemory, Candidate};
 use crate::config::{CoreConfig, CoreConfigError};
-use crate::goal::{raw_target, GoalConfig, GoalRejection, RawTarget, RelationFrame};
+use crate::goal::{
+    raw_target, relation_origin, GoalConfig, GoalRejection, RawTarget, RelationFrame,
+};
 use crate::lift::{lift, Capture, LiftConfig, LiftRejection, Lifted, RoiScratch};
 use crate::mission::{ReplyOutcome, SemanticEvent};
 use crate::projection::{FreeSpace, Projected, Projector};
@@ -290,9 +292,15 @@ impl InterfaceCore {
         };
         let body = capture.world_from_body;
         let frame = RelationFrame::freeze(body.translation(), body.yaw_rad(), first.object_world);
-        let raw = raw_target(
+        let origin = relation_origin(
             grounding.relation(),
             first.object_world,
+            first.half_width_m,
+            &frame,
+        );
+        let raw = raw_target(
+            grounding.relation(),
+            origin,
             second_lifted.map(|l| l.object_world),
             &frame,
             &self.goal,

@@ -363,6 +363,9 @@ pub struct Lifted {
     pub stats: RoiStats,
     /// The patch side used, grounding px.
     pub patch_side_px: u32,
+    /// Half the box's width at the median depth, m: how far the grounded
+    /// region reaches to either side of g_obj (for `left` / `right`).
+    pub half_width_m: f64,
     /// Model-reported confidence c.
     pub confidence: f64,
     /// Semantic-geometric confidence w.
@@ -421,11 +424,19 @@ pub fn lift(
         .intrinsics
         .back_project(centre.x, centre.y, stats.median_m);
     let world_from_camera = capture.world_from_body.compose(&capture.body_from_camera);
+    let side = |x: f64| {
+        let p = capture.framing.to_camera(PixelPoint {
+            x,
+            y: bbox.center().y,
+        });
+        capture.intrinsics.back_project(p.x, p.y, stats.median_m)
+    };
     Ok(Lifted {
         object_world: world_from_camera.transform_point(in_camera),
         camera_world: world_from_camera.translation(),
         stats,
         patch_side_px,
+        half_width_m: 0.5 * side(bbox.x1).distance(side(bbox.x2)),
         confidence,
         weight,
     })

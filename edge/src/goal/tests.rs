@@ -69,6 +69,39 @@ fn left_uses_the_heading_frozen_at_grounding_time() {
 }
 
 #[test]
+fn left_and_right_start_at_the_side_of_the_grounded_region() {
+    let f = frame();
+    // A 6 m wide object: its left side is 3 m out along e_l (north), its
+    // right side 3 m south; the 2 m standoff is added beyond that.
+    let left = relation_origin(Relation::Left, OBJECT, 3.0, &f);
+    assert!(close(left, DVec3::new(10.0, 3.0, 1.0)), "{left:?}");
+    assert!(close(
+        point_of(Relation::Left, left),
+        DVec3::new(10.0, 5.0, 1.0)
+    ));
+    let right = relation_origin(Relation::Right, OBJECT, 3.0, &f);
+    assert!(close(
+        point_of(Relation::Right, right),
+        DVec3::new(10.0, -5.0, 1.0)
+    ));
+    // Every other relation starts at g_obj, and a width that is not a
+    // length (NaN, negative) moves nothing.
+    for r in [
+        Relation::Front,
+        Relation::Behind,
+        Relation::Above,
+        Relation::None,
+    ] {
+        assert_eq!(relation_origin(r, OBJECT, 3.0, &f), OBJECT);
+    }
+    assert_eq!(
+        relation_origin(Relation::Left, OBJECT, f64::NAN, &f),
+        OBJECT
+    );
+    assert_eq!(relation_origin(Relation::Left, OBJECT, -1.0, &f), OBJECT);
+}
+
+#[test]
 fn targets_are_clamped_to_the_altitude_band() {
     // The front of a car whose centroid is 0.5 m up is flown at 0.8 m.
     assert_eq!(point_of(Relation::Front, DVec3::new(10.0, 0.0, 0.5)).z, 0.8);

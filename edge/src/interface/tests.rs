@@ -147,6 +147,8 @@ fn front_of_an_object_is_accepted_at_the_hand_computed_goal() {
     assert!((lifted.object_world - DVec3::new(9.0, 0.0, 2.0)).length() < 2e-3);
     let raw = report.raw_target.unwrap();
     assert!((raw - DVec3::new(7.0, 0.0, 2.0)).length() < 2e-3);
+    // The 120 px box at 9 m with f = 448 px: 60 · 9 / 448 m to each side.
+    assert!((lifted.half_width_m - 60.0 * 9.0 / 448.0).abs() < 2e-3);
     let Some(Projected::Free(goal)) = report.goal else {
         panic!("{report:?}");
     };
@@ -155,6 +157,24 @@ fn front_of_an_object_is_accepted_at_the_hand_computed_goal() {
     assert_eq!(report.anchor.unwrap().position, goal);
     assert!(!report.regrounding_requested);
     assert_eq!(report.outcome.target_visible(), Some(true));
+}
+
+#[test]
+fn left_of_an_object_is_two_metres_beyond_its_grounded_side() {
+    let map = mapped(&[car()]);
+    let depth = plane(9.0);
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
+    let report = core.process(
+        &grounded(Relation::Left, [448.0, 448.0], 0.9),
+        &capture(&depth, 0),
+        &map,
+    );
+    // g_obj (9, 0, 2); the box reaches 60 · 9 / 448 ≈ 1.21 m to the left
+    // (north, facing east); 2 m beyond that.
+    let raw = report.raw_target.unwrap();
+    let want = DVec3::new(9.0, 60.0 * 9.0 / 448.0 + 2.0, 2.0);
+    assert!((raw - want).length() < 2e-3, "{raw:?}");
+    assert_eq!(report.outcome.kind(), "accepted", "{report:?}");
 }
 
 #[test]

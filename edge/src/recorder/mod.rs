@@ -396,6 +396,7 @@ impl<W: Write + Seek> Recorder<W> {
                     "confidence": l.confidence,
                     "weight": l.weight,
                     "patch_side_px": l.patch_side_px,
+                    "half_width_m": l.half_width_m,
                 })
             })
             .collect();

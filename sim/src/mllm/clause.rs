@@ -162,8 +162,12 @@ const RELATIONS: &[(&str, Relation)] = &[
     ("rear of", Relation::Behind),
     ("far side of", Relation::Behind),
     ("behind", Relation::Behind),
+    ("on the left of", Relation::Left),
+    ("left hand side of", Relation::Left),
     ("left of", Relation::Left),
     ("left side of", Relation::Left),
+    ("on the right of", Relation::Right),
+    ("right hand side of", Relation::Right),
     ("right of", Relation::Right),
     ("right side of", Relation::Right),
     ("on top of", Relation::Above),
@@ -175,6 +179,7 @@ const RELATIONS: &[(&str, Relation)] = &[
     ("below", Relation::Below),
     ("under", Relation::Below),
     ("next to", Relation::Near),
+    ("approach", Relation::Near),
     ("close to", Relation::Near),
     ("near", Relation::Near),
     ("beside", Relation::Near),
@@ -187,6 +192,18 @@ const RELATIONS: &[(&str, Relation)] = &[
     ("through", Relation::Inside),
     ("within", Relation::Inside),
     ("between", Relation::Between),
+];
+
+/// Possessive relation phrases right after the head noun ("the fountain's
+/// rear": the apostrophe splits off an `s`).
+const POSSESSIVES: &[(&str, Relation)] = &[
+    ("s front", Relation::Front),
+    ("s rear", Relation::Behind),
+    ("s back", Relation::Behind),
+    ("s left side", Relation::Left),
+    ("s left", Relation::Left),
+    ("s right side", Relation::Right),
+    ("s right", Relation::Right),
 ];
 
 /// Disambiguating phrases (after the head noun, before a second noun).
@@ -361,6 +378,12 @@ pub fn understand(clause: &str, referent: Option<&str>) -> Option<Query> {
     // After the head: a hint ("on the left") or a relation and second noun.
     let mut anchor = None;
     let mut j = at + len;
+    if relation.is_none() {
+        if let Some((r, n)) = find(&w, j, POSSESSIVES) {
+            relation = Some(r);
+            j += n;
+        }
+    }
     let mut pending: Option<Spatial> = None;
     let mut anchor_color = None;
     let mut is_between = relation == Some(Relation::Between);
@@ -470,7 +493,7 @@ mod tests {
                 "approach the bench near the statue",
                 Bench,
                 None,
-                R::None,
+                R::Near,
                 Some((Spatial::Near, Statue)),
                 None,
             ),
@@ -528,7 +551,39 @@ mod tests {
             ),
             ("stop below the sign", Sign, None, R::Below, None, None),
             ("Fly to the FOUNTAIN.", Fountain, None, R::None, None, None),
-            ("approach the person", Pedestrian, None, R::None, None, None),
+            ("approach the person", Pedestrian, None, R::Near, None, None),
+            (
+                "go to the fountain's rear",
+                Fountain,
+                None,
+                R::Behind,
+                None,
+                None,
+            ),
+            (
+                "fly to the red car's left side",
+                Car,
+                Some("red"),
+                R::Left,
+                None,
+                None,
+            ),
+            (
+                "hover on the right of the bench",
+                Bench,
+                None,
+                R::Right,
+                None,
+                None,
+            ),
+            (
+                "move to the left-hand side of the gate",
+                Gate,
+                None,
+                R::Left,
+                None,
+                None,
+            ),
         ];
         for (clause, class, color, relation, anchor, hint) in table {
             let got = q(clause);
