@@ -131,16 +131,22 @@ fn grounded(relation: Relation, centre: [f64; 2], confidence: f64) -> Outcome {
     }
 }
 
+/// The first update of a fresh core: a confident grounding of `relation` at
+/// the image centre, seen on a wall of depth 9 m.
+fn first_update(relation: Relation, map: &OccupancyMap) -> UpdateReport {
+    let depth = plane(9.0);
+    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
+    core.process(
+        &grounded(relation, [448.0, 448.0], 0.9),
+        &capture(&depth, 0),
+        map,
+    )
+}
+
 #[test]
 fn front_of_an_object_is_accepted_at_the_hand_computed_goal() {
     let map = mapped(&[car()]);
-    let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
-    let report = core.process(
-        &grounded(Relation::Front, [448.0, 448.0], 0.9),
-        &capture(&depth, 0),
-        &map,
-    );
+    let report = first_update(Relation::Front, &map);
     assert_eq!(report.outcome.kind(), "accepted", "{report:?}");
     // g_obj = camera + 9 m forward = (9, 0, 2); front = +2 e_vis = (7, 0, 2).
     let lifted = report.lifted[0];
@@ -162,13 +168,7 @@ fn front_of_an_object_is_accepted_at_the_hand_computed_goal() {
 #[test]
 fn left_of_an_object_is_two_metres_beyond_its_grounded_side() {
     let map = mapped(&[car()]);
-    let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
-    let report = core.process(
-        &grounded(Relation::Left, [448.0, 448.0], 0.9),
-        &capture(&depth, 0),
-        &map,
-    );
+    let report = first_update(Relation::Left, &map);
     // g_obj (9, 0, 2); the box reaches 60 · 9 / 448 ≈ 1.21 m to the left
     // (north, facing east); 2 m beyond that.
     let raw = report.raw_target.unwrap();
@@ -180,13 +180,7 @@ fn left_of_an_object_is_two_metres_beyond_its_grounded_side() {
 #[test]
 fn behind_an_obstacle_is_projected_into_seen_free_space() {
     let map = mapped(&[car()]);
-    let depth = plane(9.0);
-    let mut core = InterfaceCore::new(&CoreConfig::default()).expect("default config is valid");
-    let report = core.process(
-        &grounded(Relation::Behind, [448.0, 448.0], 0.9),
-        &capture(&depth, 0),
-        &map,
-    );
+    let report = first_update(Relation::Behind, &map);
     // The raw target (11, 0, 2) is the unseen back of the block.
     assert_eq!(map.state(DVec3::new(11.0, 0.0, 2.0)), VoxelState::Unknown);
     match report.outcome {

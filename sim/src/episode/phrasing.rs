@@ -349,20 +349,6 @@ mod tests {
     use super::*;
     use crate::mllm::clause::understand;
 
-    const RELATIONS: [Relation; 11] = [
-        Relation::None,
-        Relation::Front,
-        Relation::Behind,
-        Relation::Left,
-        Relation::Right,
-        Relation::Above,
-        Relation::Below,
-        Relation::Near,
-        Relation::Around,
-        Relation::Inside,
-        Relation::Between,
-    ];
-
     /// Every phrasing the generator writes is read back, by the simulated
     /// model's clause parser, with the relation it was written for: a model
     /// that misreads "the fountain's rear" flies the episode to the wrong
@@ -370,7 +356,7 @@ mod tests {
     #[test]
     fn the_simulated_model_reads_every_template_with_its_relation() {
         let mut misread = Vec::new();
-        for relation in RELATIONS {
+        for relation in Relation::ALL {
             for template in templates(relation)
                 .iter()
                 .chain(possessive_templates(relation))
