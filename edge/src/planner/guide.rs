@@ -187,8 +187,38 @@ pub(crate) fn cut_corners(line: &Polyline, max_cut_m: f64) -> Polyline {
     Polyline::new(pts)
 }
 
-/// Step between samples of a segment check, as a fraction of the voxel.
-const SAMPLE_FRACTION: f64 = 0.5;
+/// Points along the segment `a → b`, one inside each voxel of the grid of
+/// size `voxel_m` it passes through, in order, each with its fraction of the
+/// way: `a`, the midpoint of every piece between two crossings of voxel
+/// faces, and `b`. The inflated set is a union of voxels, so a check at a
+/// fixed step can step over a voxel whose corner the segment clips; this
+/// one cannot.
+pub(crate) fn voxel_walk(a: DVec3, b: DVec3, voxel_m: f64) -> Vec<(f64, DVec3)> {
+    let d = b - a;
+    let mut cuts = vec![0.0, 1.0];
+    for axis in 0..3 {
+        let (from, span) = (a[axis] / voxel_m, d[axis] / voxel_m);
+        if span.abs() < 1e-12 {
+            continue;
+        }
+        let (lo, hi) = (from.min(from + span), from.max(from + span));
+        let mut plane = lo.floor() + 1.0;
+        while plane < hi {
+            cuts.push((plane - from) / span);
+            plane += 1.0;
+        }
+    }
+    cuts.sort_by(f64::total_cmp);
+    let mut out = vec![(0.0, a)];
+    for w in cuts.windows(2) {
+        if w[1] > w[0] {
+            let t = 0.5 * (w[0] + w[1]);
+            out.push((t, a + d * t));
+        }
+    }
+    out.push((1.0, b));
+    out
+}
 
 /// How far from its start a path may stay in inflated space (escape rule), m.
 pub(crate) const ESCAPE_RADIUS_M: f64 = 1.0;
@@ -227,10 +257,9 @@ impl Escape {
 
 /// Whether the segment `a → b` is free, advancing `escape` along it.
 pub(crate) fn segment_free(ck: &mut Checker<'_>, a: DVec3, b: DVec3, escape: &mut Escape) -> bool {
-    let step = ck.map.voxel_size_m() * SAMPLE_FRACTION;
-    let len = (b - a).length();
-    let n = (len / step).ceil().max(1.0) as usize;
-    (0..=n).all(|k| !escape.blocked(ck, a + (b - a) * (k as f64 / n as f64)))
+    voxel_walk(a, b, ck.map.voxel_size_m())
+        .into_iter()
+        .all(|(_, p)| !escape.blocked(ck, p))
 }
 
 /// Whether a whole polyline is free under the escape rule from its start.
@@ -515,6 +544,10 @@ pub(crate) fn nearest_navigable(
     }
     best.map(|(_, c)| c)
 }
+
+/// Step between the samples of [`last_navigable_before_blocked`], as a
+/// fraction of the voxel.
+const SAMPLE_FRACTION: f64 = 0.5;
 
 /// The last navigable point of `line` before its first blocked or unknown
 /// point, scanning from the start; `None` when none is navigable.

@@ -10,7 +10,7 @@ use super::bspline::{start_control_points, Kinematics, UniformBspline, MIN_CONTR
 use super::config::PlannerConfig;
 use super::cost::{self, CostTerms, Weights};
 use super::field::ClearanceField;
-use super::guide::{Checker, Escape, Polyline};
+use super::guide::{voxel_walk, Checker, Escape, Polyline};
 use super::lbfgs::{Lbfgs, LbfgsParams, LbfgsStatus};
 use crate::occupancy::OccupancyMap;
 
@@ -260,7 +260,11 @@ pub(crate) fn limit_ratio(spline: &UniformBspline, c: &PlannerConfig) -> (f64, f
 }
 
 /// First time (s from the start) at which the spline is blocked under the
-/// escape rule from its point at `from_s`, sampled at ≤ half a voxel of travel.
+/// escape rule from its point at `from_s`. Samples lie ≤ half a voxel of
+/// travel apart, and between two samples every voxel the chord passes
+/// through is checked ([`voxel_walk`]), so a clipped voxel corner is not
+/// stepped over. The spline leaves the chord by at most `a·Δt²/8` (well
+/// under a millimetre at these steps).
 pub(crate) fn first_collision(
     map: &OccupancyMap,
     spline: &UniformBspline,
@@ -271,10 +275,26 @@ pub(crate) fn first_collision(
     let duration = spline.duration_s();
     let n = ((duration - from_s).max(0.0) / step).ceil() as usize;
     let mut ck = Checker::plain(map);
-    let mut escape = Escape::from(&mut ck, spline.evaluate(from_s).position);
-    (0..=n)
-        .map(|k| (from_s + k as f64 * step).min(duration))
-        .find(|&t| escape.blocked(&mut ck, spline.evaluate(t).position))
+    let at = |k: usize| (from_s + k as f64 * step).min(duration);
+    let mut previous = spline.evaluate(from_s).position;
+    let mut escape = Escape::from(&mut ck, previous);
+    if escape.blocked(&mut ck, previous) {
+        return Some(from_s);
+    }
+    for k in 1..=n {
+        let (t0, t1) = (at(k - 1), at(k));
+        let next = spline.evaluate(t1).position;
+        for (fraction, p) in voxel_walk(previous, next, map.voxel_size_m())
+            .into_iter()
+            .skip(1)
+        {
+            if escape.blocked(&mut ck, p) {
+                return Some(t0 + fraction * (t1 - t0));
+            }
+        }
+        previous = next;
+    }
+    None
 }
 
 /// Whether the limits hold within the tolerance.

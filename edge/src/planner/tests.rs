@@ -431,6 +431,55 @@ fn field_distance_matches_the_map_query() {
     assert!(after.is_some_and(|(_, d)| d < 0.6), "{after:?}");
 }
 
+// ----- segment checks -------------------------------------------------------
+
+fn voxel_xy(p: DVec3, voxel_m: f64) -> (i64, i64) {
+    (
+        (p.x / voxel_m).floor() as i64,
+        (p.y / voxel_m).floor() as i64,
+    )
+}
+
+#[test]
+fn the_voxel_walk_visits_a_corner_that_half_voxel_samples_step_over() {
+    // The chord crosses y = 0.2 at x = 0.19 and x = 0.2 at y = 0.21: it
+    // clips the corner of voxel (0, 1) over 14 mm.
+    let (a, b, voxel) = (DVec3::new(0.1, 0.11, 0.1), DVec3::new(0.3, 0.31, 0.1), 0.2);
+    let sampled: Vec<(i64, i64)> = (0..=3)
+        .map(|k| voxel_xy(a + (b - a) * (f64::from(k) / 3.0), voxel))
+        .collect();
+    assert!(!sampled.contains(&(0, 1)), "{sampled:?}");
+    let walked: Vec<(i64, i64)> = guide::voxel_walk(a, b, voxel)
+        .iter()
+        .map(|(_, p)| voxel_xy(*p, voxel))
+        .collect();
+    assert_eq!(walked, [(0, 0), (0, 0), (0, 1), (1, 1), (1, 1)]);
+}
+
+#[test]
+fn the_voxel_walk_steps_one_face_at_a_time_with_rising_fractions() {
+    let mut rng = SplitMix(11);
+    for _ in 0..200 {
+        let mut point = || {
+            DVec3::new(
+                rng.range(-2.0, 2.0),
+                rng.range(-2.0, 2.0),
+                rng.range(0.0, 2.0),
+            )
+        };
+        let (a, b) = (point(), point());
+        let walk = guide::voxel_walk(a, b, 0.2);
+        assert_eq!(walk.first().map(|w| w.1), Some(a));
+        assert_eq!(walk.last().map(|w| w.1), Some(b));
+        for pair in walk.windows(2) {
+            assert!(pair[0].0 <= pair[1].0, "{pair:?}");
+            let (u, v) = ((pair[0].1 / 0.2).floor(), (pair[1].1 / 0.2).floor());
+            let steps = (u - v).abs().element_sum();
+            assert!(steps <= 1.0, "{a} -> {b}: {u} to {v} skips a voxel");
+        }
+    }
+}
+
 // ----- solver ---------------------------------------------------------------
 
 #[test]
