@@ -37,6 +37,11 @@ fi
 "$FLY0_VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r tools/python-requirements.txt
 export FLY0_PYTHON="$FLY0_VENV/bin/python"
 
+# Property tests draw their cases from one fixed seed, so that a run is
+# reproducible; set PROPTEST_RNG_SEED to another integer to explore other cases
+# (a failing case is saved under proptest-regressions/ and replayed always).
+export PROPTEST_RNG_SEED="${PROPTEST_RNG_SEED:-20261221}"
+
 step "format"
 cargo fmt --all -- --check
 
