@@ -204,11 +204,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         )
                     })
                     .collect();
+                let at_truth: Vec<String> = candidates
+                    .iter()
+                    .filter(|c| {
+                        (c.bbox[0]..c.bbox[2]).contains(&truth[0])
+                            && (c.bbox[1]..c.bbox[3]).contains(&truth[1])
+                    })
+                    .map(|c| format!("{}:{}{:?}", c.class.name(), c.area, c.bbox))
+                    .collect();
                 println!(
-                    "{name}: \"{}\" err {:?} candidates {}",
+                    "{name}: \"{}\" err {:?} truth {:?} candidates {} | boxing the truth {}",
                     case.clause,
                     err.map(|e| e.round()),
-                    classes.join(" ")
+                    truth,
+                    classes.join(" "),
+                    at_truth.join(" ")
                 );
             }
         }

@@ -432,6 +432,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
         list.sort_unstable_by(|p, q| q.1.cmp(&p.1).then(p.0.cmp(&q.0)));
     }
     classify(&mut comps, &neighbours);
+    join_sign_posts(&mut comps);
     with_lamp_posts(candidates(image, &label, &comps), image)
 }
 
@@ -577,20 +578,22 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
                 let me = comps[i].clone();
                 let thin = me.w() * 3 <= me.h();
                 let dark = me.luma_sum / me.area.max(1) as f64 <= 50.0;
-                // A lamp head seen from below is in shadow and beige like a
-                // building: any small beige blob capping a thin grey pole.
+                // A lamp head caps a thin grey pole; seen from below it is
+                // in shadow and beige like a building. (A white car's
+                // sunlit panel or a statue's head has the lamp's cream,
+                // but neither is thin under its cap.)
                 let head = |c: &Comp| {
-                    c.key == Key::LampHead
-                        || (thin
-                            && c.key == Key::Building
-                            && c.area * 2 <= me.area.max(1) * 3
-                            && c.y1 <= me.y0 + me.h() / 5)
+                    thin && c.y1 <= me.y0 + me.h() / 5
+                        && (c.key == Key::LampHead
+                            || (c.key == Key::Building && c.area * 2 <= me.area.max(1) * 3))
                 };
                 let owner = |c: &Comp| match c.class {
-                    Some(Class::Sign) => thin,
+                    Some(Class::Sign) => hangs_below(&me, c),
                     Some(Class::Car | Class::Bench) => dark && me.area <= 2 * c.area,
-                    // A bicycle's dark wheels outweigh its thin frame.
-                    Some(Class::Bicycle) => dark,
+                    // A bicycle's dark wheels outweigh its thin frame, each
+                    // about four times over from the side; a black car
+                    // beside a yellow fringe of JPEG outweighs it by far more.
+                    Some(Class::Bicycle) => dark && me.area <= 8 * c.area,
                     // The grey basin is wider than the blue jet above it.
                     Some(Class::Fountain) => me.area <= 12 * c.area,
                     _ => false,
@@ -614,6 +617,49 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
                 }
             }
             _ => {}
+        }
+    }
+}
+
+/// Whether `post` could hold up the sign `plate`: centred under it, much
+/// narrower on average (a grey seam along the plate's lower edge may join
+/// it, so not its box), starting no higher than the plate's upper third
+/// (the post ends at the plate's middle). A lamp post behind a blue JPEG
+/// fringe reaches above it.
+fn hangs_below(post: &Comp, plate: &Comp) -> bool {
+    let cx = (post.x0 + post.x1) / 2;
+    (plate.x0..=plate.x1).contains(&cx)
+        && post.area * 3 <= post.h() * plate.w()
+        && post.y0 >= plate.y0 + plate.h() / 3
+}
+
+/// A sign's post below the plate is often cut into pieces where it crosses
+/// the horizon or a ground edge (JPEG mixes it with what lies behind): grey
+/// pieces that hang below the sign, each starting within half a plate of
+/// the bottom reached so far, join it from the top down.
+fn join_sign_posts(comps: &mut [Comp]) {
+    let signs: Vec<usize> = (0..comps.len())
+        .filter(|i| comps[*i].parent.is_none() && comps[*i].class == Some(Class::Sign))
+        .collect();
+    for s in signs {
+        let plate = comps[s].clone();
+        let gap = (plate.h() / 2).max(6);
+        loop {
+            let bottom = comps[s].y1;
+            let next = (0..comps.len())
+                .filter(|j| *j != s && comps[*j].parent.is_none())
+                .filter(|j| {
+                    let c = &comps[*j];
+                    // Whatever it was taken for: the beige JPEG seam under
+                    // the plate can pass for a lamp head.
+                    c.key == Key::Neutral
+                        && hangs_below(c, &plate)
+                        && c.y0 <= bottom + gap
+                        && c.y1 > bottom
+                })
+                .min_by_key(|j| comps[*j].y0);
+            let Some(j) = next else { break };
+            merge(comps, j, s);
         }
     }
 }
@@ -744,6 +790,60 @@ mod tests {
             height: h,
             rgb,
         }
+    }
+
+    const GRASS: [u8; 3] = [114, 170, 76];
+
+    fn of_class(found: &[Candidate], class: Class) -> Vec<Candidate> {
+        found.iter().filter(|c| c.class == class).cloned().collect()
+    }
+
+    #[test]
+    fn a_sign_post_cut_by_a_ground_edge_joins_its_plate() {
+        let plate = |x: usize, y: usize| (100..140).contains(&x) && (40..72).contains(&y);
+        // The post, cut at rows 100..104 as the horizon cuts it.
+        let post = |x: usize, y: usize| {
+            (118..122).contains(&x) && (72..160).contains(&y) && !(100..104).contains(&y)
+        };
+        let sign = image(240, 180, |x, y| {
+            if plate(x, y) {
+                [18, 54, 120]
+            } else if post(x, y) {
+                [40, 40, 44]
+            } else {
+                GRASS
+            }
+        });
+        let found = segment(&sign);
+        let signs = of_class(&found, Class::Sign);
+        assert_eq!(signs.len(), 1, "{found:?}");
+        assert_eq!(signs[0].bbox, [100.0, 40.0, 140.0, 160.0], "{found:?}");
+        assert!(of_class(&found, Class::Pole).is_empty(), "{found:?}");
+    }
+
+    #[test]
+    fn a_cream_patch_on_a_wide_grey_body_is_no_lamp_head() {
+        // A white car with a sunlit panel the lamp's cream: not thin under
+        // its cap, so not a lamp post (nor the flag pole that a lamp post
+        // with no bar becomes).
+        let car = image(240, 160, |x, y| {
+            if (60..80).contains(&x) && (50..58).contains(&y) {
+                [250, 240, 200]
+            } else if (60..180).contains(&x) && (50..100).contains(&y) {
+                [200, 200, 200]
+            } else {
+                GRASS
+            }
+        });
+        let found = segment(&car);
+        let cars = of_class(&found, Class::Car);
+        assert_eq!(cars.len(), 1, "{found:?}");
+        assert!(
+            found
+                .iter()
+                .all(|c| !matches!(c.class, Class::Pole | Class::LampPost)),
+            "{found:?}"
+        );
     }
 
     #[test]
