@@ -10,14 +10,22 @@
 //! * **P95 latency** is only given for the 32B model (931 ms at a 612 ms
 //!   mean); every other profile keeps the same P95/mean ratio (1.52).
 //! * **Wrong instance** in repeated scenes scales with the paper's
-//!   *ambiguous accuracy* gap: `6.1 % × (100 − amb) / (100 − 82.4)`.
+//!   *ambiguous accuracy* gap: `6.1 % × (100 − amb) / (100 − 82.4)`. The
+//!   segmenter's own picks already take another instance in about 8 % of
+//!   repeated frames (`fly0-sim calibrate`), more than the 32B model's
+//!   6.1 %, so a profile draws wrong instances only at its excess over the
+//!   32B's rate: none for the 32B and the proprietary models, 2.2 % for
+//!   the 7B, 3.3 % for the 3B.
 //! * **Invalid output** for the models without a figure: 2.0 % (7B),
 //!   3.0 % (3B), 0.8 % (proprietary), a smaller model following the format
 //!   less reliably.
 //! * **Point noise** `point_sigma_px` is the σ of an isotropic Gaussian
-//!   added to the segmenter's representative point, tuned with
-//!   `fly0-sim calibrate` so that the measured accuracy lands on the target
-//!   together with the segmenter's own errors and the wrong instances.
+//!   added to the segmenter's representative point, tuned with the
+//!   `calibrate_sweep` example together with the segmenter's own errors
+//!   and the wrong instances. The segmenter alone caps the accuracy near
+//!   81 %, below every target, so the σ keep the *gaps* between the
+//!   paper's models: 3 px for the 32B, 7 and 8 px for the 7B and 3B
+//!   (4.3 and 7 points lower), 2–2.5 px for the proprietary models.
 
 use std::fmt;
 
@@ -85,7 +93,8 @@ pub struct Profile {
     /// Rate of answers the contract parser rejects, in `json_schema` mode;
     /// `json_object` doubles it and no `response_format` quadruples it.
     pub invalid_rate: f64,
-    /// Rate of picking another instance of the class when it repeats.
+    /// Rate of picking another instance of the class when it repeats, on
+    /// top of the segmenter's own wrong picks.
     pub wrong_instance_rate: f64,
     /// Confidence of an unambiguous, large, fully visible referent.
     pub base_confidence: f64,
@@ -106,6 +115,13 @@ const P95_OVER_MEAN: f64 = 931.0 / 612.0;
 /// `6.1 % × (100 − amb) / (100 − 82.4)`, the scaling rule above.
 fn wrong_instance(ambiguous_acc_pct: f64) -> f64 {
     0.061 * (100.0 - ambiguous_acc_pct) / (100.0 - 82.4)
+}
+
+/// The wrong-instance draws on top of the segmenter's own: the excess of
+/// the profile's rate over the 32B model's, whose rate the segmenter
+/// already exceeds alone.
+fn wrong_instance_draws(ambiguous_acc_pct: f64) -> f64 {
+    (wrong_instance(ambiguous_acc_pct) - wrong_instance(82.4)).max(0.0)
 }
 
 /// Every profile, the default first.
@@ -139,7 +155,7 @@ fn profile(
         point_sigma_px,
         box_jitter: 0.04,
         invalid_rate,
-        wrong_instance_rate: wrong_instance(ambiguous_acc_pct),
+        wrong_instance_rate: wrong_instance_draws(ambiguous_acc_pct),
         base_confidence: 0.55 + 0.4 * acc_pct / 100.0,
         latency_mean_ms,
         latency_p95_ms: latency_mean_ms * P95_OVER_MEAN,
@@ -185,7 +201,7 @@ impl Profile {
                 82.4,
                 0.012,
                 612.0,
-                9.0,
+                3.0,
             ),
             profile(
                 "qwen2.5-vl-7b",
@@ -196,7 +212,7 @@ impl Profile {
                 76.1,
                 0.02,
                 318.0,
-                11.0,
+                7.0,
             ),
             profile(
                 "minicpm-v-3b",
@@ -207,7 +223,7 @@ impl Profile {
                 72.9,
                 0.03,
                 284.0,
-                12.5,
+                8.0,
             ),
             profile(
                 "gpt-5",
@@ -218,7 +234,7 @@ impl Profile {
                 84.9,
                 0.008,
                 1280.0,
-                8.6,
+                2.2,
             ),
             profile(
                 "gemini-3-pro",
@@ -229,7 +245,7 @@ impl Profile {
                 85.2,
                 0.008,
                 1420.0,
-                8.4,
+                2.0,
             ),
             profile(
                 "claude-3.7-sonnet",
@@ -240,7 +256,7 @@ impl Profile {
                 84.3,
                 0.008,
                 1185.0,
-                8.8,
+                2.5,
             ),
         ]
     }
