@@ -23,8 +23,9 @@
 //! shared by several classes are resolved by shape (a blue *wide* blob with a grey pole below
 //! is a car, not a sign; a thin tall grey blob is a pole), and part
 //! components (trunks, tyres, lamp heads, sign posts, fountain basins) are
-//! merged into the object they touch, so that a box covers the whole
-//! object as a human annotator would draw it. Lamp posts, a few pixels
+//! merged into the object they touch (and the pieces of a sign post that
+//! a ground edge cuts apart into the plate they hang under), so that a box
+//! covers the whole object as a human annotator would draw it. Lamp posts, a few pixels
 //! wide, come from the bar detector of [`super::bars`] instead.
 
 use std::collections::HashMap;
