@@ -16,7 +16,9 @@
 //! colour space (within JPEG noise) is ground cover before any object colour
 //! is tried. Without that rule the ground's beige fits building walls, fences
 //! and skin at some shading and fog, and the ground swallows what stands
-//! on it. Very dark pixels whose chroma JPEG has bled are dark grey.
+//! on it. The sunniest walls still pass for ground on their own; above the
+//! horizon nothing is ground, and [`horizon`] gives those walls back.
+//! Very dark pixels whose chroma JPEG has bled are dark grey.
 //!
 //! Connected regions of one key become components; a component with
 //! almost no interior pixels is a seam along an edge, not an object. Keys
@@ -30,6 +32,8 @@
 
 use std::collections::HashMap;
 use std::sync::OnceLock;
+
+mod horizon;
 
 use crate::scene::Class;
 
@@ -162,11 +166,15 @@ fn classify_color(p: [f64; 3]) -> Key {
         .iter()
         .map(|(c, key)| (ground_cover_distance(p, *c), *key))
         .min_by(|a, b| a.0.total_cmp(&b.0));
-    if let Some((d, key)) = ground {
-        if d <= GROUND_COVER_TOLERANCE {
-            return key;
-        }
+    match ground {
+        Some((d, key)) if d <= GROUND_COVER_TOLERANCE => key,
+        _ => classify_object_color(p),
     }
+}
+
+/// The key of one colour among sky and object parts only: what a pixel is
+/// where it cannot be ground cover.
+fn classify_object_color(p: [f64; 3]) -> Key {
     let norm = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
     let tolerance = 9.0 + 0.07 * norm;
     let mut best = (f64::INFINITY, Key::None);
@@ -213,29 +221,38 @@ fn classify_color(p: [f64; 3]) -> Key {
 /// whatever their chroma.
 const DARK_NORM: f64 = 75.0;
 
-fn lut() -> &'static [u8] {
-    static LUT: OnceLock<Vec<u8>> = OnceLock::new();
-    LUT.get_or_init(|| {
-        let n = 1usize << (8 - Q_SHIFT);
-        let mut table = vec![0u8; n * n * n];
-        let half = f64::from(1u32 << Q_SHIFT) / 2.0;
-        for r in 0..n {
-            for g in 0..n {
-                for b in 0..n {
-                    let p = [r, g, b].map(|v| ((v << Q_SHIFT) as f64) + half);
-                    table[(r * n + g) * n + b] = classify_color(p) as u8;
-                }
+/// A lookup table of `classify` over the quantised colour cube.
+fn table(classify: fn([f64; 3]) -> Key) -> Vec<u8> {
+    let n = 1usize << (8 - Q_SHIFT);
+    let mut table = vec![0u8; n * n * n];
+    let half = f64::from(1u32 << Q_SHIFT) / 2.0;
+    for r in 0..n {
+        for g in 0..n {
+            for b in 0..n {
+                let p = [r, g, b].map(|v| ((v << Q_SHIFT) as f64) + half);
+                table[(r * n + g) * n + b] = classify(p) as u8;
             }
         }
-        table
-    })
+    }
+    table
+}
+
+fn lookup(table: &[u8], rgb: [u8; 3]) -> Key {
+    let n = 1usize << (8 - Q_SHIFT);
+    let [r, g, b] = rgb.map(|v| usize::from(v >> Q_SHIFT));
+    let code = table.get((r * n + g) * n + b).copied().unwrap_or(0);
+    KEYS.get(usize::from(code)).copied().unwrap_or(Key::None)
 }
 
 fn key_of(rgb: [u8; 3]) -> Key {
-    let n = 1usize << (8 - Q_SHIFT);
-    let [r, g, b] = rgb.map(|v| usize::from(v >> Q_SHIFT));
-    let code = lut().get((r * n + g) * n + b).copied().unwrap_or(0);
-    KEYS.get(usize::from(code)).copied().unwrap_or(Key::None)
+    static LUT: OnceLock<Vec<u8>> = OnceLock::new();
+    lookup(LUT.get_or_init(|| table(classify_color)), rgb)
+}
+
+/// [`key_of`] where ground cover is ruled out.
+fn object_key_of(rgb: [u8; 3]) -> Key {
+    static LUT: OnceLock<Vec<u8>> = OnceLock::new();
+    lookup(LUT.get_or_init(|| table(classify_object_color)), rgb)
 }
 
 /// One object the model can see.
@@ -324,9 +341,10 @@ pub(super) fn luma(p: [u8; 3]) -> f64 {
 pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     let (w, h) = (image.width, image.height);
     let n = w * h;
-    let keys: Vec<Key> = (0..n)
+    let mut keys: Vec<Key> = (0..n)
         .map(|i| key_of(image.pixel(i % w.max(1), i / w.max(1))))
         .collect();
+    horizon::unground_walls(image, &mut keys);
     // Connected components of one key (4-neighbours).
     let mut label = vec![u32::MAX; n];
     let mut comps: Vec<Comp> = Vec::new();
@@ -772,7 +790,8 @@ mod tests {
         // A wall facing away from the sun has nearly the ground's beige;
         // ground cover is only ever lit from above, so the wall is a wall.
         // (The sunniest wall, light 0.69, is the ground's colour at fog
-        // 0.12, about 48 m away: no rule on one pixel tells them apart.)
+        // 0.12, about 48 m away: no rule on one pixel tells them apart;
+        // the horizon does, in `horizon`.)
         for light in [0.5, 0.6] {
             let wall = rendered([190.0, 170.0, 150.0], light, 0.02);
             assert_eq!(classify_color(wall), Key::Building, "light {light}");
@@ -797,6 +816,30 @@ mod tests {
 
     fn of_class(found: &[Candidate], class: Class) -> Vec<Candidate> {
         found.iter().filter(|c| c.class == class).cloned().collect()
+    }
+
+    #[test]
+    fn a_wall_in_the_grounds_colour_is_a_building_above_and_below_the_horizon() {
+        let rgb = |c: [f64; 3]| c.map(|v| v.round() as u8);
+        // The sunniest wall side, 20 m away: the ground's beige at fog 0.13.
+        let wall = rgb(rendered([190.0, 170.0, 150.0], 0.69, 0.054));
+        assert_eq!(key_of(wall), Key::Ground, "the pixel rule alone is fooled");
+        // Its foot is where the ground is 20 m away, seen from 1.5 m up.
+        let scene = image(320, 240, |x, y| {
+            if (100..180).contains(&x) && (60..166).contains(&y) {
+                wall
+            } else if y < 120 {
+                rgb(HORIZON)
+            } else {
+                // The ground's fog falls row by row.
+                let range = 616.0 * 1.5 / (y as f64 - 119.5);
+                let x = range / 350.0;
+                rgb(rendered([128.0, 112.0, 92.0], TOP_LIGHT, x / (1.0 + x)))
+            }
+        });
+        let buildings = of_class(&segment(&scene), Class::Building);
+        assert_eq!(buildings.len(), 1, "{buildings:?}");
+        assert_eq!(buildings[0].bbox, [100.0, 60.0, 180.0, 166.0]);
     }
 
     #[test]
