@@ -10,7 +10,7 @@
 //!
 //! With `DIR`, the failing frames (of `CLASS`, or all) are written there as
 //! PPM images: truth point a magenta cross, candidates of the class green boxes,
-//! the pick's point a cyan cross.
+//! the pick's point a cyan cross. `FRAMES=12,40` scores those frames only.
 
 use std::collections::BTreeMap;
 
@@ -19,7 +19,7 @@ use fly0_sim::mllm::answer::pick;
 use fly0_sim::mllm::calibrate::{case_for, truth_point};
 use fly0_sim::mllm::clause::understand;
 use fly0_sim::mllm::image::{decode_jpeg, encode_jpeg, RgbImage};
-use fly0_sim::mllm::segment::{key_name, segment, Candidate};
+use fly0_sim::mllm::segment::{key_name, pixel_key_names, segment, Candidate};
 use fly0_sim::mllm::Profile;
 use fly0_sim::rng::Rng;
 use fly0_sim::scene::generate::generate;
@@ -65,9 +65,9 @@ fn rect(img: &mut RgbImage, b: [f64; 4], c: [u8; 3]) {
 /// The palette key of each pixel in false colour.
 fn key_map(img: &RgbImage) -> Vec<u8> {
     let mut out = format!("P6\n{} {}\n255\n", img.width, img.height).into_bytes();
-    for y in 0..img.height {
-        for x in 0..img.width {
-            let c = match key_name(img.pixel(x, y)).as_str() {
+    for name in pixel_key_names(img) {
+        {
+            let c = match name.as_str() {
                 "None" => [0, 0, 0],
                 "Sky" => [150, 200, 255],
                 "Grass" => [150, 255, 150],
@@ -107,6 +107,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(d) = &dir {
         std::fs::create_dir_all(d)?;
     }
+    // `FRAMES=12,40` looks at those frames only.
+    let only_frames: Vec<usize> = std::env::var("FRAMES")
+        .unwrap_or_default()
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
     let mut profile = Profile::default_profile();
     profile.wrong_instance_rate = 0.0;
     let camera = CameraConfig::default();
@@ -131,6 +137,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             per_scene += 1;
             scored += 1;
+            if !only_frames.is_empty() && !only_frames.contains(&scored) {
+                continue;
+            }
             let f = &case.frame;
             let jpeg = encode_jpeg(f.width, f.height, &f.rgb, 85)?;
             let img = decode_jpeg(&jpeg)?;
@@ -196,8 +205,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     .take(12)
                     .map(|c| {
                         format!(
-                            "{}:{}@{:.0},{:.0}",
+                            "{}:{}:{}@{:.0},{:.0}",
                             c.class.name(),
+                            c.color,
                             c.area,
                             c.point[0],
                             c.point[1]

@@ -17,7 +17,8 @@
 //! is tried. Without that rule the ground's beige fits building walls, fences
 //! and skin at some shading and fog, and the ground swallows what stands
 //! on it. The sunniest walls still pass for ground on their own; above the
-//! horizon nothing is ground, and [`horizon`] gives those walls back.
+//! horizon nothing is ground, and below it flat ground has one fog per row:
+//! [`horizon`] gives those walls, and grey cars on the road, back.
 //! Very dark pixels whose chroma JPEG has bled are dark grey.
 //!
 //! Connected regions of one key become components; a component with
@@ -152,12 +153,25 @@ const GROUND_COVER_TOLERANCE: f64 = 6.0;
 /// The distance of `p` to the colours ground cover of colour `c` takes
 /// under any fog: `p(f) = (1 − f)·L·c + f·h`, a line in colour space.
 fn ground_cover_distance(p: [f64; 3], c: [f64; 3]) -> f64 {
+    ground_cover_fit(p, c).0
+}
+
+/// The distance of `p` to the fog line of ground cover `c`, and the fog
+/// weight of the nearest point on it.
+fn ground_cover_fit(p: [f64; 3], c: [f64; 3]) -> (f64, f64) {
     let lit = c.map(|v| v * TOP_LIGHT);
     let dir = [0, 1, 2].map(|i| HORIZON[i] - lit[i]);
     let rel = [0, 1, 2].map(|i| p[i] - lit[i]);
     let dd: f64 = dir.iter().map(|v| v * v).sum();
     let f = ([0, 1, 2].map(|i| rel[i] * dir[i]).iter().sum::<f64>() / dd).clamp(0.0, 0.95);
-    dist(rel, dir.map(|v| v * f))
+    (dist(rel, dir.map(|v| v * f)), f)
+}
+
+/// The fog weight a pixel of ground cover `key` shows (`None` for other
+/// keys).
+fn ground_cover_fog(rgb: [u8; 3], key: Key) -> Option<f64> {
+    let (c, _) = GROUND_COVER.iter().find(|(_, k)| *k == key)?;
+    Some(ground_cover_fit(rgb.map(f64::from), *c).1)
 }
 
 /// The key of one colour (the slow path behind the lookup table).
@@ -302,6 +316,9 @@ struct Comp {
     x1: usize,
     y1: usize,
     luma_sum: f64,
+    /// Pixels brighter than any face of a grey paint can be
+    /// ([`WHITE_LUMA`]).
+    bright: usize,
     /// Pixels whose four neighbours share the key: JPEG seams along an
     /// edge are one or two pixels thick and have almost none.
     interior: usize,
@@ -327,9 +344,14 @@ impl Comp {
         self.x1 = self.x1.max(other.x1);
         self.y1 = self.y1.max(other.y1);
         self.luma_sum += other.luma_sum;
+        self.bright += other.bright;
         self.interior += other.interior;
     }
 }
+
+/// Luma that grey car paint (160, 165, 170) does not reach even on its
+/// roof (about 156), and white paint's roof (about 222) does.
+const WHITE_LUMA: f64 = 180.0;
 
 /// Rec. 601 luma.
 pub(super) fn luma(p: [u8; 3]) -> f64 {
@@ -341,10 +363,7 @@ pub(super) fn luma(p: [u8; 3]) -> f64 {
 pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     let (w, h) = (image.width, image.height);
     let n = w * h;
-    let mut keys: Vec<Key> = (0..n)
-        .map(|i| key_of(image.pixel(i % w.max(1), i / w.max(1))))
-        .collect();
-    horizon::unground_walls(image, &mut keys);
+    let keys = pixel_keys(image);
     // Connected components of one key (4-neighbours).
     let mut label = vec![u32::MAX; n];
     let mut comps: Vec<Comp> = Vec::new();
@@ -363,6 +382,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
             x1: 0,
             y1: 0,
             luma_sum: 0.0,
+            bright: 0,
             interior: 0,
             class: None,
             parent: None,
@@ -376,7 +396,9 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
             comp.y0 = comp.y0.min(y);
             comp.x1 = comp.x1.max(x);
             comp.y1 = comp.y1.max(y);
-            comp.luma_sum += luma(image.pixel(x, y));
+            let l = luma(image.pixel(x, y));
+            comp.luma_sum += l;
+            comp.bright += usize::from(l >= WHITE_LUMA);
             let inside = x > 0
                 && x + 1 < w
                 && y > 0
@@ -695,7 +717,11 @@ fn color_word(comp: &Comp) -> &'static str {
         (Key::Building | Key::Fence | Key::Skin | Key::LampHead, _) => "beige",
         (Key::Fountain, _) => "blue",
         (Key::Road, _) => "grey",
-        (Key::Neutral, Some(Class::Car)) if mean > 115.0 => "white",
+        // A white car in shade is as dark as a grey one in the sun, but
+        // its roof or sunny side is brighter than grey paint ever gets.
+        (Key::Neutral, Some(Class::Car)) if mean > 115.0 || comp.bright * 20 >= comp.area => {
+            "white"
+        }
         (Key::Neutral, Some(Class::Car)) if mean < 40.0 => "black",
         (Key::Neutral, Some(Class::Statue)) => "white",
         _ => "grey",
@@ -763,6 +789,25 @@ fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate>
                 at_border: c.x0 == 0 || c.y0 == 0 || c.x1 + 1 >= w || c.y1 + 1 >= h,
             })
         })
+        .collect()
+}
+
+/// The key of each pixel, row-major.
+fn pixel_keys(image: &RgbImage) -> Vec<Key> {
+    let w = image.width.max(1);
+    let mut keys: Vec<Key> = (0..image.width * image.height)
+        .map(|i| key_of(image.pixel(i % w, i / w)))
+        .collect();
+    horizon::unground_walls(image, &mut keys);
+    keys
+}
+
+/// The key names of each pixel as [`segment`] sees them (for
+/// diagnostics), row-major.
+pub fn pixel_key_names(image: &RgbImage) -> Vec<String> {
+    pixel_keys(image)
+        .into_iter()
+        .map(|k| format!("{k:?}"))
         .collect()
 }
 
@@ -840,6 +885,56 @@ mod tests {
         let buildings = of_class(&segment(&scene), Class::Building);
         assert_eq!(buildings.len(), 1, "{buildings:?}");
         assert_eq!(buildings[0].bbox, [100.0, 60.0, 180.0, 166.0]);
+    }
+
+    /// A street seen from 1.5 m up, horizon at row 160, with `object`
+    /// painted over it.
+    fn street(object: impl Fn(usize, usize) -> Option<[u8; 3]>) -> RgbImage {
+        let rgb = |c: [f64; 3]| c.map(|v| v.round() as u8);
+        image(320, 320, |x, y| {
+            if let Some(c) = object(x, y) {
+                c
+            } else if y < 160 {
+                rgb(HORIZON)
+            } else {
+                let range = 616.0 * 1.5 / (y as f64 - 159.5);
+                let x = range / 350.0;
+                rgb(rendered([70.0, 70.0, 75.0], TOP_LIGHT, x / (1.0 + x)))
+            }
+        })
+    }
+
+    #[test]
+    fn a_grey_car_in_the_roads_colour_is_told_apart_by_its_rows() {
+        // Grey paint on the shaded side of a car 1.2 m tall, 8 m away: the
+        // road's colour some 90 m away, so every pixel passes for road on
+        // its own.
+        let side = rendered([160.0, 165.0, 170.0], 0.6, 0.0224).map(|v| v.round() as u8);
+        assert_eq!(key_of(side), Key::Road, "the pixel rule alone is fooled");
+        let body = |x: usize, y: usize| (60..260).contains(&x) && (183..275).contains(&y);
+        let found = segment(&street(|x, y| body(x, y).then_some(side)));
+        let cars = of_class(&found, Class::Car);
+        assert_eq!(cars.len(), 1, "{found:?}");
+        assert_eq!(cars[0].bbox, [60.0, 183.0, 260.0, 275.0], "{found:?}");
+        assert_eq!(cars[0].color, "grey");
+    }
+
+    #[test]
+    fn a_white_car_in_shade_is_white_by_its_roof() {
+        let side = rendered([235.0, 235.0, 235.0], 0.45, 0.02).map(|v| v.round() as u8);
+        let roof = rendered([235.0, 235.0, 235.0], TOP_LIGHT, 0.02).map(|v| v.round() as u8);
+        let found = segment(&street(|x, y| {
+            // A strip of roof over a tall shaded side: darker on average
+            // than a grey car in the sun.
+            ((60..260).contains(&x) && (190..290).contains(&y)).then_some(if y < 196 {
+                roof
+            } else {
+                side
+            })
+        }));
+        let cars = of_class(&found, Class::Car);
+        assert_eq!(cars.len(), 1, "{found:?}");
+        assert_eq!(cars[0].color, "white", "{found:?}");
     }
 
     #[test]

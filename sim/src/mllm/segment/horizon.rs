@@ -9,8 +9,18 @@
 //! line in the same colour (the range to a wall barely changes down a
 //! column, while the ground's fog drops row by row), so each column of it
 //! is followed down while the colour holds.
+//!
+//! Below the horizon the same fact works the other way round. Flat ground
+//! `r` rows below the line is at one range, so it shows one fog: fitting
+//! the ground's fog by row ([`GroundFog`]) tells a grey car's shaded side,
+//! which has the road's colour some 90 m away, from the road 8 m away
+//! beside it. Pixels whose fog is not their row's are objects; the rows of
+//! such a face that happen to match their row are taken back by following
+//! the face up and down its column.
 
-use super::{dist, object_key_of, Key, RgbImage};
+use std::ops::Range;
+
+use super::{dist, ground_cover_fog, object_key_of, Key, RgbImage};
 
 /// Columns are pooled in this many bins to find where the sky ends.
 const BINS: usize = 16;
@@ -24,6 +34,43 @@ const MARGIN_ROWS: f64 = 2.0;
 const FACE_TOLERANCE: f64 = 6.0;
 /// Pixels averaged for a face's colour, just above the horizon.
 const FACE_ROWS: usize = 6;
+/// How far a ground-cover pixel's fog may stray from the ground's at its
+/// row before it is taken for an object (JPEG noise on one pixel's fog is
+/// about 0.01).
+const FOG_TOLERANCE: f64 = 0.03;
+/// Rows whose ground is nearer than this fog (about 7 m) are left out of
+/// the fit: their fog is lost in the colour's rounding.
+const MIN_FIT_FOG: f64 = 0.02;
+/// How far from an edge between keys a pixel's fog is trusted (px).
+const EDGE_PX: usize = 2;
+/// Rows whose median proposes a fog model (spread over all rows).
+const PROPOSAL_ROWS: usize = 30;
+/// Ground-cover pixels a row needs to count in the fit.
+const MIN_ROW_PIXELS: usize = 16;
+/// The most rows the sky may end below the true horizon (the ground plane
+/// ends 50 m away seen from 4 m up).
+const MAX_DELTA_ROWS: u32 = 50;
+
+/// The fog of flat ground `r` rows below the horizon line. Ground there is
+/// at a range ∝ 1/(r + δ) (δ: how far below the true horizon the sky
+/// ends), and fog is `x/(1 + x)` of range/350 m, so `u = (1 − f)/f` is a
+/// line in `r`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GroundFog {
+    slope: f64,
+    offset: f64,
+}
+
+impl GroundFog {
+    fn at(&self, r: f64) -> f64 {
+        let u = self.slope * r + self.offset;
+        if u <= 0.0 {
+            1.0
+        } else {
+            1.0 / (1.0 + u)
+        }
+    }
+}
 
 /// The horizon as a line in the image: row `a + b · column`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,42 +109,199 @@ pub(super) fn unground_walls(image: &RgbImage, keys: &mut [Key]) {
         }
         follow_face_down(image, keys, x, top);
     }
+    unground_by_fog(image, keys, line);
+}
+
+/// Re-keys ground-cover pixels whose fog is not the ground's at their row.
+/// Only pixels amid their own key are judged: where two covers meet, JPEG
+/// mixes them into colours of no fog at all.
+fn unground_by_fog(image: &RgbImage, keys: &mut [Key], line: Horizon) {
+    let Some(model) = ground_fog(image, keys, line) else {
+        return;
+    };
+    let (w, h) = (image.width, image.height);
+    let judged = keys.to_vec();
+    let mut rekeyed = vec![false; keys.len()];
+    let amid = |x: usize, y: usize| {
+        let key = judged[y * w + x];
+        x >= EDGE_PX
+            && y >= EDGE_PX
+            && x + EDGE_PX < w
+            && y + EDGE_PX < h
+            && [
+                (x - EDGE_PX, y),
+                (x + EDGE_PX, y),
+                (x, y - EDGE_PX),
+                (x, y + EDGE_PX),
+            ]
+            .iter()
+            .all(|(u, v)| judged[v * w + u] == key)
+    };
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let r = y as f64 - line.row_at(x);
+            if r < 1.0 || !amid(x, y) {
+                continue;
+            }
+            let rgb = image.pixel(x, y);
+            if let Some(f) = ground_cover_fog(rgb, keys[i]) {
+                // Near the horizon the fog changes fast from row to row:
+                // allow for two rows of error in the line.
+                let slack = (model.at(r - 2.0) - model.at(r + 2.0)).abs();
+                if (f - model.at(r)).abs() > FOG_TOLERANCE + slack {
+                    keys[i] = object_key_of(rgb);
+                    rekeyed[i] = keys[i] != Key::None;
+                }
+            }
+        }
+    }
+    follow_rekeyed_faces(image, keys, &rekeyed);
+}
+
+/// The ground's fog by row, fitted so that an object in the ground's
+/// colour cannot bend it even where it crowds the ground out of most of a
+/// row: each row's median fog proposes a model for each offset `δ`, and
+/// the model most ground-cover pixels agree with (within
+/// [`FOG_TOLERANCE`]) wins.
+fn ground_fog(image: &RgbImage, keys: &[Key], line: Horizon) -> Option<GroundFog> {
+    let (w, h) = (image.width, image.height);
+    let mut rows: Vec<Vec<f64>> = vec![Vec::new(); h];
+    for y in 0..h {
+        for x in 0..w {
+            let r = y as f64 - line.row_at(x);
+            if r < 1.0 {
+                continue;
+            }
+            if let Some(f) = ground_cover_fog(image.pixel(x, y), keys[y * w + x]) {
+                if let Some(row) = rows.get_mut(r as usize) {
+                    row.push(f);
+                }
+            }
+        }
+    }
+    for row in &mut rows {
+        row.sort_by(f64::total_cmp);
+    }
+    let proposals: Vec<(f64, f64)> = rows
+        .iter()
+        .enumerate()
+        .filter(|(_, fogs)| fogs.len() >= MIN_ROW_PIXELS)
+        .map(|(r, fogs)| (r as f64 + 0.5, fogs[fogs.len() / 2]))
+        .filter(|(_, f)| *f >= MIN_FIT_FOG)
+        .map(|(r, f)| (r, (1.0 - f) / f))
+        .collect();
+    if proposals.len() < 8 {
+        return None;
+    }
+    let agreeing = |model: &GroundFog| -> usize {
+        rows.iter()
+            .enumerate()
+            .map(|(r, fogs)| {
+                let f = model.at(r as f64 + 0.5);
+                let lo = fogs.partition_point(|v| *v < f - FOG_TOLERANCE);
+                let hi = fogs.partition_point(|v| *v <= f + FOG_TOLERANCE);
+                hi - lo
+            })
+            .sum()
+    };
+    let step = proposals.len().div_ceil(PROPOSAL_ROWS).max(1);
+    let mut best: Option<(usize, GroundFog)> = None;
+    for delta in (0..=MAX_DELTA_ROWS).step_by(5) {
+        let delta = f64::from(delta);
+        for (r, u) in proposals.iter().step_by(step) {
+            let slope = u / (r + delta);
+            let model = GroundFog {
+                slope,
+                offset: slope * delta,
+            };
+            let votes = agreeing(&model);
+            if best.is_none_or(|(v, _)| votes > v) {
+                best = Some((votes, model));
+            }
+        }
+    }
+    best.map(|(_, model)| model)
 }
 
 /// Carries the face that ends at row `top` of column `x` on downwards
 /// over ground-keyed pixels of its colour.
 fn follow_face_down(image: &RgbImage, keys: &mut [Key], x: usize, top: usize) {
+    if top >= FACE_ROWS {
+        follow_face(image, keys, x, top - FACE_ROWS..top, true);
+    }
+}
+
+/// Carries a face of one key seen in `rows` of column `x` on (down, or
+/// up) over ground-cover pixels within JPEG noise of its mean colour,
+/// stepping over a pixel or two of noise.
+fn follow_face(image: &RgbImage, keys: &mut [Key], x: usize, rows: Range<usize>, down: bool) {
     let (w, h) = (image.width, image.height);
-    if top < FACE_ROWS || top >= h {
+    if rows.end > h || rows.is_empty() {
         return;
     }
-    let key = keys[(top - 1) * w + x];
-    if matches!(key, Key::None | Key::Sky | Key::Ground) {
+    let key = keys[rows.start * w + x];
+    if matches!(key, Key::None | Key::Sky) || is_ground_cover(key) {
         return;
     }
-    let rows = top - FACE_ROWS..top;
     if rows.clone().any(|y| keys[y * w + x] != key) {
         return;
     }
+    let n = rows.len() as f64;
     let mut face = [0.0; 3];
-    for y in rows {
+    for y in rows.clone() {
         let p = image.pixel(x, y);
         for c in 0..3 {
-            face[c] += f64::from(p[c]) / FACE_ROWS as f64;
+            face[c] += f64::from(p[c]) / n;
         }
     }
+    let onward: Box<dyn Iterator<Item = usize>> = if down {
+        Box::new(rows.end..h)
+    } else {
+        Box::new((0..rows.start).rev())
+    };
     let mut misses = 0;
-    for y in top..h {
+    for y in onward {
         let i = y * w + x;
+        let near = dist(image.pixel(x, y).map(f64::from), face) <= FACE_TOLERANCE;
         match keys[i] {
-            Key::Ground if dist(image.pixel(x, y).map(f64::from), face) <= FACE_TOLERANCE => {
+            k if is_ground_cover(k) && near => {
                 keys[i] = key;
                 misses = 0;
             }
             k if k == key => misses = 0,
             // One or two pixels of JPEG noise, not the face's edge.
-            Key::Ground | Key::None if misses < 2 => misses += 1,
+            k if (is_ground_cover(k) || k == Key::None) && misses < 2 => misses += 1,
             _ => break,
+        }
+    }
+}
+
+fn is_ground_cover(key: Key) -> bool {
+    matches!(key, Key::Ground | Key::Road | Key::Grass)
+}
+
+/// Carries each run of at least [`FACE_ROWS`] pixels that the fog rule
+/// took from the ground on up and down its column: the rows of a face
+/// whose colour happens to be the ground's at that row are no less part
+/// of it.
+fn follow_rekeyed_faces(image: &RgbImage, keys: &mut [Key], rekeyed: &[bool]) {
+    let (w, h) = (image.width, image.height);
+    for x in 0..w {
+        let mut y = 0;
+        while y < h {
+            if !rekeyed[y * w + x] {
+                y += 1;
+                continue;
+            }
+            let start = y;
+            while y < h && rekeyed[y * w + x] && keys[y * w + x] == keys[start * w + x] {
+                y += 1;
+            }
+            if y - start >= FACE_ROWS {
+                follow_face(image, keys, x, start..start + FACE_ROWS, false);
+                follow_face(image, keys, x, y - FACE_ROWS..y, true);
+            }
         }
     }
 }
