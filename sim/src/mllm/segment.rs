@@ -870,38 +870,41 @@ mod tests {
         let wall = rgb(rendered([190.0, 170.0, 150.0], 0.69, 0.054));
         assert_eq!(key_of(wall), Key::Ground, "the pixel rule alone is fooled");
         // Its foot is where the ground is 20 m away, seen from 1.5 m up.
-        let scene = image(320, 240, |x, y| {
-            if (100..180).contains(&x) && (60..166).contains(&y) {
-                wall
-            } else if y < 120 {
-                rgb(HORIZON)
-            } else {
-                // The ground's fog falls row by row.
-                let range = 616.0 * 1.5 / (y as f64 - 119.5);
-                let x = range / 350.0;
-                rgb(rendered([128.0, 112.0, 92.0], TOP_LIGHT, x / (1.0 + x)))
-            }
+        let on_wall = |x: usize, y: usize| (100..180).contains(&x) && (60..166).contains(&y);
+        let scene = flat_ground(240, [128.0, 112.0, 92.0], |x, y| {
+            on_wall(x, y).then_some(wall)
         });
         let buildings = of_class(&segment(&scene), Class::Building);
         assert_eq!(buildings.len(), 1, "{buildings:?}");
         assert_eq!(buildings[0].bbox, [100.0, 60.0, 180.0, 166.0]);
     }
 
-    /// A street seen from 1.5 m up, horizon at row 160, with `object`
-    /// painted over it.
-    fn street(object: impl Fn(usize, usize) -> Option<[u8; 3]>) -> RgbImage {
+    /// Flat ground cover of colour `cover` seen from 1.5 m up, 320 px
+    /// wide and `h` high with the horizon at mid-height (its fog falling
+    /// row by row), sky above, and `object` painted over it.
+    fn flat_ground(
+        h: usize,
+        cover: [f64; 3],
+        object: impl Fn(usize, usize) -> Option<[u8; 3]>,
+    ) -> RgbImage {
         let rgb = |c: [f64; 3]| c.map(|v| v.round() as u8);
-        image(320, 320, |x, y| {
+        let horizon = h / 2;
+        image(320, h, |x, y| {
             if let Some(c) = object(x, y) {
                 c
-            } else if y < 160 {
+            } else if y < horizon {
                 rgb(HORIZON)
             } else {
-                let range = 616.0 * 1.5 / (y as f64 - 159.5);
+                let range = 616.0 * 1.5 / (y as f64 + 0.5 - horizon as f64);
                 let x = range / 350.0;
-                rgb(rendered([70.0, 70.0, 75.0], TOP_LIGHT, x / (1.0 + x)))
+                rgb(rendered(cover, TOP_LIGHT, x / (1.0 + x)))
             }
         })
+    }
+
+    /// A street seen from 1.5 m up, horizon at row 160.
+    fn street(object: impl Fn(usize, usize) -> Option<[u8; 3]>) -> RgbImage {
+        flat_ground(320, [70.0, 70.0, 75.0], object)
     }
 
     #[test]

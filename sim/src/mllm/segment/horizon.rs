@@ -116,10 +116,19 @@ pub(super) fn unground_walls(image: &RgbImage, keys: &mut [Key]) {
 /// Only pixels amid their own key are judged: where two covers meet, JPEG
 /// mixes them into colours of no fog at all.
 fn unground_by_fog(image: &RgbImage, keys: &mut [Key], line: Horizon) {
-    let Some(model) = ground_fog(image, keys, line) else {
+    let (w, h) = (image.width, image.height);
+    // Each ground-cover pixel's fog and its rows below the line, once.
+    let fogs: Vec<Option<(f64, f64)>> = (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            let r = y as f64 - line.row_at(x);
+            let f = ground_cover_fog(image.pixel(x, y), keys[i])?;
+            (r >= 1.0).then_some((r, f))
+        })
+        .collect();
+    let Some(model) = ground_fog(&fogs, h) else {
         return;
     };
-    let (w, h) = (image.width, image.height);
     let judged = keys.to_vec();
     let mut rekeyed = vec![false; keys.len()];
     let amid = |x: usize, y: usize| {
@@ -137,23 +146,18 @@ fn unground_by_fog(image: &RgbImage, keys: &mut [Key], line: Horizon) {
             .iter()
             .all(|(u, v)| judged[v * w + u] == key)
     };
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            let r = y as f64 - line.row_at(x);
-            if r < 1.0 || !amid(x, y) {
-                continue;
-            }
-            let rgb = image.pixel(x, y);
-            if let Some(f) = ground_cover_fog(rgb, keys[i]) {
-                // Near the horizon the fog changes fast from row to row:
-                // allow for two rows of error in the line.
-                let slack = (model.at(r - 2.0) - model.at(r + 2.0)).abs();
-                if (f - model.at(r)).abs() > FOG_TOLERANCE + slack {
-                    keys[i] = object_key_of(rgb);
-                    rekeyed[i] = keys[i] != Key::None;
-                }
-            }
+    for (i, fog) in fogs.iter().enumerate() {
+        let Some((r, f)) = *fog else { continue };
+        let (x, y) = (i % w, i / w);
+        if !amid(x, y) {
+            continue;
+        }
+        // Near the horizon the fog changes fast from row to row: allow for
+        // two rows of error in the line.
+        let slack = (model.at(r - 2.0) - model.at(r + 2.0)).abs();
+        if (f - model.at(r)).abs() > FOG_TOLERANCE + slack {
+            keys[i] = object_key_of(image.pixel(x, y));
+            rekeyed[i] = keys[i] != Key::None;
         }
     }
     follow_rekeyed_faces(image, keys, &rekeyed);
@@ -164,20 +168,11 @@ fn unground_by_fog(image: &RgbImage, keys: &mut [Key], line: Horizon) {
 /// row: each row's median fog proposes a model for each offset `δ`, and
 /// the model most ground-cover pixels agree with (within
 /// [`FOG_TOLERANCE`]) wins.
-fn ground_fog(image: &RgbImage, keys: &[Key], line: Horizon) -> Option<GroundFog> {
-    let (w, h) = (image.width, image.height);
+fn ground_fog(fogs: &[Option<(f64, f64)>], h: usize) -> Option<GroundFog> {
     let mut rows: Vec<Vec<f64>> = vec![Vec::new(); h];
-    for y in 0..h {
-        for x in 0..w {
-            let r = y as f64 - line.row_at(x);
-            if r < 1.0 {
-                continue;
-            }
-            if let Some(f) = ground_cover_fog(image.pixel(x, y), keys[y * w + x]) {
-                if let Some(row) = rows.get_mut(r as usize) {
-                    row.push(f);
-                }
-            }
+    for (r, f) in fogs.iter().flatten() {
+        if let Some(row) = rows.get_mut(*r as usize) {
+            row.push(*f);
         }
     }
     for row in &mut rows {
