@@ -9,12 +9,14 @@
 //! ```
 //!
 //! With no ids, every episode is flown and only the one-line verdicts and
-//! the count of each end reason are printed.
+//! the count of each end reason are printed. `SEED=2` flies the chosen ids
+//! with the seed `fly0-sim run` gives seed index 2 (default 0).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use fly0_edge::time::to_secs;
+use fly0_sim::collision::CollisionWorld;
 use fly0_sim::episode::Episode;
 use fly0_sim::flight::{FlightConfig, FlightLog};
 use fly0_sim::metrics::EpisodeMetrics;
@@ -47,10 +49,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .map(|r| (r.episode, r.log, r.metrics))
             .collect()
     } else {
+        let seed_index: u32 = std::env::var("SEED").map_or(Ok(0), |s| s.parse())?;
         let mut flown = Vec::new();
         for (index, episode) in episodes.iter().enumerate() {
             if ids.contains(&episode.id) {
-                let (log, metrics) = fly_episode(episode, run_seed(index, 0), 0, &options)?;
+                let (log, metrics) =
+                    fly_episode(episode, run_seed(index, seed_index), seed_index, &options)?;
                 flown.push((index, log, metrics));
             }
         }
@@ -76,6 +80,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
         if !ids.is_empty() {
             details(episode, log);
+            nearest_objects(episode, log, &options.base_dir)?;
         }
     }
     println!("ends: {ends:?}");
@@ -152,6 +157,80 @@ fn details(episode: &Episode, log: &FlightLog) {
         println!(
             "  end at [{:.1}, {:.1}, {:.1}], mode {:?}, clause {}, anchor (true frame) {:?}",
             p[0], p[1], p[2], last.mode, last.clause, last.anchor_m
+        );
+    }
+}
+
+/// The three objects nearest the vehicle at its least clearance, so that a
+/// collision names what was hit (and whether it was moving).
+fn nearest_objects(
+    episode: &Episode,
+    log: &FlightLog,
+    base_dir: &Path,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let Some(tight) = log
+        .samples
+        .iter()
+        .min_by(|a, b| a.clearance_m.total_cmp(&b.clearance_m))
+    else {
+        return Ok(());
+    };
+    let scene = episode.scene.load(base_dir)?;
+    let at = glam::DVec3::from_array(tight.position_m);
+    let t_s = to_secs(tight.t_nanos);
+    let mut near: Vec<(f64, usize)> = scene
+        .objects
+        .iter()
+        .enumerate()
+        .filter(|(_, o)| !o.class.is_ground_cover())
+        .map(|(i, o)| {
+            let mut alone = scene.clone();
+            alone.objects = vec![o.clone()];
+            (CollisionWorld::new(&alone).distance_to_obstacle(at, t_s), i)
+        })
+        .collect();
+    near.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if let Some(&(_, i)) = near.first() {
+        approach(log, &scene.objects[i], t_s);
+    }
+    for &(d, i) in near.iter().take(3) {
+        let o = &scene.objects[i];
+        let (pose, _) = o.pose_at(t_s);
+        println!(
+            "  near object {i} {} {:.2} m from the body centre, at [{:.1}, {:.1}, {:.1}], size {:?}{}",
+            o.class.name(),
+            d,
+            pose.x,
+            pose.y,
+            pose.z,
+            o.size_m,
+            if o.is_dynamic() { ", moving" } else { "" }
+        );
+    }
+    Ok(())
+}
+
+/// The last three seconds before `until_s`: the vehicle against `object`.
+fn approach(log: &FlightLog, object: &fly0_sim::scene::SceneObject, until_s: f64) {
+    let mut last_printed = f64::NEG_INFINITY;
+    for s in &log.samples {
+        let t = to_secs(s.t_nanos);
+        if t < until_s - 3.0 || t > until_s || t - last_printed < 0.2 {
+            continue;
+        }
+        last_printed = t;
+        let (o, _) = object.pose_at(t);
+        let p = s.position_m;
+        println!(
+            "  {t:6.2} s vehicle [{:.2}, {:.2}, {:.2}] {:?}, object [{:.2}, {:.2}], horizontal gap {:.2} m, clearance {:.2} m",
+            p[0],
+            p[1],
+            p[2],
+            s.mode,
+            o.x,
+            o.y,
+            (p[0] - o.x).hypot(p[1] - o.y),
+            s.clearance_m
         );
     }
 }

@@ -10,7 +10,9 @@
 //!
 //! With `DIR`, the failing frames (of `CLASS`, or all) are written there as
 //! PPM images: truth point a magenta cross, candidates of the class green boxes,
-//! the pick's point a cyan cross. `FRAMES=12,40` scores those frames only.
+//! the pick's point a cyan cross, beside the key map (`-keys.ppm`) and the
+//! decoded frame as the segmenter saw it (`-raw.ppm`). `FRAMES=12,40`
+//! scores those frames only.
 
 use std::collections::BTreeMap;
 
@@ -200,6 +202,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 bytes.extend_from_slice(&out.rgb);
                 std::fs::write(&name, bytes)?;
                 std::fs::write(name.replace(".ppm", "-keys.ppm"), key_map(&img))?;
+                let mut raw = format!("P6\n{} {}\n255\n", img.width, img.height).into_bytes();
+                raw.extend_from_slice(&img.rgb);
+                std::fs::write(name.replace(".ppm", "-raw.ppm"), raw)?;
                 let classes: Vec<String> = candidates
                     .iter()
                     .take(12)
@@ -245,8 +250,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("keys of {truth:<11} {}", top.join(", "));
     }
     println!(
-        "{:<12} {:>4} {:>5} {:>5} {:>5} {:>8}",
-        "class", "n", "none", "far", "near", "med err"
+        "{:<12} {:>4} {:>5} {:>5} {:>5} {:>8} {:>6}",
+        "class", "n", "none", "far", "near", "med err", "far≤40"
     );
     let (mut n, mut near) = (0, 0);
     for (class, t) in &mut tally {
@@ -256,9 +261,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .get(t.errors.len() / 2)
             .copied()
             .unwrap_or(f64::NAN);
+        // Misses by a little: the right object, its point pulled off.
+        let just_off = t
+            .errors
+            .iter()
+            .filter(|e| (20.0..=40.0).contains(*e))
+            .count();
         println!(
-            "{class:<12} {:>4} {:>5} {:>5} {:>5} {:>8.1}",
-            t.n, t.none, t.far, t.near, med
+            "{class:<12} {:>4} {:>5} {:>5} {:>5} {:>8.1} {:>6}",
+            t.n, t.none, t.far, t.near, med, just_off
         );
         n += t.n;
         near += t.near;

@@ -5,10 +5,11 @@
 //! bright on both sides. Its brightness survives: the dark-grey pole is a
 //! luma valley much darker than whatever lies behind it. So the pole is
 //! found row by row as a short dark run with brighter pixels on both sides,
-//! runs that continue each other downwards become a bar, and a tall,
-//! narrow, grey (not brown, like a trunk) bar is a pole. The lamp head on
-//! top (a bright box, beige when seen from below) joins the pole's
-//! candidate, so that its box and point cover the whole lamp post.
+//! runs that continue each other downwards become a bar (less the runs
+//! that leave its line), and a tall, narrow, grey (not brown, like a
+//! trunk) bar is a pole. The lamp head on top (a bright box, beige when
+//! seen from below) joins the pole's candidate, so that its box and point
+//! cover the whole lamp post; a bar with no head must be taller still.
 
 use std::ops::Range;
 
@@ -27,11 +28,19 @@ const MAX_SPREAD: f64 = 22.0;
 const MAX_WIDTH: usize = 18;
 /// Shortest bar (rows).
 const MIN_HEIGHT: usize = 24;
+/// Least height per pixel of width of a bar under a lamp head. A 5 m lamp
+/// post is some 40 pole widths tall (15 and more through JPEG's
+/// widening, or with its foot hidden); a car's wheel under a bright body
+/// is well under 8.
+const MIN_ASPECT: usize = 8;
+/// The same for a bar with no head in sight: the dark wheels of a bicycle
+/// seen nearly end-on reach 8.
+const MIN_HEADLESS_ASPECT: usize = 14;
 /// Rows a bar may skip (a JPEG block edge, a bright object behind it).
 const MAX_GAP: usize = 2;
 /// Longest break (rows) between two pieces of one pole.
 const JOIN_GAP: usize = 20;
-/// Largest `|r − b|` and `|r − g|` of a grey bar's mean colour: trunks and
+/// Largest `r − b` and `r − g` of a grey bar's mean colour: trunks and
 /// dark bench legs are brown.
 const MAX_TINT: f64 = 12.0;
 
@@ -75,6 +84,34 @@ impl Bar {
         let x1 = self.runs.iter().map(|r| r.x1).max().unwrap_or(0);
         let width = self.median_width() as f64;
         drift <= 0.12 * self.height() as f64 + 2.0 * width && (x1 - x0) as f64 <= 3.0 * width + 6.0
+    }
+    /// The bar without the runs that leave the pole's line: where a pole
+    /// passes in front of a dark object (a car's wheel, its shadow) the
+    /// stacking follows that object's edge away from the pole. The line
+    /// runs through the centres of the bar's first- and third-quartile
+    /// runs, so a pole leaning with the camera's roll keeps all of its own.
+    fn trimmed(self) -> Bar {
+        let n = self.runs.len();
+        if n < 4 {
+            return self;
+        }
+        let (a, b) = (self.runs[n / 4], self.runs[3 * n / 4]);
+        let (ca, cb) = (Bar::centre2(a) as f64 / 2.0, Bar::centre2(b) as f64 / 2.0);
+        let lean = if b.y > a.y {
+            (cb - ca) / (b.y - a.y) as f64
+        } else {
+            0.0
+        };
+        let reach = self.median_width() as f64 + 2.0;
+        let runs = self
+            .runs
+            .into_iter()
+            .filter(|r| {
+                let on_line = ca + lean * (r.y as f64 - a.y as f64);
+                (Bar::centre2(*r) as f64 / 2.0 - on_line).abs() <= reach
+            })
+            .collect();
+        Bar { runs }
     }
     fn median_width(&self) -> usize {
         let mut w: Vec<usize> = self.runs.iter().map(|r| r.x1 - r.x0).collect();
@@ -179,7 +216,7 @@ fn join_aligned(mut bars: Vec<Bar>) -> Vec<Bar> {
 /// Whether a bar is a pole: tall, narrow and grey.
 fn is_pole(image: &RgbImage, bar: &Bar) -> bool {
     let width = bar.median_width().max(1);
-    if bar.height() < MIN_HEIGHT || bar.height() < 5 * width || !bar.upright() {
+    if bar.height() < MIN_HEIGHT || bar.height() < MIN_ASPECT * width || !bar.upright() {
         return false;
     }
     let (mut sum, mut n) = ([0.0f64; 3], 0usize);
@@ -193,7 +230,9 @@ fn is_pole(image: &RgbImage, bar: &Bar) -> bool {
         }
     }
     let [r, g, b] = sum.map(|s| s / n.max(1) as f64);
-    (r - b).abs() <= MAX_TINT && (r - g).abs() <= MAX_TINT
+    // Only a warm tint rules a bar out: the sky's blue or a crown's green
+    // bleeds into a thin pole in front of it.
+    r - b <= MAX_TINT && r - g <= MAX_TINT
 }
 
 /// The pixels where whatever caps a pole lies (a lamp head, a sign
@@ -221,9 +260,17 @@ fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)
         for x in xs.clone() {
             let [r, g, b] = image.pixel(x, y).map(f64::from);
             // The head's cream [250, 240, 200] is yellower than the beige
-            // of buildings and ground behind it (g − b well above r − g),
-            // the sky is blue and trees are green.
-            if lumas[y * w + x] >= 70.0 && r >= b + 8.0 && r + 6.0 >= g && g - b >= r - g + 8.0 {
+            // of buildings and ground behind it (g − b four times r − g,
+            // theirs about equal; 2.5 times keeps JPEG noise on the ground
+            // out),
+            // the sky is blue and trees are green; a bicycle's yellow
+            // frame has next to no blue at all.
+            if lumas[y * w + x] >= 70.0
+                && r >= b + 8.0
+                && r + 6.0 >= g
+                && g - b >= 2.5 * (r - g) + 4.0
+                && b >= 0.6 * r
+            {
                 out.push((x, y));
             }
         }
@@ -232,15 +279,18 @@ fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)
 }
 
 /// Whether the bar ends under a blue sign plate (a sign's post, which
-/// the segmenter joins to the plate): darker than the sky, and blue.
+/// the segmenter joins to the plate): darker than the sky, and blue, to
+/// either side of the pole (the top of a pole against the sky is tinted
+/// dark blue by JPEG, but only within a pixel or two of itself).
 fn under_plate(image: &RgbImage, lumas: &[f64], bar: &Bar) -> bool {
-    let Some((xs, ys)) = cap_window(image, bar) else {
+    let (Some((xs, ys)), Some(top)) = (cap_window(image, bar), bar.runs.first()) else {
         return false;
     };
     let w = image.width;
+    let pole = top.x0.saturating_sub(2)..top.x1 + 2;
     let mut blue = 0;
     for y in ys {
-        for x in xs.clone() {
+        for x in xs.clone().filter(|x| !pole.contains(x)) {
             let [r, g, b] = image.pixel(x, y).map(f64::from);
             if b >= r + 40.0 && b >= g + 15.0 && lumas[y * w + x] < 120.0 {
                 blue += 1;
@@ -261,8 +311,9 @@ pub fn lamp_posts(image: &RgbImage) -> Vec<Candidate> {
         .collect();
     stack(image, &lumas)
         .into_iter()
+        .map(Bar::trimmed)
         .filter(|bar| is_pole(image, bar) && !under_plate(image, &lumas, bar))
-        .map(|bar| {
+        .filter_map(|bar| {
             let mut pixels: Vec<(usize, usize)> = bar
                 .runs
                 .iter()
@@ -272,8 +323,10 @@ pub fn lamp_posts(image: &RgbImage) -> Vec<Candidate> {
             // A few bright pixels are JPEG ringing, not a head.
             if head.len() >= bar.median_width().max(2).pow(2) {
                 pixels.extend(head);
+            } else if bar.height() < MIN_HEADLESS_ASPECT * bar.median_width().max(1) {
+                return None;
             }
-            candidate(&pixels, w, h)
+            Some(candidate(&pixels, w, h))
         })
         .collect()
 }

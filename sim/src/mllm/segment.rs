@@ -31,7 +31,7 @@
 //! covers the whole object as a human annotator would draw it. Lamp posts, a few pixels
 //! wide, come from the bar detector of [`super::bars`] instead.
 
-use std::collections::HashMap;
+use rustc_hash::FxHashMap;
 use std::sync::OnceLock;
 
 mod horizon;
@@ -427,7 +427,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
         comps.push(comp);
     }
     // Which components touch (across up to 3 px of unmatched JPEG edge).
-    let mut touching: HashMap<(usize, usize), usize> = HashMap::new();
+    let mut touching: FxHashMap<(usize, usize), usize> = FxHashMap::default();
     for y in 0..h {
         for x in 0..w {
             let a = label[y * w + x];
@@ -457,7 +457,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
             merge(&mut comps, *b, *a);
         }
     }
-    let mut by_root: HashMap<(usize, usize), usize> = HashMap::new();
+    let mut by_root: FxHashMap<(usize, usize), usize> = FxHashMap::default();
     for ((a, b), count) in pairs {
         let (ra, rb) = (root(&comps, a), root(&comps, b));
         if ra != rb {
@@ -477,9 +477,9 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     with_lamp_posts(candidates(image, &label, &comps), image)
 }
 
-/// Lamp posts come from the bar detector ([`super::bars`]): a component
-/// that overlaps one is a piece of it, and a thin pole with a cap that is
-/// not dark is a flag pole.
+/// Lamp posts come from the bar detector ([`super::bars`]) first: a thin
+/// component that overlaps one of its bars is a piece of that post. The
+/// components it missed keep the class their darkness gave them.
 fn with_lamp_posts(mut out: Vec<Candidate>, image: &RgbImage) -> Vec<Candidate> {
     let posts = super::bars::lamp_posts(image);
     let overlaps = |a: &Candidate, b: &Candidate| {
@@ -491,11 +491,6 @@ fn with_lamp_posts(mut out: Vec<Candidate>, image: &RgbImage) -> Vec<Candidate> 
     out.retain(|c| {
         !(matches!(c.class, Class::LampPost | Class::Pole) && posts.iter().any(|p| overlaps(c, p)))
     });
-    for c in &mut out {
-        if c.class == Class::LampPost {
-            c.class = Class::Pole;
-        }
-    }
     out.extend(posts);
     out.sort_by(|a, b| {
         b.area
@@ -639,14 +634,25 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
                     Some(Class::Fountain) => me.area <= 12 * c.area,
                     _ => false,
                 };
-                if let Some(j) = pick(&head, comps) {
-                    comps[i].class = Some(Class::LampPost);
+                // A bicycle's dark wheels stand thin under its frame, which
+                // a lamp head's test can take for a cap: the frame decides.
+                let bicycle = |c: &Comp| c.class == Some(Class::Bicycle) && owner(c);
+                if let Some(j) = pick(&bicycle, comps) {
+                    merge(comps, i, j);
+                } else if let Some(j) = pick(&head, comps) {
+                    comps[i].class = Some(if dark_pole(&me) {
+                        Class::LampPost
+                    } else {
+                        Class::Pole
+                    });
                     merge(comps, j, i);
                 } else if let Some(j) = pick(&owner, comps) {
                     merge(comps, i, j);
                 } else {
                     let (cw, ch) = (me.w() as f64, me.h() as f64);
-                    comps[i].class = if cw * 4.0 <= ch {
+                    comps[i].class = if cw * 4.0 <= ch && dark_pole(&me) {
+                        Some(Class::LampPost)
+                    } else if cw * 4.0 <= ch {
                         Some(Class::Pole)
                     } else if ch >= 1.3 * cw {
                         Some(Class::Statue)
@@ -703,6 +709,15 @@ fn join_sign_posts(comps: &mut [Comp]) {
             merge(comps, j, s);
         }
     }
+}
+
+/// Mean luma below which a thin grey part is a lamp post's dark-grey
+/// pole (luma 32–54 lit, up to 70 through the fog 40 m away) rather than a
+/// light-grey flag pole (96–160).
+const DARK_POLE_LUMA: f64 = 70.0;
+
+fn dark_pole(comp: &Comp) -> bool {
+    comp.luma_sum / comp.area.max(1) as f64 <= DARK_POLE_LUMA
 }
 
 fn color_word(comp: &Comp) -> &'static str {
@@ -964,10 +979,37 @@ mod tests {
     }
 
     #[test]
+    fn a_thin_grey_part_is_a_lamp_post_when_dark_and_a_flag_pole_when_light() {
+        // Each pole stands in front of a shaded crown as dark as itself on
+        // its right, so the bar detector (which wants brighter pixels on
+        // both sides) misses it: its darkness alone must name it.
+        let crown = [20, 62, 26];
+        let scene = |pole: [u8; 3]| {
+            image(240, 200, |x, y| {
+                if (118..122).contains(&x) && (30..190).contains(&y) {
+                    pole
+                } else if (122..200).contains(&x) && (20..170).contains(&y) {
+                    crown
+                } else {
+                    GRASS
+                }
+            })
+        };
+        let dark = segment(&scene([40, 41, 45]));
+        let posts = of_class(&dark, Class::LampPost);
+        assert_eq!(posts.len(), 1, "{dark:?}");
+        assert_eq!(posts[0].bbox, [118.0, 30.0, 122.0, 190.0], "{dark:?}");
+        assert!(of_class(&dark, Class::Pole).is_empty(), "{dark:?}");
+        // Flag-pole grey (160) in light 0.85.
+        let light = segment(&scene([136, 136, 136]));
+        assert_eq!(of_class(&light, Class::Pole).len(), 1, "{light:?}");
+        assert!(of_class(&light, Class::LampPost).is_empty(), "{light:?}");
+    }
+
+    #[test]
     fn a_cream_patch_on_a_wide_grey_body_is_no_lamp_head() {
         // A white car with a sunlit panel the lamp's cream: not thin under
-        // its cap, so not a lamp post (nor the flag pole that a lamp post
-        // with no bar becomes).
+        // its cap, so no pole of either kind.
         let car = image(240, 160, |x, y| {
             if (60..80).contains(&x) && (50..58).contains(&y) {
                 [250, 240, 200]

@@ -125,6 +125,29 @@ fn lamp_posts_are_found_whole_and_a_trunk_is_not_one() {
 }
 
 #[test]
+fn a_lamp_post_behind_a_black_car_is_one_and_a_bicycle_end_on_is_none() {
+    // A black car parked across the view in front of the post's foot
+    // (its dark body and wheels continue the pole's dark bar sideways),
+    // and a bicycle ridden straight away from the camera: its wheels in
+    // line are a short dark bar under a yellow frame.
+    let mut car = SceneObject::new(Class::Car, [10.0, 0.6, 0.0], 90.0, [4.4, 1.75, 1.45]);
+    car.color = [25, 25, 28];
+    let s = scene(vec![
+        object(Class::LampPost, 14.0, 0.0),
+        car,
+        object(Class::Bicycle, 7.0, -2.5),
+        object(Class::Building, 40.0, 0.0),
+    ]);
+    let (frame, jpeg) = frame_and_jpeg(&s);
+    let posts: Vec<Candidate> = segment(&decode_jpeg(&jpeg).unwrap())
+        .into_iter()
+        .filter(|c| c.class == Class::LampPost)
+        .collect();
+    assert_eq!(posts.len(), 1, "{posts:?}");
+    assert_boxes(&s, &jpeg, &frame, "fly to the lamp post", 0);
+}
+
+#[test]
 fn colour_and_second_referent_pick_the_right_one_of_two() {
     let mut blue = object(Class::Car, 15.0, -4.0);
     blue.color = [30, 60, 200];

@@ -163,45 +163,87 @@ fn unground_by_fog(image: &RgbImage, keys: &mut [Key], line: Horizon) {
     follow_rekeyed_faces(image, keys, &rekeyed);
 }
 
+/// Resolution of the fog histograms the fit counts votes in (a tenth of
+/// a pixel's JPEG noise).
+const FOG_BIN: f64 = 0.001;
+const FOG_BINS: usize = 1001;
+
+/// The ground-cover fogs of one row as a cumulative histogram, so that
+/// counting those near a model's fog is two loads instead of a search.
+struct RowFogs {
+    /// Row below the line (centre).
+    r: f64,
+    /// `cum[b]`: pixels whose fog falls in a bin below `b`.
+    cum: Vec<u32>,
+}
+
+impl RowFogs {
+    fn new(r: usize, fogs: &[f64]) -> Self {
+        let mut cum = vec![0u32; FOG_BINS + 1];
+        for f in fogs {
+            cum[fog_bin(*f) + 1] += 1;
+        }
+        for b in 1..cum.len() {
+            cum[b] += cum[b - 1];
+        }
+        RowFogs {
+            r: r as f64 + 0.5,
+            cum,
+        }
+    }
+    fn len(&self) -> u32 {
+        self.cum[FOG_BINS]
+    }
+    /// The fog half of the row's pixels are below (to a bin).
+    fn median(&self) -> f64 {
+        let half = self.len() / 2;
+        let b = self.cum.partition_point(|c| *c <= half).saturating_sub(1);
+        b as f64 * FOG_BIN
+    }
+    /// Pixels within [`FOG_TOLERANCE`] of fog `f`.
+    fn near(&self, f: f64) -> u32 {
+        let lo = fog_bin(f - FOG_TOLERANCE);
+        let hi = fog_bin(f + FOG_TOLERANCE);
+        self.cum[hi + 1] - self.cum[lo]
+    }
+}
+
+fn fog_bin(f: f64) -> usize {
+    ((f / FOG_BIN).round().max(0.0) as usize).min(FOG_BINS - 1)
+}
+
 /// The ground's fog by row, fitted so that an object in the ground's
 /// colour cannot bend it even where it crowds the ground out of most of a
 /// row: each row's median fog proposes a model for each offset `δ`, and
 /// the model most ground-cover pixels agree with (within
 /// [`FOG_TOLERANCE`]) wins.
 fn ground_fog(fogs: &[Option<(f64, f64)>], h: usize) -> Option<GroundFog> {
-    let mut rows: Vec<Vec<f64>> = vec![Vec::new(); h];
+    let mut by_row: Vec<Vec<f64>> = vec![Vec::new(); h];
     for (r, f) in fogs.iter().flatten() {
-        if let Some(row) = rows.get_mut(*r as usize) {
+        if let Some(row) = by_row.get_mut(*r as usize) {
             row.push(*f);
         }
     }
-    for row in &mut rows {
-        row.sort_by(f64::total_cmp);
-    }
-    let proposals: Vec<(f64, f64)> = rows
+    let rows: Vec<RowFogs> = by_row
         .iter()
         .enumerate()
-        .filter(|(_, fogs)| fogs.len() >= MIN_ROW_PIXELS)
-        .map(|(r, fogs)| (r as f64 + 0.5, fogs[fogs.len() / 2]))
+        .filter(|(_, fogs)| !fogs.is_empty())
+        .map(|(r, fogs)| RowFogs::new(r, fogs))
+        .collect();
+    let proposals: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|row| row.len() as usize >= MIN_ROW_PIXELS)
+        .map(|row| (row.r, row.median()))
         .filter(|(_, f)| *f >= MIN_FIT_FOG)
         .map(|(r, f)| (r, (1.0 - f) / f))
         .collect();
     if proposals.len() < 8 {
         return None;
     }
-    let agreeing = |model: &GroundFog| -> usize {
-        rows.iter()
-            .enumerate()
-            .map(|(r, fogs)| {
-                let f = model.at(r as f64 + 0.5);
-                let lo = fogs.partition_point(|v| *v < f - FOG_TOLERANCE);
-                let hi = fogs.partition_point(|v| *v <= f + FOG_TOLERANCE);
-                hi - lo
-            })
-            .sum()
-    };
+    let agreeing =
+        |model: &GroundFog| -> u32 { rows.iter().map(|row| row.near(model.at(row.r))).sum() };
     let step = proposals.len().div_ceil(PROPOSAL_ROWS).max(1);
-    let mut best: Option<(usize, GroundFog)> = None;
+    let mut best: Option<(u32, GroundFog)> = None;
     for delta in (0..=MAX_DELTA_ROWS).step_by(5) {
         let delta = f64::from(delta);
         for (r, u) in proposals.iter().step_by(step) {
