@@ -97,6 +97,14 @@ fn segmentation_boxes_the_instance_of_unambiguous_clauses() {
     assert_boxes(&s, &jpeg, &frame, "approach the person", 4);
 }
 
+/// The candidates of `class` the segmenter finds in a JPEG.
+fn of_class(jpeg: &[u8], class: Class) -> Vec<Candidate> {
+    segment(&decode_jpeg(jpeg).unwrap())
+        .into_iter()
+        .filter(|c| c.class == class)
+        .collect()
+}
+
 #[test]
 fn lamp_posts_are_found_whole_and_a_trunk_is_not_one() {
     // Camera 2 m up looking east: the posts' heads (5 m) are above the
@@ -108,10 +116,7 @@ fn lamp_posts_are_found_whole_and_a_trunk_is_not_one() {
         object(Class::Building, 40.0, 0.0),
     ]);
     let (frame, jpeg) = frame_and_jpeg(&s);
-    let posts: Vec<Candidate> = segment(&decode_jpeg(&jpeg).unwrap())
-        .into_iter()
-        .filter(|c| c.class == Class::LampPost)
-        .collect();
+    let posts = of_class(&jpeg, Class::LampPost);
     assert_eq!(posts.len(), 2, "{posts:?}");
     assert_boxes(&s, &jpeg, &frame, "fly to the leftmost lamp post", 0);
     assert_boxes(&s, &jpeg, &frame, "go to the rightmost street lamp", 1);
@@ -139,10 +144,7 @@ fn a_lamp_post_behind_a_black_car_is_one_and_a_bicycle_end_on_is_none() {
         object(Class::Building, 40.0, 0.0),
     ]);
     let (frame, jpeg) = frame_and_jpeg(&s);
-    let posts: Vec<Candidate> = segment(&decode_jpeg(&jpeg).unwrap())
-        .into_iter()
-        .filter(|c| c.class == Class::LampPost)
-        .collect();
+    let posts = of_class(&jpeg, Class::LampPost);
     assert_eq!(posts.len(), 1, "{posts:?}");
     assert_boxes(&s, &jpeg, &frame, "fly to the lamp post", 0);
 }
