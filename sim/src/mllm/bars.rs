@@ -260,11 +260,10 @@ fn head_pixels(image: &RgbImage, lumas: &[f64], bar: &Bar) -> Vec<(usize, usize)
         for x in xs.clone() {
             let [r, g, b] = image.pixel(x, y).map(f64::from);
             // The head's cream [250, 240, 200] is yellower than the beige
-            // of buildings and ground behind it (g − b four times r − g,
-            // theirs about equal; 2.5 times keeps JPEG noise on the ground
-            // out),
-            // the sky is blue and trees are green; a bicycle's yellow
-            // frame has next to no blue at all.
+            // of buildings and ground behind it: its g − b is four times
+            // its r − g, theirs are about equal (2.5 times keeps JPEG noise
+            // on the ground out). The sky is blue, trees are green, and a
+            // bicycle's yellow frame has next to no blue at all.
             if lumas[y * w + x] >= 70.0
                 && r >= b + 8.0
                 && r + 6.0 >= g

@@ -166,6 +166,7 @@ fn unground_by_fog(image: &RgbImage, keys: &mut [Key], line: Horizon) {
 /// Resolution of the fog histograms the fit counts votes in (a tenth of
 /// a pixel's JPEG noise).
 const FOG_BIN: f64 = 0.001;
+/// Bins of fog 0 to 1.
 const FOG_BINS: usize = 1001;
 
 /// The ground-cover fogs of one row as a cumulative histogram, so that
