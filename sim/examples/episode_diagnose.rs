@@ -18,10 +18,11 @@ use std::path::{Path, PathBuf};
 use fly0_edge::time::to_secs;
 use fly0_sim::collision::CollisionWorld;
 use fly0_sim::episode::Episode;
-use fly0_sim::flight::{FlightConfig, FlightLog};
+use fly0_sim::flight::{FlightConfig, FlightLog, LogSample};
 use fly0_sim::metrics::EpisodeMetrics;
 use fly0_sim::mllm::Profile;
 use fly0_sim::runner::{fly_episode, run_all, run_seed, RunOptions};
+use fly0_sim::scene::{Scene, SceneObject};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -136,11 +137,7 @@ fn details(episode: &Episode, log: &FlightLog) {
             .unwrap_or_default();
         println!("  {:7.2} s  reply: {} {anchor}", to_secs(d.t_nanos), d.kind);
     }
-    if let Some(tight) = log
-        .samples
-        .iter()
-        .min_by(|a, b| a.clearance_m.total_cmp(&b.clearance_m))
-    {
+    if let Some(tight) = tightest(log) {
         let p = tight.position_m;
         println!(
             "  least clearance {:.2} m at {:.2} s, [{:.1}, {:.1}, {:.1}], mode {:?}",
@@ -161,6 +158,13 @@ fn details(episode: &Episode, log: &FlightLog) {
     }
 }
 
+/// The sample of least true clearance.
+fn tightest(log: &FlightLog) -> Option<&LogSample> {
+    log.samples
+        .iter()
+        .min_by(|a, b| a.clearance_m.total_cmp(&b.clearance_m))
+}
+
 /// The three objects nearest the vehicle at its least clearance, so that a
 /// collision names what was hit (and whether it was moving).
 fn nearest_objects(
@@ -168,14 +172,15 @@ fn nearest_objects(
     log: &FlightLog,
     base_dir: &Path,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let Some(tight) = log
-        .samples
-        .iter()
-        .min_by(|a, b| a.clearance_m.total_cmp(&b.clearance_m))
-    else {
+    let Some(tight) = tightest(log) else {
         return Ok(());
     };
     let scene = episode.scene.load(base_dir)?;
+    // Each object alone in an otherwise empty copy of the scene.
+    let empty = Scene {
+        objects: Vec::new(),
+        ..scene.clone()
+    };
     let at = glam::DVec3::from_array(tight.position_m);
     let t_s = to_secs(tight.t_nanos);
     let mut near: Vec<(f64, usize)> = scene
@@ -184,8 +189,10 @@ fn nearest_objects(
         .enumerate()
         .filter(|(_, o)| !o.class.is_ground_cover())
         .map(|(i, o)| {
-            let mut alone = scene.clone();
-            alone.objects = vec![o.clone()];
+            let alone = Scene {
+                objects: vec![o.clone()],
+                ..empty.clone()
+            };
             (CollisionWorld::new(&alone).distance_to_obstacle(at, t_s), i)
         })
         .collect();
@@ -211,7 +218,7 @@ fn nearest_objects(
 }
 
 /// The last three seconds before `until_s`: the vehicle against `object`.
-fn approach(log: &FlightLog, object: &fly0_sim::scene::SceneObject, until_s: f64) {
+fn approach(log: &FlightLog, object: &SceneObject, until_s: f64) {
     let mut last_printed = f64::NEG_INFINITY;
     for s in &log.samples {
         let t = to_secs(s.t_nanos);

@@ -64,40 +64,45 @@ fn rect(img: &mut RgbImage, b: [f64; 4], c: [u8; 3]) {
     }
 }
 
+/// An RGB image as a binary PPM file.
+fn ppm(width: usize, height: usize, rgb: &[u8]) -> Vec<u8> {
+    let mut out = format!("P6\n{width} {height}\n255\n").into_bytes();
+    out.extend_from_slice(rgb);
+    out
+}
+
 /// The palette key of each pixel in false colour.
 fn key_map(img: &RgbImage) -> Vec<u8> {
-    let mut out = format!("P6\n{} {}\n255\n", img.width, img.height).into_bytes();
+    let mut rgb = Vec::with_capacity(3 * img.width * img.height);
     for name in pixel_key_names(img) {
-        {
-            let c = match name.as_str() {
-                "None" => [0, 0, 0],
-                "Sky" => [150, 200, 255],
-                "Grass" => [150, 255, 150],
-                "Road" => [90, 90, 90],
-                "Tree" => [0, 100, 0],
-                "Bush" => [180, 255, 0],
-                "Bench" => [200, 120, 40],
-                "Gate" => [120, 60, 0],
-                "Trunk" => [80, 40, 0],
-                "Building" => [255, 220, 180],
-                "Fountain" => [0, 255, 255],
-                "Blue" => [0, 0, 255],
-                "Bin" => [0, 160, 100],
-                "Fence" => [255, 160, 0],
-                "Yellow" => [255, 255, 0],
-                "Pink" => [255, 0, 200],
-                "Skin" => [255, 180, 150],
-                "LampHead" => [255, 255, 200],
-                "Red" => [255, 0, 0],
-                "GreenPaint" => [0, 200, 0],
-                "Neutral" => [200, 200, 200],
-                "Ground" => [130, 100, 70],
-                _ => [255, 0, 255],
-            };
-            out.extend_from_slice(&c);
-        }
+        let c = match name.as_str() {
+            "None" => [0, 0, 0],
+            "Sky" => [150, 200, 255],
+            "Grass" => [150, 255, 150],
+            "Road" => [90, 90, 90],
+            "Tree" => [0, 100, 0],
+            "Bush" => [180, 255, 0],
+            "Bench" => [200, 120, 40],
+            "Gate" => [120, 60, 0],
+            "Trunk" => [80, 40, 0],
+            "Building" => [255, 220, 180],
+            "Fountain" => [0, 255, 255],
+            "Blue" => [0, 0, 255],
+            "Bin" => [0, 160, 100],
+            "Fence" => [255, 160, 0],
+            "Yellow" => [255, 255, 0],
+            "Pink" => [255, 0, 200],
+            "Skin" => [255, 180, 150],
+            "LampHead" => [255, 255, 200],
+            "Red" => [255, 0, 0],
+            "GreenPaint" => [0, 200, 0],
+            "Neutral" => [200, 200, 200],
+            "Ground" => [130, 100, 70],
+            _ => [255, 0, 255],
+        };
+        rgb.extend_from_slice(&c);
     }
-    out
+    ppm(img.width, img.height, &rgb)
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -198,13 +203,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     cross(&mut out, p.candidate.point, [0, 255, 255]);
                 }
                 let name = format!("{d}/{scored:04}-{}.ppm", case.class.name());
-                let mut bytes = format!("P6\n{} {}\n255\n", out.width, out.height).into_bytes();
-                bytes.extend_from_slice(&out.rgb);
-                std::fs::write(&name, bytes)?;
+                std::fs::write(&name, ppm(out.width, out.height, &out.rgb))?;
                 std::fs::write(name.replace(".ppm", "-keys.ppm"), key_map(&img))?;
-                let mut raw = format!("P6\n{} {}\n255\n", img.width, img.height).into_bytes();
-                raw.extend_from_slice(&img.rgb);
-                std::fs::write(name.replace(".ppm", "-raw.ppm"), raw)?;
+                std::fs::write(
+                    name.replace(".ppm", "-raw.ppm"),
+                    ppm(img.width, img.height, &img.rgb),
+                )?;
                 let classes: Vec<String> = candidates
                     .iter()
                     .take(12)
