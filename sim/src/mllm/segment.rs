@@ -28,12 +28,15 @@
 //! components (trunks, tyres, lamp heads, sign posts, fountain basins) are
 //! merged into the object they touch (and the pieces of a sign post that
 //! a ground edge cuts apart into the plate they hang under), so that a box
-//! covers the whole object as a human annotator would draw it. Lamp posts, a few pixels
-//! wide, come from the bar detector of [`super::bars`] instead.
+//! covers the whole object as a human annotator would draw it. Buildings
+//! all share one beige, so a component of it is split into the buildings
+//! its faces make ([`buildings`]). Lamp posts, a few pixels wide, come from
+//! the bar detector of [`super::bars`] instead.
 
 use rustc_hash::FxHashMap;
 use std::sync::OnceLock;
 
+mod buildings;
 mod horizon;
 
 use crate::scene::Class;
@@ -129,6 +132,9 @@ const FOG_STEPS: [f64; 7] = [0.0, 0.02, 0.04, 0.07, 0.1, 0.14, 0.18];
 const Q_SHIFT: u32 = 2;
 /// Components smaller than this are JPEG edge noise, not objects.
 pub const MIN_AREA_PX: usize = 40;
+/// Components this close along a row or column touch: JPEG leaves a seam
+/// of unmatched pixels up to this wide between two parts of one object.
+const TOUCH_PX: usize = 3;
 
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
@@ -426,7 +432,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
         }
         comps.push(comp);
     }
-    // Which components touch (across up to 3 px of unmatched JPEG edge).
+    // Which components touch (across unmatched JPEG edge pixels).
     let mut touching: FxHashMap<(usize, usize), usize> = FxHashMap::default();
     for y in 0..h {
         for x in 0..w {
@@ -434,7 +440,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
             if a == u32::MAX {
                 continue;
             }
-            for d in 1..=3 {
+            for d in 1..=TOUCH_PX {
                 for (nx, ny) in [(x + d, y), (x, y + d)] {
                     if nx >= w || ny >= h {
                         continue;
@@ -474,6 +480,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     }
     classify(&mut comps, &neighbours);
     join_sign_posts(&mut comps);
+    buildings::split_buildings(image, &mut label, &mut comps);
     with_lamp_posts(candidates(image, &label, &comps), image)
 }
 
@@ -606,8 +613,30 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
                 }
             }
             Key::Skin => {
-                if let Some(j) = pick(&|c: &Comp| c.class == Some(Class::Pedestrian), comps) {
+                // A head sits on a body larger than itself. A wall in
+                // shade has the skin's colour at some fog, in bands that
+                // can cut it from top to bottom: the band joins the wall
+                // on either side.
+                let area = comps[i].area;
+                let body = |c: &Comp| c.class == Some(Class::Pedestrian) && c.area >= area;
+                if let Some(j) = pick(&body, comps) {
                     merge(comps, i, j);
+                    continue;
+                }
+                let walls: Vec<usize> = neighbours[i]
+                    .iter()
+                    .map(|(j, _)| root(comps, *j))
+                    .filter(|j| {
+                        *j != i
+                            && comps[*j].class == Some(Class::Building)
+                            && comps[*j].area >= area
+                    })
+                    .collect();
+                for j in walls {
+                    merge(comps, j, i);
+                }
+                if comps[i].area > area {
+                    comps[i].class = Some(Class::Building);
                 }
             }
             Key::Neutral => {
@@ -1027,6 +1056,45 @@ mod tests {
                 .iter()
                 .all(|c| !matches!(c.class, Class::Pole | Class::LampPost)),
             "{found:?}"
+        );
+    }
+
+    #[test]
+    fn a_skin_coloured_band_of_a_wall_is_no_persons_head() {
+        let rgb = |c: [f64; 3]| c.map(|v| v.round() as u8);
+        let wall = rgb(rendered([190.0, 170.0, 150.0], 0.5, 0.02));
+        // A wall in shade has the skin's colour at some fog, in a band,
+        // and JPEG leaves a speck of pink on its edge.
+        let band = rgb(rendered([224.0, 172.0, 140.0], 0.5, 0.05));
+        let pink = rgb(rendered([230.0, 100.0, 160.0], 0.7, 0.02));
+        let head = rgb(rendered([224.0, 172.0, 140.0], 0.8, 0.02));
+        assert_eq!(key_of(band), Key::Skin);
+        assert_eq!(key_of(head), Key::Skin);
+        let person = |x: usize, y: usize| (200..208).contains(&x) && (92..150).contains(&y);
+        let scene = flat_ground(240, [128.0, 112.0, 92.0], |x, y| {
+            if person(x, y) {
+                Some(if y < 100 { head } else { pink })
+            } else if (170..174).contains(&x) && (60..72).contains(&y) {
+                Some(pink)
+            } else if (140..170).contains(&x) && (40..150).contains(&y) {
+                Some(band)
+            } else {
+                ((40..280).contains(&x) && (40..150).contains(&y)).then_some(wall)
+            }
+        });
+        let found = segment(&scene);
+        let people = of_class(&found, Class::Pedestrian);
+        // The largest is the one "the person" means.
+        assert_eq!(
+            people.first().map(|p| p.bbox),
+            Some([200.0, 92.0, 208.0, 150.0]),
+            "{found:?}"
+        );
+        let walls = of_class(&found, Class::Building);
+        assert_eq!(walls.len(), 1, "{found:?}");
+        assert!(
+            walls[0].area > 110 * 240 - 1000,
+            "the band is wall: {found:?}"
         );
     }
 

@@ -150,6 +150,34 @@ fn a_lamp_post_behind_a_black_car_is_one_and_a_bicycle_end_on_is_none() {
 }
 
 #[test]
+fn buildings_one_behind_another_are_two_and_a_corner_is_no_seam() {
+    // One colour for every building: a low block in front hides the
+    // left half of a taller one behind it, so their walls are one
+    // component; a third block to the right shows two walls meeting at
+    // its corner, which is one building.
+    let block =
+        |x: f64, y: f64, size: [f64; 3]| SceneObject::new(Class::Building, [x, y, 0.0], 0.0, size);
+    let s = scene(vec![
+        block(48.0, 9.0, [16.0, 12.0, 14.0]),
+        block(30.0, 0.0, [10.0, 10.0, 7.0]),
+        block(34.0, -14.0, [14.0, 10.0, 12.0]),
+    ]);
+    let (frame, jpeg) = frame_and_jpeg(&s);
+    let buildings = of_class(&jpeg, Class::Building);
+    assert_eq!(buildings.len(), 3, "{buildings:?}");
+    for index in 0..3 {
+        let (truth, _) = truth_box(&frame, object_id(index)).expect("visible");
+        assert!(
+            buildings.iter().any(|c| iou(c.bbox, truth) >= 0.6),
+            "building {index} at {truth:?}: {buildings:?}"
+        );
+    }
+    // East-facing camera: +y (north) is image left.
+    assert_boxes(&s, &jpeg, &frame, "fly to the leftmost building", 0);
+    assert_boxes(&s, &jpeg, &frame, "fly to the rightmost building", 2);
+}
+
+#[test]
 fn colour_and_second_referent_pick_the_right_one_of_two() {
     let mut blue = object(Class::Car, 15.0, -4.0);
     blue.color = [30, 60, 200];
