@@ -343,6 +343,48 @@ impl Comp {
     fn fill(&self) -> f64 {
         self.area as f64 / (self.w() * self.h()).max(1) as f64
     }
+    /// The component of `pixels` (of one key, no class yet); `inside(j)`
+    /// says whether pixel `j` belongs to it.
+    fn of_pixels(
+        pixels: &[usize],
+        key: Key,
+        image: &RgbImage,
+        inside: impl Fn(usize) -> bool,
+    ) -> Comp {
+        let (w, h) = (image.width, image.height);
+        let mut comp = Comp {
+            key,
+            area: 0,
+            x0: usize::MAX,
+            y0: usize::MAX,
+            x1: 0,
+            y1: 0,
+            luma_sum: 0.0,
+            bright: 0,
+            interior: 0,
+            class: None,
+            parent: None,
+        };
+        for &i in pixels {
+            let (x, y) = (i % w, i / w);
+            comp.area += 1;
+            comp.x0 = comp.x0.min(x);
+            comp.y0 = comp.y0.min(y);
+            comp.x1 = comp.x1.max(x);
+            comp.y1 = comp.y1.max(y);
+            let l = luma(image.pixel(x, y));
+            comp.luma_sum += l;
+            comp.bright += usize::from(l >= WHITE_LUMA);
+            let interior = x > 0
+                && x + 1 < w
+                && y > 0
+                && y + 1 < h
+                && [i - 1, i + 1, i - w, i + w].into_iter().all(&inside);
+            comp.interior += usize::from(interior);
+        }
+        comp
+    }
+
     fn absorb(&mut self, other: &Comp) {
         self.area += other.area;
         self.x0 = self.x0.min(other.x0);
@@ -432,6 +474,11 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
         }
         comps.push(comp);
     }
+    for (id, comp) in comps.iter_mut().enumerate() {
+        if comp.key == Key::Bush && comp.fill() < MIN_BUSH_FILL {
+            trim_to_dome(image, &mut label, comp, id as u32);
+        }
+    }
     // Which components touch (across unmatched JPEG edge pixels).
     let mut touching: FxHashMap<(usize, usize), usize> = FxHashMap::default();
     for y in 0..h {
@@ -482,6 +529,91 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     join_sign_posts(&mut comps);
     buildings::split_buildings(image, &mut label, &mut comps);
     with_lamp_posts(candidates(image, &label, &comps), image)
+}
+
+/// A bush's dome fills about three quarters of its box; one that fills
+/// less than this has a seam attached (see [`trim_to_dome`]).
+const MIN_BUSH_FILL: f64 = 0.4;
+/// Pixels amid their own kind in the smallest dome worth cutting out: a
+/// bush 12 px wide has some 60.
+const MIN_DOME_CORE_PX: usize = 40;
+
+/// Cuts a bush component down to its dome. Where grass meets bare ground
+/// or road, JPEG mixes their colours into a bush's yellow-green, a seam a
+/// pixel or two thick that joins every bush on the edge and stretches its
+/// box along the edge. The dome is the largest region of pixels amid
+/// their own kind (all eight neighbours in the component) with the ring
+/// around it; the rest leaves the component.
+fn trim_to_dome(image: &RgbImage, label: &mut [u32], comp: &mut Comp, id: u32) {
+    let w = image.width;
+    let member = |label: &[u32], x: usize, y: usize| label[y * w + x] == id;
+    let inner = |label: &[u32], x: usize, y: usize| {
+        x > comp.x0
+            && x < comp.x1
+            && y > comp.y0
+            && y < comp.y1
+            && (y - 1..=y + 1).all(|v| (x - 1..=x + 1).all(|u| member(label, u, v)))
+    };
+    // The largest 8-connected region of inner pixels.
+    let mut piece = vec![u32::MAX; comp.w() * comp.h()];
+    let at = |x: usize, y: usize| (y - comp.y0) * comp.w() + (x - comp.x0);
+    let (mut best, mut best_size, mut next) = (u32::MAX, 0usize, 0u32);
+    let mut stack = Vec::new();
+    for y in comp.y0..=comp.y1 {
+        for x in comp.x0..=comp.x1 {
+            if piece[at(x, y)] != u32::MAX || !inner(label, x, y) {
+                continue;
+            }
+            let mut size = 0;
+            piece[at(x, y)] = next;
+            stack.push((x, y));
+            while let Some((x, y)) = stack.pop() {
+                size += 1;
+                for v in y.saturating_sub(1)..=(y + 1).min(comp.y1) {
+                    for u in x.saturating_sub(1)..=(x + 1).min(comp.x1) {
+                        if u >= comp.x0
+                            && v >= comp.y0
+                            && piece[at(u, v)] == u32::MAX
+                            && inner(label, u, v)
+                        {
+                            piece[at(u, v)] = next;
+                            stack.push((u, v));
+                        }
+                    }
+                }
+            }
+            if size > best_size {
+                (best, best_size) = (next, size);
+            }
+            next += 1;
+        }
+    }
+    // A seam alone, thick in spots, is left whole: it has almost no
+    // interior, and [`candidates`] drops it as a seam.
+    if best_size < MIN_DOME_CORE_PX {
+        return;
+    }
+    // The dome and the ring of members around it stay.
+    let keep = |x: usize, y: usize| {
+        (y.saturating_sub(1)..=(y + 1).min(comp.y1)).any(|v| {
+            (x.saturating_sub(1)..=(x + 1).min(comp.x1))
+                .any(|u| u >= comp.x0 && v >= comp.y0 && piece[at(u, v)] == best)
+        })
+    };
+    let mut kept: Vec<usize> = Vec::new();
+    for y in comp.y0..=comp.y1 {
+        for x in comp.x0..=comp.x1 {
+            if !member(label, x, y) {
+                continue;
+            }
+            if keep(x, y) {
+                kept.push(y * w + x);
+            } else {
+                label[y * w + x] = u32::MAX;
+            }
+        }
+    }
+    *comp = Comp::of_pixels(&kept, comp.key, image, |j| label[j] == id);
 }
 
 /// Lamp posts come from the bar detector ([`super::bars`]) first: a thin
@@ -1096,6 +1228,34 @@ mod tests {
             walls[0].area > 110 * 240 - 1000,
             "the band is wall: {found:?}"
         );
+    }
+
+    #[test]
+    fn a_seam_along_a_grass_edge_is_cut_off_the_bush_it_touches() {
+        let bush = rendered([104.0, 159.0, 56.0], 0.8, 0.02).map(|v| v.round() as u8);
+        assert_eq!(key_of(bush), Key::Bush);
+        // A dome 40 px wide on the ground line, and the seam JPEG draws
+        // along a grass edge in the bush's colour: two pixels thick,
+        // running 120 px off to the left.
+        let dome = |x: usize, y: usize| {
+            let (dx, dy) = (x as f64 - 200.0, y as f64 - 170.0);
+            dx * dx + dy * dy <= 400.0 && y <= 170
+        };
+        let seam = |x: usize, y: usize| (60..185).contains(&x) && (169..171).contains(&y);
+        let scene = flat_ground(240, [128.0, 112.0, 92.0], |x, y| {
+            (dome(x, y) || seam(x, y)).then_some(bush)
+        });
+        let found = segment(&scene);
+        let bushes = of_class(&found, Class::Bush);
+        assert_eq!(bushes.len(), 1, "{found:?}");
+        // The dome's own box, give or take its outermost pixels.
+        let dome_box = [180.0, 150.0, 221.0, 171.0];
+        let off = bushes[0]
+            .bbox
+            .iter()
+            .zip(dome_box)
+            .map(|(a, b)| (a - b).abs());
+        assert!(off.fold(0.0, f64::max) <= 1.0, "{found:?}");
     }
 
     #[test]

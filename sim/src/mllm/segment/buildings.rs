@@ -18,7 +18,7 @@
 
 use rustc_hash::FxHashMap;
 
-use super::{luma, root, Comp, Key, RgbImage, WHITE_LUMA};
+use super::{luma, root, Comp, Key, RgbImage};
 use crate::scene::Class;
 
 /// Luma step between neighbouring pixels of one face: JPEG noise on a
@@ -398,36 +398,8 @@ fn mean_luma(lumas: &[f64], face: &[usize]) -> f64 {
 /// The component of building `k`'s pixels (`slot` holds each pixel's
 /// building).
 fn comp_of(pixels: &[usize], k: u32, image: &RgbImage, slot: &[u32]) -> Comp {
-    let (w, h) = (image.width, image.height);
-    let mut comp = Comp {
-        key: Key::Building,
-        area: 0,
-        x0: usize::MAX,
-        y0: usize::MAX,
-        x1: 0,
-        y1: 0,
-        luma_sum: 0.0,
-        bright: 0,
-        interior: 0,
+    Comp {
         class: Some(Class::Building),
-        parent: None,
-    };
-    for &i in pixels {
-        let (x, y) = (i % w, i / w);
-        comp.area += 1;
-        comp.x0 = comp.x0.min(x);
-        comp.y0 = comp.y0.min(y);
-        comp.x1 = comp.x1.max(x);
-        comp.y1 = comp.y1.max(y);
-        let l = luma(image.pixel(x, y));
-        comp.luma_sum += l;
-        comp.bright += usize::from(l >= WHITE_LUMA);
-        let inside = x > 0
-            && x + 1 < w
-            && y > 0
-            && y + 1 < h
-            && [i - 1, i + 1, i - w, i + w].iter().all(|j| slot[*j] == k);
-        comp.interior += usize::from(inside);
+        ..Comp::of_pixels(pixels, Key::Building, image, |j| slot[j] == k)
     }
-    comp
 }
