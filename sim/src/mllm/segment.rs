@@ -343,16 +343,9 @@ impl Comp {
     fn fill(&self) -> f64 {
         self.area as f64 / (self.w() * self.h()).max(1) as f64
     }
-    /// The component of `pixels` (of one key, no class yet); `inside(j)`
-    /// says whether pixel `j` belongs to it.
-    fn of_pixels(
-        pixels: &[usize],
-        key: Key,
-        image: &RgbImage,
-        inside: impl Fn(usize) -> bool,
-    ) -> Comp {
-        let (w, h) = (image.width, image.height);
-        let mut comp = Comp {
+    /// An empty component of `key`, no class yet.
+    fn new(key: Key) -> Comp {
+        Comp {
             key,
             area: 0,
             x0: usize::MAX,
@@ -364,23 +357,41 @@ impl Comp {
             interior: 0,
             class: None,
             parent: None,
-        };
+        }
+    }
+
+    /// Counts pixel `i` in; `inside(j)` says whether pixel `j` is of the
+    /// component too, for the interior count.
+    fn add(&mut self, image: &RgbImage, i: usize, inside: impl Fn(usize) -> bool) {
+        let (w, h) = (image.width, image.height);
+        let (x, y) = (i % w, i / w);
+        self.area += 1;
+        self.x0 = self.x0.min(x);
+        self.y0 = self.y0.min(y);
+        self.x1 = self.x1.max(x);
+        self.y1 = self.y1.max(y);
+        let l = luma(image.pixel(x, y));
+        self.luma_sum += l;
+        self.bright += usize::from(l >= WHITE_LUMA);
+        let interior = x > 0
+            && x + 1 < w
+            && y > 0
+            && y + 1 < h
+            && [i - 1, i + 1, i - w, i + w].into_iter().all(inside);
+        self.interior += usize::from(interior);
+    }
+
+    /// The component of `pixels`, all of `key`; `inside(j)` says whether
+    /// pixel `j` is one of them.
+    fn of_pixels(
+        pixels: &[usize],
+        key: Key,
+        image: &RgbImage,
+        inside: impl Fn(usize) -> bool,
+    ) -> Comp {
+        let mut comp = Comp::new(key);
         for &i in pixels {
-            let (x, y) = (i % w, i / w);
-            comp.area += 1;
-            comp.x0 = comp.x0.min(x);
-            comp.y0 = comp.y0.min(y);
-            comp.x1 = comp.x1.max(x);
-            comp.y1 = comp.y1.max(y);
-            let l = luma(image.pixel(x, y));
-            comp.luma_sum += l;
-            comp.bright += usize::from(l >= WHITE_LUMA);
-            let interior = x > 0
-                && x + 1 < w
-                && y > 0
-                && y + 1 < h
-                && [i - 1, i + 1, i - w, i + w].into_iter().all(&inside);
-            comp.interior += usize::from(interior);
+            comp.add(image, i, &inside);
         }
         comp
     }
@@ -422,37 +433,12 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
             continue;
         }
         let id = comps.len() as u32;
-        let mut comp = Comp {
-            key,
-            area: 0,
-            x0: usize::MAX,
-            y0: usize::MAX,
-            x1: 0,
-            y1: 0,
-            luma_sum: 0.0,
-            bright: 0,
-            interior: 0,
-            class: None,
-            parent: None,
-        };
+        let mut comp = Comp::new(key);
         label[start] = id;
         stack.push(start);
         while let Some(i) = stack.pop() {
             let (x, y) = (i % w, i / w);
-            comp.area += 1;
-            comp.x0 = comp.x0.min(x);
-            comp.y0 = comp.y0.min(y);
-            comp.x1 = comp.x1.max(x);
-            comp.y1 = comp.y1.max(y);
-            let l = luma(image.pixel(x, y));
-            comp.luma_sum += l;
-            comp.bright += usize::from(l >= WHITE_LUMA);
-            let inside = x > 0
-                && x + 1 < w
-                && y > 0
-                && y + 1 < h
-                && [i - 1, i + 1, i - w, i + w].iter().all(|j| keys[*j] == key);
-            comp.interior += usize::from(inside);
+            comp.add(image, i, |j| keys[j] == key);
             let mut visit = |j: usize| {
                 if keys[j] == key && label[j] == u32::MAX {
                     label[j] = id;
