@@ -16,7 +16,7 @@ use std::ops::Range;
 use crate::scene::Class;
 
 use super::image::RgbImage;
-use super::segment::{luma, Candidate};
+use super::segment::Candidate;
 
 /// Pixels darker than this (luma) can be part of a pole.
 const DARK_LUMA: f64 = 58.0;
@@ -300,25 +300,22 @@ fn under_plate(image: &RgbImage, lumas: &[f64], bar: &Bar) -> bool {
 }
 
 /// Lamp-post candidates of an image.
-pub fn lamp_posts(image: &RgbImage) -> Vec<Candidate> {
+pub fn lamp_posts(image: &RgbImage, lumas: &[f64]) -> Vec<Candidate> {
     let (w, h) = (image.width, image.height);
-    if w < 8 || h < 8 {
+    if w < 8 || h < 8 || lumas.len() != w * h {
         return Vec::new();
     }
-    let lumas: Vec<f64> = (0..w * h)
-        .map(|i| luma(image.pixel(i % w, i / w)))
-        .collect();
-    stack(image, &lumas)
+    stack(image, lumas)
         .into_iter()
         .map(Bar::trimmed)
-        .filter(|bar| is_pole(image, bar) && !under_plate(image, &lumas, bar))
+        .filter(|bar| is_pole(image, bar) && !under_plate(image, lumas, bar))
         .filter_map(|bar| {
             let mut pixels: Vec<(usize, usize)> = bar
                 .runs
                 .iter()
                 .flat_map(|r| (r.x0..r.x1).map(move |x| (x, r.y)))
                 .collect();
-            let head = head_pixels(image, &lumas, &bar);
+            let head = head_pixels(image, lumas, &bar);
             // A few bright pixels are JPEG ringing, not a head.
             if head.len() >= bar.median_width().max(2).pow(2) {
                 pixels.extend(head);

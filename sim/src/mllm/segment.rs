@@ -413,7 +413,7 @@ impl Comp {
 const WHITE_LUMA: f64 = 180.0;
 
 /// Rec. 601 luma.
-pub(super) fn luma(p: [u8; 3]) -> f64 {
+fn luma(p: [u8; 3]) -> f64 {
     0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2])
 }
 
@@ -513,8 +513,10 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     }
     classify(&mut comps, &neighbours);
     join_sign_posts(&mut comps);
-    buildings::split_buildings(image, &mut label, &mut comps);
-    with_lamp_posts(candidates(image, &label, &comps), image)
+    // One luma map for the two passes that read luma across pixels.
+    let lumas: Vec<f64> = (0..n).map(|i| luma(image.pixel(i % w, i / w))).collect();
+    buildings::split_buildings(image, &lumas, &mut label, &mut comps);
+    with_lamp_posts(candidates(image, &label, &comps), image, &lumas)
 }
 
 /// A bush's dome fills about three quarters of its box; one that fills
@@ -605,8 +607,8 @@ fn trim_to_dome(image: &RgbImage, label: &mut [u32], comp: &mut Comp, id: u32) {
 /// Lamp posts come from the bar detector ([`super::bars`]) first: a thin
 /// component that overlaps one of its bars is a piece of that post. The
 /// components it missed keep the class their darkness gave them.
-fn with_lamp_posts(mut out: Vec<Candidate>, image: &RgbImage) -> Vec<Candidate> {
-    let posts = super::bars::lamp_posts(image);
+fn with_lamp_posts(mut out: Vec<Candidate>, image: &RgbImage, lumas: &[f64]) -> Vec<Candidate> {
+    let posts = super::bars::lamp_posts(image, lumas);
     let overlaps = |a: &Candidate, b: &Candidate| {
         a.bbox[0] < b.bbox[2]
             && b.bbox[0] < a.bbox[2]

@@ -18,7 +18,7 @@
 
 use rustc_hash::FxHashMap;
 
-use super::{luma, root, Comp, Key, RgbImage};
+use super::{root, Comp, Key, RgbImage};
 use crate::scene::Class;
 
 /// Luma step between neighbouring pixels of one face: JPEG noise on a
@@ -58,7 +58,12 @@ const UNSEEN: u32 = u32::MAX - 1;
 
 /// Splits each large building component into the buildings its faces
 /// make, appending a component for every building after the largest.
-pub(super) fn split_buildings(image: &RgbImage, label: &mut [u32], comps: &mut Vec<Comp>) {
+pub(super) fn split_buildings(
+    image: &RgbImage,
+    lumas: &[f64],
+    label: &mut [u32],
+    comps: &mut Vec<Comp>,
+) {
     let roots: Vec<usize> = (0..comps.len()).map(|i| root(comps, i)).collect();
     let mut pixels: FxHashMap<usize, Vec<usize>> = FxHashMap::default();
     for (i, l) in label.iter().enumerate() {
@@ -74,9 +79,6 @@ pub(super) fn split_buildings(image: &RgbImage, label: &mut [u32], comps: &mut V
     }
     let mut targets: Vec<(usize, Vec<usize>)> = pixels.into_iter().collect();
     targets.sort_unstable_by_key(|(r, _)| *r);
-    let lumas: Vec<f64> = (0..label.len())
-        .map(|i| luma(image.pixel(i % image.width, i / image.width)))
-        .collect();
     let mut slot = vec![OUTSIDE; label.len()];
     for (r, px) in targets {
         let rows =
@@ -84,7 +86,7 @@ pub(super) fn split_buildings(image: &RgbImage, label: &mut [u32], comps: &mut V
         let mut split = Split {
             width: image.width,
             height: image.height,
-            lumas: &lumas,
+            lumas,
             slot: &mut slot,
             rows,
         };
