@@ -308,17 +308,34 @@ pub fn noisy(
     }
 }
 
-/// A guess when the class is not visible: some box of the scene with a
-/// low confidence, as models do rather than admit it.
+/// A guess when the class is not visible: a box of the scene with a low
+/// confidence, as models answer rather than admit it. Not any box: models
+/// lean to what stands out, large objects near the middle of the image
+/// (the centre bias of people's photos and of the models trained on
+/// them), so an object (road and grass are none) is drawn with weight
+/// `√area · exp(−2 d²)`, `d` its distance from the centre over half the
+/// shorter side.
 pub fn guess(candidates: &[Candidate], relation: Relation, size: (f64, f64), rng: &mut Rng) -> Raw {
     let (w, h) = size;
     let confidence = (rng.range(0.05, 0.25) * 100.0).round() / 100.0;
-    let boxable: Vec<&Candidate> = candidates
+    let half = 0.5 * w.min(h).max(1.0);
+    let salience = |c: &Candidate| {
+        let d = image_distance(c.center(), [0.5 * w, 0.5 * h]) / half;
+        (c.area as f64).sqrt() * (-2.0 * d * d).exp()
+    };
+    let boxable: Vec<(&Candidate, f64)> = candidates
         .iter()
-        .filter(|c| c.width() >= 12.0 && c.height() >= 12.0)
+        .filter(|c| !c.class.is_ground_cover() && c.width() >= 12.0 && c.height() >= 12.0)
+        .map(|c| (c, salience(c)))
         .collect();
-    match rng.pick(&boxable) {
-        Some(c) => Raw {
+    let total: f64 = boxable.iter().map(|(_, s)| s).sum();
+    let mut left = rng.unit() * total;
+    let drawn = boxable.iter().find(|(_, s)| {
+        left -= s;
+        left < 0.0
+    });
+    match drawn.or(boxable.last()) {
+        Some((c, _)) => Raw {
             point: c.point,
             bbox: c.bbox,
             relation,
@@ -532,4 +549,52 @@ pub fn invalid_text(
 /// JSON mode holds them to the format.
 pub fn refusal(noun: &str) -> String {
     format!("I'm sorry, but I can't find {noun} in this image, so I cannot provide its location.")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Class;
+
+    fn candidate(class: Class, bbox: [f64; 4]) -> Candidate {
+        let [x1, y1, x2, y2] = bbox;
+        Candidate {
+            class,
+            color: "grey",
+            bbox,
+            point: [0.5 * (x1 + x2), 0.5 * (y1 + y2)],
+            area: ((x2 - x1) * (y2 - y1)) as usize,
+            at_border: false,
+        }
+    }
+
+    #[test]
+    fn a_guess_lands_on_a_large_object_near_the_middle_not_on_the_ground() {
+        let size = (896.0, 896.0);
+        let middle = candidate(Class::Bench, [400.0, 420.0, 480.0, 470.0]);
+        let corner = candidate(Class::Bin, [10.0, 10.0, 60.0, 60.0]);
+        let road = candidate(Class::Road, [0.0, 500.0, 896.0, 896.0]);
+        let all = [corner.clone(), road, middle.clone()];
+        let mut rng = Rng::new(3);
+        let draws = 400;
+        let on_middle = (0..draws)
+            .filter(|_| guess(&all, Relation::None, size, &mut rng).bbox == middle.bbox)
+            .count();
+        // Weights 63 against 50 · e^(−2·1.3²) ≈ 1.7: about 97 % middle;
+        // a uniform draw over the three would give a third.
+        assert!(on_middle > draws * 9 / 10, "{on_middle} of {draws}");
+        let only_road = [candidate(Class::Road, [0.0, 500.0, 896.0, 896.0])];
+        let g = guess(&only_road, Relation::None, size, &mut rng);
+        assert_eq!(
+            g.point,
+            [448.0, 448.0],
+            "the ground is no answer: the middle is"
+        );
+        let g = guess(std::slice::from_ref(&corner), Relation::None, size, &mut rng);
+        assert_eq!(
+            g.bbox, corner.bbox,
+            "a lone object is the guess wherever it is"
+        );
+        assert!(g.confidence <= 0.25);
+    }
 }

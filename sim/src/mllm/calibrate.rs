@@ -7,8 +7,8 @@
 //!
 //! * **Truth point**: the instance pixel nearest the centroid of the
 //!   instance's visible pixels.
-//! * **Point accuracy @20 px / mean pixel error**: over the answers the
-//!   contract parser accepts.
+//! * **Point accuracy @20 px, recall @50 px, mean and median pixel
+//!   error**: over the answers the contract parser accepts.
 //! * **Invalid**: answers the parser rejects, over all answers.
 //! * **Wrong instance**: over frames where the class repeats (another
 //!   visible instance of ≥ 150 px), answers whose point lies on another
@@ -82,6 +82,10 @@ pub struct Report {
     pub point_acc_20px: f64,
     /// Mean pixel error (valid answers).
     pub mean_pixel_error_px: f64,
+    /// Median pixel error (valid answers).
+    pub median_pixel_error_px: f64,
+    /// Recall @50 px: valid answers within 50 px.
+    pub recall_50px: f64,
     /// Invalid rate.
     pub invalid_rate: f64,
     /// Wrong-instance rate over repeated frames.
@@ -371,7 +375,8 @@ pub fn calibrate(profile: Profile, options: CalibrateOptions) -> Result<Report, 
     };
     let mut rng = Rng::stream(options.seed, 0xCA11B);
     let kinds = [SceneKind::Campus, SceneKind::Park, SceneKind::Street];
-    let (mut scored, mut valid, mut within, mut err_sum) = (0usize, 0usize, 0usize, 0.0);
+    let (mut scored, mut valid, mut within) = (0usize, 0usize, 0usize);
+    let mut errors = Vec::new();
     let (mut repeated, mut wrong) = (0usize, 0usize);
     let mut latencies = Vec::new();
     let mut per_class: std::collections::BTreeMap<Class, (usize, usize)> = Default::default();
@@ -413,7 +418,7 @@ pub fn calibrate(profile: Profile, options: CalibrateOptions) -> Result<Report, 
             valid += 1;
             if let Some(truth) = truth_point(&case.frame, case.target) {
                 let e = (point[0] - truth[0]).hypot(point[1] - truth[1]);
-                err_sum += e;
+                errors.push(e);
                 if e <= 20.0 {
                     within += 1;
                     per_class.entry(case.class).or_default().1 += 1;
@@ -441,16 +446,16 @@ pub fn calibrate(profile: Profile, options: CalibrateOptions) -> Result<Report, 
         .copied()
         .unwrap_or(0.0);
     let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    errors.sort_by(f64::total_cmp);
+    let near = errors.iter().filter(|e| **e <= 50.0).count();
     Ok(Report {
         profile,
         frames: scored,
         repeated_frames: repeated,
         point_acc_20px: ratio(within, valid),
-        mean_pixel_error_px: if valid == 0 {
-            0.0
-        } else {
-            err_sum / valid as f64
-        },
+        mean_pixel_error_px: errors.iter().sum::<f64>() / errors.len().max(1) as f64,
+        median_pixel_error_px: errors.get(errors.len() / 2).copied().unwrap_or(0.0),
+        recall_50px: ratio(near, valid),
         invalid_rate: ratio(scored - valid, scored),
         wrong_instance_rate: ratio(wrong, repeated),
         latency_mean_ms: latencies.iter().sum::<f64>() / latencies.len().max(1) as f64,
@@ -489,6 +494,18 @@ impl std::fmt::Display for Report {
             "mean pixel error",
             self.mean_pixel_error_px,
             opt(t.mean_pixel_error_px, 1.0, "px")
+        )?;
+        writeln!(
+            f,
+            "{:<26} {:>8.1}px {:>18}",
+            "median pixel error", self.median_pixel_error_px, "— (paper: none)"
+        )?;
+        writeln!(
+            f,
+            "{:<26} {:>9.1}% {:>18}",
+            "recall @50 px",
+            self.recall_50px * 100.0,
+            opt(t.recall_50px, 100.0, "%")
         )?;
         writeln!(
             f,

@@ -3,7 +3,8 @@
 //!
 //! Targets come from the paper: table *grounding* (Fly0 full, the
 //! Qwen2.5-VL-32B backbone: point accuracy 86.4 % at 20 px, mean pixel error
-//! 16.9 px, invalid output 1.2 %, ambiguity failure 6.1 %) and table *MLLM
+//! 16.9 px, recall 92.7 % at 50 px, invalid output 1.2 %, ambiguity failure
+//! 6.1 %) and table *MLLM
 //! backbone* (2D accuracy, ambiguous-target accuracy and mean latency per
 //! model). Where the paper is silent the choices are written down here:
 //!
@@ -65,6 +66,8 @@ pub struct Targets {
     pub point_acc_20px: f64,
     /// Mean pixel error (px).
     pub mean_pixel_error_px: Option<f64>,
+    /// Answers within 50 px (fraction).
+    pub recall_50px: Option<f64>,
     /// Invalid output rate (fraction).
     pub invalid_rate: Option<f64>,
     /// Wrong instance when the class repeats in the image (fraction).
@@ -167,6 +170,7 @@ fn profile(
         targets: Targets {
             point_acc_20px: acc_pct / 100.0,
             mean_pixel_error_px: qwen32.then_some(16.9),
+            recall_50px: qwen32.then_some(0.927),
             invalid_rate: qwen32.then_some(0.012),
             wrong_instance_rate: wrong_instance(ambiguous_acc_pct),
             latency_mean_ms,

@@ -106,7 +106,7 @@ const PALETTE: [([f64; 3], Key, f64, f64); 22] = [
     ([90.0, 60.0, 40.0], Key::Gate, 0.30, 0.97),
     // Trunks, and the dark legs of benches (0.45 of the bench colour).
     ([101.0, 67.0, 33.0], Key::Trunk, 0.15, 0.97),
-    ([190.0, 170.0, 150.0], Key::Building, 0.35, 0.97),
+    ([190.0, 170.0, 150.0], Key::Building, 0.45, 0.97),
     ([150.0, 190.0, 220.0], Key::Fountain, 0.35, 0.97),
     ([30.0, 90.0, 200.0], Key::Blue, 0.30, 0.97),
     ([30.0, 60.0, 200.0], Key::Blue, 0.25, 0.97),
@@ -513,6 +513,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     }
     classify(&mut comps, &neighbours);
     join_sign_posts(&mut comps);
+    join_plinths(&mut comps, &neighbours);
     // One luma map for the two passes that read luma across pixels.
     let lumas: Vec<f64> = (0..n).map(|i| luma(image.pixel(i % w, i / w))).collect();
     buildings::split_buildings(image, &lumas, &mut label, &mut comps);
@@ -856,6 +857,35 @@ fn join_sign_posts(comps: &mut [Comp]) {
                 .min_by_key(|j| comps[*j].y0);
             let Some(j) = next else { break };
             merge(comps, j, s);
+        }
+    }
+}
+
+/// A statue stands on a plinth of grey stone (150, 150, 150), which
+/// in the shade has the road's colour: a small patch of "road" under the
+/// statue's body. It joins the statue it carries when it is centred under
+/// it, starts below the statue's upper third and ends below it, and is no
+/// larger than twice the statue (a stretch of real road beside it is).
+fn join_plinths(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
+    for r in 0..comps.len() {
+        if comps[r].parent.is_some() || comps[r].class != Some(Class::Road) {
+            continue;
+        }
+        let plinth = comps[r].clone();
+        let cx = (plinth.x0 + plinth.x1) / 2;
+        let carries = |s: &Comp| {
+            s.class == Some(Class::Statue)
+                && (s.x0..=s.x1).contains(&cx)
+                && plinth.y0 >= s.y0 + s.h() / 3
+                && plinth.y1 > s.y1
+                && plinth.area <= 2 * s.area
+        };
+        let statue = neighbours[r]
+            .iter()
+            .map(|(j, _)| root(comps, *j))
+            .find(|j| *j != r && carries(&comps[*j]));
+        if let Some(s) = statue {
+            merge(comps, r, s);
         }
     }
 }

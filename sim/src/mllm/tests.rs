@@ -150,6 +150,18 @@ fn a_lamp_post_behind_a_black_car_is_one_and_a_bicycle_end_on_is_none() {
 }
 
 #[test]
+fn a_statue_in_the_shade_is_one_with_its_plinth() {
+    // Seen from the west, the statue's faces are in the shade: its stone
+    // has the grey of a far wall in the fog, its plinth the road's grey.
+    let s = scene(vec![
+        object(Class::Statue, 9.0, 0.0),
+        object(Class::Bench, 8.0, 3.0),
+    ]);
+    let (frame, jpeg) = frame_and_jpeg(&s);
+    assert_boxes(&s, &jpeg, &frame, "fly to the statue", 0);
+}
+
+#[test]
 fn buildings_one_behind_another_are_two_and_a_corner_is_no_seam() {
     // One colour for every building: a low block in front hides the
     // left half of a taller one behind it, so their walls are one
