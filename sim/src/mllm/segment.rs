@@ -511,6 +511,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     for list in &mut neighbours {
         list.sort_unstable_by(|p, q| q.1.cmp(&p.1).then(p.0.cmp(&q.0)));
     }
+    cut_poles_off_grey_bodies(&label, &mut comps, w);
     classify(&mut comps, &neighbours);
     join_sign_posts(&mut comps);
     join_plinths(&mut comps, &neighbours);
@@ -520,9 +521,62 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     with_lamp_posts(candidates(image, &label, &comps), image, &lumas)
 }
 
+/// The smallest grey block taken for a car seen end on (a car 30 m away
+/// is some 27 × 22 px); a statue's head alone is smaller.
+const MIN_SQUARE_CAR_PX: usize = 600;
+/// A row of a grey body narrower than this share of its widest row is a
+/// pole's: a lamp post 6 px wide behind a car 190 px long.
+const POLE_ROW_SHARE: usize = 4;
+/// Grey components smaller than this keep their box.
+const MIN_BODY_PX: usize = 200;
+
+/// A lamp post standing behind a grey car, or a flag pole beside it, is
+/// one grey component with the car: the box of the pair is as tall as the
+/// pole and the car reads as a pole or a statue. Where the rows narrower
+/// than a quarter of the widest hold little of the component (a tenth at
+/// most) and stretch its box by half again, the box is the body's rows
+/// alone; the pole's few pixels stay in the count.
+fn cut_poles_off_grey_bodies(label: &[u32], comps: &mut [Comp], w: usize) {
+    let roots: Vec<usize> = (0..comps.len()).map(|i| root(comps, i)).collect();
+    let mut rows: FxHashMap<usize, Vec<usize>> = FxHashMap::default();
+    for (i, c) in comps.iter().enumerate() {
+        if roots[i] == i && c.key == Key::Neutral && c.area >= MIN_BODY_PX {
+            rows.insert(i, vec![0; c.h()]);
+        }
+    }
+    if rows.is_empty() {
+        return;
+    }
+    for (i, l) in label.iter().enumerate() {
+        let Some(r) = roots.get(*l as usize) else {
+            continue;
+        };
+        if let Some(counts) = rows.get_mut(r) {
+            counts[i / w - comps[*r].y0] += 1;
+        }
+    }
+    for (i, counts) in rows {
+        let widest = counts.iter().copied().max().unwrap_or(0);
+        let wide = |n: &usize| *n * POLE_ROW_SHARE >= widest;
+        let (Some(top), Some(bottom)) = (counts.iter().position(wide), counts.iter().rposition(wide))
+        else {
+            continue;
+        };
+        let body: usize = counts[top..=bottom].iter().sum();
+        let comp = &mut comps[i];
+        if body * 10 >= comp.area * 9 && comp.h() * 2 >= (bottom + 1 - top) * 3 {
+            let y0 = comp.y0;
+            comp.y0 = y0 + top;
+            comp.y1 = y0 + bottom;
+        }
+    }
+}
+
 /// A bush's dome fills about three quarters of its box; one that fills
 /// less than this has a seam attached (see [`trim_to_dome`]).
 const MIN_BUSH_FILL: f64 = 0.4;
+/// Less than this, even after the trim, is no bush at all.
+const MIN_BUSH_SHAPE_FILL: f64 = 0.25;
 /// Pixels amid their own kind in the smallest dome worth cutting out: a
 /// bush 12 px wide has some 60.
 const MIN_DOME_CORE_PX: usize = 40;
@@ -808,6 +862,10 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
                         Some(Class::Statue)
                     } else if cw >= 1.3 * ch && me.area >= 200 {
                         Some(Class::Car)
+                    } else if me.area >= MIN_SQUARE_CAR_PX && me.fill() >= 0.6 {
+                        // A car seen end on is about as tall as it is
+                        // wide, and so is one half hidden.
+                        Some(Class::Car)
                     } else {
                         None
                     };
@@ -967,6 +1025,12 @@ fn candidates(image: &RgbImage, label: &[u32], comps: &[Comp]) -> Vec<Candidate>
             // (a thin pole of 3 px still has a third).
             let min_interior = if thin_shaped(class) { 1 } else { 3 };
             if c.interior * 10 < c.area * min_interior {
+                return None;
+            }
+            // A dome fills some three quarters of its box and a hedge of
+            // domes little less: a line of bush green this sparse is the
+            // shaded side of a grass patch, seen along its edge.
+            if class == Class::Bush && c.fill() < MIN_BUSH_SHAPE_FILL {
                 return None;
             }
             Some(Candidate {
@@ -1274,6 +1338,60 @@ mod tests {
             .zip(dome_box)
             .map(|(a, b)| (a - b).abs());
         assert!(off.fold(0.0, f64::max) <= 1.0, "{found:?}");
+    }
+
+    #[test]
+    fn the_shaded_side_of_a_grass_patch_is_no_bush() {
+        // The patch's side, seen along its edge, is a line of the bush's
+        // green in shade, four pixels thick and running across the
+        // ground; beside it a dome 40 px wide.
+        let shade = rendered([104.0, 159.0, 56.0], 0.5, 0.02).map(|v| v.round() as u8);
+        let lit = rendered([104.0, 159.0, 56.0], 0.8, 0.02).map(|v| v.round() as u8);
+        assert_eq!(key_of(shade), Key::Bush);
+        let side = |x: usize, y: usize| (y as f64 - 140.0 - x as f64 / 3.0).abs() < 2.0;
+        let dome = |x: usize, y: usize| {
+            let (dx, dy) = (x as f64 - 250.0, y as f64 - 150.0);
+            dx * dx + dy * dy <= 400.0 && y <= 150
+        };
+        let scene = flat_ground(240, [128.0, 112.0, 92.0], |x, y| {
+            if dome(x, y) {
+                Some(lit)
+            } else {
+                (y > 125 && x < 200 && side(x, y)).then_some(shade)
+            }
+        });
+        let found = segment(&scene);
+        let bushes = of_class(&found, Class::Bush);
+        assert_eq!(bushes.len(), 1, "{found:?}");
+        assert!(bushes[0].bbox[0] >= 229.0, "{found:?}");
+    }
+
+    #[test]
+    fn a_car_is_a_car_end_on_and_with_a_lamp_post_behind_it() {
+        let white = rendered([235.0, 235.0, 235.0], 0.8, 0.01).map(|v| v.round() as u8);
+        let post = rendered([60.0, 60.0, 60.0], 0.7, 0.01).map(|v| v.round() as u8);
+        // Seen from the side, with a post 6 px wide rising from its roof
+        // to the top of the image: one grey component 240 px tall.
+        let body = |x: usize, y: usize| (60..260).contains(&x) && (190..260).contains(&y);
+        let pole = |x: usize, y: usize| (150..156).contains(&x) && y < 190;
+        let found = segment(&street(|x, y| {
+            if body(x, y) {
+                Some(white)
+            } else {
+                pole(x, y).then_some(post)
+            }
+        }));
+        let cars = of_class(&found, Class::Car);
+        assert_eq!(cars.len(), 1, "{found:?}");
+        assert_eq!(cars[0].bbox, [60.0, 190.0, 260.0, 260.0], "{found:?}");
+        // Seen from behind: about as tall as wide. A block of a statue's
+        // head's size is no car.
+        let rear = |x: usize, y: usize| (120..200).contains(&x) && (190..260).contains(&y);
+        let head = |x: usize, y: usize| (250..270).contains(&x) && (200..220).contains(&y);
+        let found = segment(&street(|x, y| (rear(x, y) || head(x, y)).then_some(white)));
+        let cars = of_class(&found, Class::Car);
+        assert_eq!(cars.len(), 1, "{found:?}");
+        assert_eq!(cars[0].bbox, [120.0, 190.0, 200.0, 260.0], "{found:?}");
     }
 
     #[test]
