@@ -590,7 +590,12 @@ mod tests {
             [448.0, 448.0],
             "the ground is no answer: the middle is"
         );
-        let g = guess(std::slice::from_ref(&corner), Relation::None, size, &mut rng);
+        let g = guess(
+            std::slice::from_ref(&corner),
+            Relation::None,
+            size,
+            &mut rng,
+        );
         assert_eq!(
             g.bbox, corner.bbox,
             "a lone object is the guess wherever it is"

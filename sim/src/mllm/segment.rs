@@ -492,7 +492,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     let mut pairs: Vec<((usize, usize), usize)> = touching.iter().map(|(k, v)| (*k, *v)).collect();
     pairs.sort_unstable();
     for ((a, b), count) in &pairs {
-        if comps[*a].key == comps[*b].key && *count >= 4 {
+        if comps[*a].key == comps[*b].key && *count >= 4 && !seam_onto_bush(&comps, *a, *b) {
             merge(&mut comps, *b, *a);
         }
     }
@@ -558,7 +558,8 @@ fn cut_poles_off_grey_bodies(label: &[u32], comps: &mut [Comp], w: usize) {
     for (i, counts) in rows {
         let widest = counts.iter().copied().max().unwrap_or(0);
         let wide = |n: &usize| *n * POLE_ROW_SHARE >= widest;
-        let (Some(top), Some(bottom)) = (counts.iter().position(wide), counts.iter().rposition(wide))
+        let (Some(top), Some(bottom)) =
+            (counts.iter().position(wide), counts.iter().rposition(wide))
         else {
             continue;
         };
@@ -572,30 +573,48 @@ fn cut_poles_off_grey_bodies(label: &[u32], comps: &mut [Comp], w: usize) {
     }
 }
 
+/// Whether joining bush components `a` and `b` would join a dome to a
+/// grass edge's seam (the pair filling less than [`MIN_BUSH_FILL`] of
+/// their box), which the trim of [`trim_to_dome`] had cut off.
+fn seam_onto_bush(comps: &[Comp], a: usize, b: usize) -> bool {
+    let (a, b) = (&comps[root(comps, a)], &comps[root(comps, b)]);
+    if a.key != Key::Bush {
+        return false;
+    }
+    let w = a.x1.max(b.x1) + 1 - a.x0.min(b.x0);
+    let h = a.y1.max(b.y1) + 1 - a.y0.min(b.y0);
+    ((a.area + b.area) as f64) < MIN_BUSH_FILL * (w * h) as f64
+}
+
 /// A bush's dome fills about three quarters of its box; one that fills
 /// less than this has a seam attached (see [`trim_to_dome`]).
 const MIN_BUSH_FILL: f64 = 0.4;
 /// Less than this, even after the trim, is no bush at all.
 const MIN_BUSH_SHAPE_FILL: f64 = 0.25;
-/// Pixels amid their own kind in the smallest dome worth cutting out: a
-/// bush 12 px wide has some 60.
-const MIN_DOME_CORE_PX: usize = 40;
+/// Pixels deep in their own kind in the smallest dome worth cutting out:
+/// a bush 14 px wide has some 30.
+const MIN_DOME_CORE_PX: usize = 20;
+/// How deep in the component a dome's core pixel is (px): deeper than a
+/// seam is thick.
+const DOME_DEPTH_PX: usize = 2;
 
 /// Cuts a bush component down to its dome. Where grass meets bare ground
-/// or road, JPEG mixes their colours into a bush's yellow-green, a seam a
-/// pixel or two thick that joins every bush on the edge and stretches its
-/// box along the edge. The dome is the largest region of pixels amid
-/// their own kind (all eight neighbours in the component) with the ring
-/// around it; the rest leaves the component.
+/// or road, JPEG mixes their colours into a bush's yellow-green, a seam up
+/// to four pixels thick that joins every bush on the edge and stretches
+/// its box along the edge. The dome is the largest region of pixels deep
+/// in their own kind (the whole square [`DOME_DEPTH_PX`] around them in
+/// the component, which no seam has) with the ring that deep around it;
+/// the rest leaves the component.
 fn trim_to_dome(image: &RgbImage, label: &mut [u32], comp: &mut Comp, id: u32) {
     let w = image.width;
     let member = |label: &[u32], x: usize, y: usize| label[y * w + x] == id;
+    let d = DOME_DEPTH_PX;
     let inner = |label: &[u32], x: usize, y: usize| {
-        x > comp.x0
-            && x < comp.x1
-            && y > comp.y0
-            && y < comp.y1
-            && (y - 1..=y + 1).all(|v| (x - 1..=x + 1).all(|u| member(label, u, v)))
+        x >= comp.x0 + d
+            && x + d <= comp.x1
+            && y >= comp.y0 + d
+            && y + d <= comp.y1
+            && (y - d..=y + d).all(|v| (x - d..=x + d).all(|u| member(label, u, v)))
     };
     // The largest 8-connected region of inner pixels.
     let mut piece = vec![u32::MAX; comp.w() * comp.h()];
@@ -638,8 +657,8 @@ fn trim_to_dome(image: &RgbImage, label: &mut [u32], comp: &mut Comp, id: u32) {
     }
     // The dome and the ring of members around it stay.
     let keep = |x: usize, y: usize| {
-        (y.saturating_sub(1)..=(y + 1).min(comp.y1)).any(|v| {
-            (x.saturating_sub(1)..=(x + 1).min(comp.x1))
+        (y.saturating_sub(d)..=(y + d).min(comp.y1)).any(|v| {
+            (x.saturating_sub(d)..=(x + d).min(comp.x1))
                 .any(|u| u >= comp.x0 && v >= comp.y0 && piece[at(u, v)] == best)
         })
     };
@@ -1344,11 +1363,13 @@ mod tests {
     fn the_shaded_side_of_a_grass_patch_is_no_bush() {
         // The patch's side, seen along its edge, is a line of the bush's
         // green in shade, four pixels thick and running across the
-        // ground; beside it a dome 40 px wide.
+        // ground to within 2 px of a dome 40 px wide.
         let shade = rendered([104.0, 159.0, 56.0], 0.5, 0.02).map(|v| v.round() as u8);
         let lit = rendered([104.0, 159.0, 56.0], 0.8, 0.02).map(|v| v.round() as u8);
         assert_eq!(key_of(shade), Key::Bush);
-        let side = |x: usize, y: usize| (y as f64 - 140.0 - x as f64 / 3.0).abs() < 2.0;
+        let side = |x: usize, y: usize| {
+            x <= 228 && (y as f64 - 150.0 + (228.0 - x as f64) / 3.0).abs() < 2.0
+        };
         let dome = |x: usize, y: usize| {
             let (dx, dy) = (x as f64 - 250.0, y as f64 - 150.0);
             dx * dx + dy * dy <= 400.0 && y <= 150
@@ -1357,7 +1378,7 @@ mod tests {
             if dome(x, y) {
                 Some(lit)
             } else {
-                (y > 125 && x < 200 && side(x, y)).then_some(shade)
+                (x >= 60 && side(x, y)).then_some(shade)
             }
         });
         let found = segment(&scene);
