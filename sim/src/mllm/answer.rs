@@ -161,13 +161,11 @@ pub fn pick(
         None => (of_class, false),
     };
     let mut resolved = pool.len() == 1;
-    let mut best = 0usize;
+    // The pool in the order the clause ranks it, best first.
+    let mut order: Vec<usize> = (0..pool.len()).collect();
     if pool.len() > 1 {
-        let by = |f: &dyn Fn(&Candidate) -> f64| {
-            pool.iter()
-                .enumerate()
-                .min_by(|a, b| f(a.1).total_cmp(&f(b.1)).then(a.0.cmp(&b.0)))
-                .map_or(0, |(i, _)| i)
+        let mut rank = |f: &dyn Fn(&Candidate) -> f64| {
+            order.sort_by(|a, b| f(pool[*a]).total_cmp(&f(pool[*b])).then(a.cmp(b)));
         };
         let refs: Vec<&Candidate> = match query.anchor {
             Some((_, phrase)) => candidates
@@ -179,7 +177,7 @@ pub fn pick(
             None => Vec::new(),
         };
         if let (Some((spatial, _)), false) = (query.anchor, refs.is_empty()) {
-            best = by(&|t: &Candidate| {
+            rank(&|t: &Candidate| {
                 refs.iter()
                     .filter(|r| *r != &t)
                     .map(|r| spatial_cost(spatial, t, r))
@@ -187,28 +185,25 @@ pub fn pick(
             });
             resolved = true;
         } else if let Some(hint) = query.hint {
-            best = match hint {
-                Hint::Leftmost => by(&|c: &Candidate| c.center()[0]),
-                Hint::Rightmost => by(&|c: &Candidate| -c.center()[0]),
-                Hint::Biggest => by(&|c: &Candidate| -(c.area as f64)),
-                Hint::Smallest => by(&|c: &Candidate| c.area as f64),
-                Hint::Nearest => by(&|c: &Candidate| -c.bbox[3]),
-                Hint::Farthest => by(&|c: &Candidate| c.bbox[3]),
-            };
+            match hint {
+                Hint::Leftmost => rank(&|c: &Candidate| c.center()[0]),
+                Hint::Rightmost => rank(&|c: &Candidate| -c.center()[0]),
+                Hint::Biggest => rank(&|c: &Candidate| -(c.area as f64)),
+                Hint::Smallest => rank(&|c: &Candidate| c.area as f64),
+                Hint::Nearest => rank(&|c: &Candidate| -c.bbox[3]),
+                Hint::Farthest => rank(&|c: &Candidate| c.bbox[3]),
+            }
             resolved = true;
         } else {
             // No way to tell them apart: the most salient (the largest).
-            best = by(&|c: &Candidate| -(c.area as f64));
+            rank(&|c: &Candidate| -(c.area as f64));
         }
     }
-    let mut wrong_instance = false;
-    if pool.len() > 1 && rng.chance(profile.wrong_instance_rate) {
-        let others: Vec<usize> = (0..pool.len()).filter(|i| *i != best).collect();
-        if let Some(i) = rng.pick(&others) {
-            best = *i;
-            wrong_instance = true;
-        }
-    }
+    // A model that takes the wrong instance takes the runner-up of the
+    // clause's own ranking (the second from the left for "the leftmost"),
+    // not any instance at all.
+    let wrong_instance = pool.len() > 1 && rng.chance(profile.wrong_instance_rate);
+    let best = order.get(usize::from(wrong_instance)).copied()?;
     let candidate = pool.get(best).map(|c| (*c).clone())?;
     Some(Pick {
         candidate,
@@ -565,6 +560,26 @@ mod tests {
             point: [0.5 * (x1 + x2), 0.5 * (y1 + y2)],
             area: ((x2 - x1) * (y2 - y1)) as usize,
             at_border: false,
+        }
+    }
+
+    #[test]
+    fn a_wrong_instance_is_the_runner_up_of_the_clauses_ranking() {
+        let benches: Vec<Candidate> = [100.0, 300.0, 600.0]
+            .map(|x| candidate(Class::Bench, [x, 400.0, x + 60.0, 430.0]))
+            .to_vec();
+        let query = crate::mllm::clause::understand("fly to the leftmost bench", None).unwrap();
+        let mut profile = Profile::default_profile();
+        let mut rng = Rng::new(5);
+        profile.wrong_instance_rate = 0.0;
+        let right = pick(&benches, &query, &profile, &mut rng).unwrap();
+        assert_eq!(right.candidate.bbox[0], 100.0);
+        assert!(!right.wrong_instance);
+        profile.wrong_instance_rate = 1.0;
+        for _ in 0..20 {
+            let wrong = pick(&benches, &query, &profile, &mut rng).unwrap();
+            assert_eq!(wrong.candidate.bbox[0], 300.0, "the second from the left");
+            assert!(wrong.wrong_instance);
         }
     }
 

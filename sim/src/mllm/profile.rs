@@ -12,21 +12,22 @@
 //!   mean); every other profile keeps the same P95/mean ratio (1.52).
 //! * **Wrong instance** in repeated scenes scales with the paper's
 //!   *ambiguous accuracy* gap: `6.1 % × (100 − amb) / (100 − 82.4)`. The
-//!   segmenter's own picks already take another instance in about 8 % of
-//!   repeated frames (`fly0-sim calibrate`), more than the 32B model's
-//!   6.1 %, so a profile draws wrong instances only at its excess over the
-//!   32B's rate: none for the 32B and the proprietary models, 2.2 % for
-//!   the 7B, 3.3 % for the 3B.
+//!   segmenter's own picks take another instance in 3.6 % of repeated
+//!   frames ([`SEGMENTER_WRONG_INSTANCE`]), so a profile draws the rest. A
+//!   draw takes the runner-up of the clause's ranking (the second from the
+//!   left for "the leftmost"), and only where the segmenter sees more than
+//!   one instance of the class, so about 0.45 of a draw shows in the
+//!   measured rate ([`DRAW_GAIN`]) and the draw rate is the missing rate
+//!   over that: 5.6 % for the 32B, 10.4 % for the 7B, 12.9 % for the 3B,
+//!   3.4–4.1 % for the proprietary models.
 //! * **Invalid output** for the models without a figure: 2.0 % (7B),
 //!   3.0 % (3B), 0.8 % (proprietary), a smaller model following the format
 //!   less reliably.
 //! * **Point noise** `point_sigma_px` is the σ of an isotropic Gaussian
 //!   added to the segmenter's representative point, tuned with the
 //!   `calibrate_sweep` example together with the segmenter's own errors
-//!   and the wrong instances. The segmenter alone caps the accuracy near
-//!   81 %, below every target, so the σ keep the *gaps* between the
-//!   paper's models: 3 px for the 32B, 7 and 8 px for the 7B and 3B
-//!   (4.3 and 7 points lower), 2–2.5 px for the proprietary models.
+//!   and the wrong instances: 3 px for the 32B, 7 and 8 px for the 7B and
+//!   3B, 2–2.5 px for the proprietary models.
 
 use std::fmt;
 
@@ -120,11 +121,21 @@ fn wrong_instance(ambiguous_acc_pct: f64) -> f64 {
     0.061 * (100.0 - ambiguous_acc_pct) / (100.0 - 82.4)
 }
 
-/// The wrong-instance draws on top of the segmenter's own: the excess of
-/// the profile's rate over the 32B model's, whose rate the segmenter
-/// already exceeds alone.
+/// How often the segmenter alone takes another instance of a repeated
+/// class: `fly0-sim calibrate --frames 1000 --seed 0` with no draws
+/// (`calibrate_sweep qwen2.5-vl-32b 1000 0 0 3`, 2026-12-22).
+const SEGMENTER_WRONG_INSTANCE: f64 = 0.036;
+
+/// Measured wrong-instance rate gained per draw (`calibrate_sweep
+/// qwen2.5-vl-32b 1000 0 DRAWS 3`): draws at 5 % and 8.3 % took it from
+/// 3.6 % to 5.1 % and 7.7 % (the least-squares slope is 0.44), draws at
+/// 15.6 % for the 7B to 10.8 % (0.46).
+const DRAW_GAIN: f64 = 0.45;
+
+/// The wrong-instance draws on top of the segmenter's own: what the
+/// segmenter leaves of the profile's rate, over the gain of a draw.
 fn wrong_instance_draws(ambiguous_acc_pct: f64) -> f64 {
-    (wrong_instance(ambiguous_acc_pct) - wrong_instance(82.4)).max(0.0)
+    ((wrong_instance(ambiguous_acc_pct) - SEGMENTER_WRONG_INSTANCE) / DRAW_GAIN).max(0.0)
 }
 
 /// Every profile, the default first.
