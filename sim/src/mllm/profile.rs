@@ -26,8 +26,11 @@
 //! * **Point noise** `point_sigma_px` is the σ of an isotropic Gaussian
 //!   added to the segmenter's representative point, tuned with the
 //!   `calibrate_sweep` example together with the segmenter's own errors
-//!   and the wrong instances: 3 px for the 32B, 7 and 8 px for the 7B and
-//!   3B, 2–2.5 px for the proprietary models.
+//!   and the wrong instances: 3 px for the 32B (86.8 % against 86.4), 5 px
+//!   for the 7B (81.9 % against 82.1), 6.3 px for the 3B (between 80.1 %
+//!   at 6 px and 75.4 % at 8 px, against 79.4), 2–2.5 px for the
+//!   proprietary models (not re-measured since the segmenter reached 88 %).
+//!   All with `calibrate_sweep PROFILE 1000 0 own SIGMA`.
 
 use std::fmt;
 
@@ -227,7 +230,7 @@ impl Profile {
                 76.1,
                 0.02,
                 318.0,
-                7.0,
+                5.0,
             ),
             profile(
                 "minicpm-v-3b",
@@ -238,7 +241,7 @@ impl Profile {
                 72.9,
                 0.03,
                 284.0,
-                8.0,
+                6.3,
             ),
             profile(
                 "gpt-5",
