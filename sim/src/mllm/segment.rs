@@ -551,8 +551,12 @@ fn cut_poles_off_grey_bodies(label: &[u32], comps: &mut [Comp], w: usize) {
         let Some(r) = roots.get(*l as usize) else {
             continue;
         };
-        if let Some(counts) = rows.get_mut(r) {
-            counts[i / w - comps[*r].y0] += 1;
+        let y0 = comps[*r].y0;
+        if let Some(n) = rows
+            .get_mut(r)
+            .and_then(|counts| counts.get_mut((i / w).checked_sub(y0)?))
+        {
+            *n += 1;
         }
     }
     for (i, counts) in rows {
