@@ -461,7 +461,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
         comps.push(comp);
     }
     for (id, comp) in comps.iter_mut().enumerate() {
-        if comp.key == Key::Bush && comp.fill() < MIN_BUSH_FILL {
+        if comp.key == Key::Bush && (comp.fill() < MIN_BUSH_FILL || comp.area >= MIN_STRIP_PX) {
             trim_to_dome(image, &mut label, comp, id as u32);
         }
     }
@@ -601,6 +601,10 @@ const MIN_DOME_CORE_PX: usize = 20;
 /// How deep in the component a dome's core pixel is (px): deeper than a
 /// seam is thick.
 const DOME_DEPTH_PX: usize = 2;
+/// Bush components this large are cut to their dome whatever their fill,
+/// and are no bush without one: a dome this size has a core of some 30
+/// pixels, a strip of seam along a grass edge none.
+const MIN_STRIP_PX: usize = 150;
 
 /// Cuts a bush component down to its dome. Where grass meets bare ground
 /// or road, JPEG mixes their colours into a bush's yellow-green, a seam up
@@ -654,9 +658,13 @@ fn trim_to_dome(image: &RgbImage, label: &mut [u32], comp: &mut Comp, id: u32) {
             next += 1;
         }
     }
-    // A seam alone, thick in spots, is left whole: it has almost no
-    // interior, and [`candidates`] drops it as a seam.
+    // A seam alone is no bush: one thick in spots has almost no interior,
+    // and [`candidates`] drops it as a seam; a strip as thick as a seam
+    // along a whole grass edge has interior, but no core.
     if best_size < MIN_DOME_CORE_PX {
+        if comp.area >= MIN_STRIP_PX {
+            comp.key = Key::None;
+        }
         return;
     }
     // The dome and the ring of members around it stay.
@@ -1367,7 +1375,8 @@ mod tests {
     fn the_shaded_side_of_a_grass_patch_is_no_bush() {
         // The patch's side, seen along its edge, is a line of the bush's
         // green in shade, four pixels thick and running across the
-        // ground to within 2 px of a dome 40 px wide.
+        // ground to within 2 px of a dome 40 px wide; and a straight
+        // strip of seam, as thick, along a grass edge further down.
         let shade = rendered([104.0, 159.0, 56.0], 0.5, 0.02).map(|v| v.round() as u8);
         let lit = rendered([104.0, 159.0, 56.0], 0.8, 0.02).map(|v| v.round() as u8);
         assert_eq!(key_of(shade), Key::Bush);
@@ -1382,7 +1391,8 @@ mod tests {
             if dome(x, y) {
                 Some(lit)
             } else {
-                (x >= 60 && side(x, y)).then_some(shade)
+                let strip = (20..220).contains(&x) && (200..204).contains(&y);
+                (strip || (x >= 60 && side(x, y))).then_some(shade)
             }
         });
         let found = segment(&scene);
