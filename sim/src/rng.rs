@@ -136,11 +136,45 @@ impl Rng {
     pub fn pick<'a, T>(&mut self, items: &'a [T]) -> Option<&'a T> {
         items.get(self.below(items.len()))
     }
+
+    /// One element drawn with probability proportional to its `weight`
+    /// (non-negative), or `None` for an empty slice. One draw of the stream
+    /// either way.
+    pub fn pick_weighted<'a, T>(
+        &mut self,
+        items: &'a [T],
+        weight: impl Fn(&T) -> f64,
+    ) -> Option<&'a T> {
+        let total: f64 = items.iter().map(&weight).sum();
+        let mut left = self.unit() * total;
+        items
+            .iter()
+            .find(|item| {
+                left -= weight(item);
+                left < 0.0
+            })
+            .or(items.last())
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_weighted_pick_follows_the_weights() {
+        let mut rng = Rng::new(9);
+        let items = [0.0, 1.0, 3.0];
+        let mut counts = [0usize; 3];
+        for _ in 0..4000 {
+            let got = rng.pick_weighted(&items, |w| *w).unwrap();
+            counts[items.iter().position(|w| w == got).unwrap()] += 1;
+        }
+        assert_eq!(counts[0], 0, "a zero weight is never drawn");
+        // Expected 1000 and 3000; binomial σ ≈ 27.
+        assert!((850..1150).contains(&counts[1]), "{counts:?}");
+        assert!(rng.pick_weighted(&[] as &[f64], |w| *w).is_none());
+    }
 
     #[test]
     fn same_seed_same_sequence() {

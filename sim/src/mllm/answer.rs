@@ -323,13 +323,7 @@ pub fn guess(candidates: &[Candidate], relation: Relation, size: (f64, f64), rng
         .filter(|c| !c.class.is_ground_cover() && c.width() >= 12.0 && c.height() >= 12.0)
         .map(|c| (c, salience(c)))
         .collect();
-    let total: f64 = boxable.iter().map(|(_, s)| s).sum();
-    let mut left = rng.unit() * total;
-    let drawn = boxable.iter().find(|(_, s)| {
-        left -= s;
-        left < 0.0
-    });
-    match drawn.or(boxable.last()) {
+    match rng.pick_weighted(&boxable, |(_, s)| *s) {
         Some((c, _)) => Raw {
             point: c.point,
             bbox: c.bbox,
