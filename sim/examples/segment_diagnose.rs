@@ -12,7 +12,9 @@
 //! PPM images: truth point a magenta cross, candidates of the class green boxes,
 //! the pick's point a cyan cross, beside the key map (`-keys.ppm`) and the
 //! decoded frame as the segmenter saw it (`-raw.ppm`). `FRAMES=12,40`
-//! scores those frames only.
+//! scores those frames only. It also counts the candidates of 150 px or
+//! more whose point lies on an object of another class (a blue car taken
+//! for a sign), by pair.
 
 use std::collections::BTreeMap;
 
@@ -129,6 +131,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let kinds = [SceneKind::Campus, SceneKind::Park, SceneKind::Street];
     let mut tally: BTreeMap<&'static str, Tally> = BTreeMap::new();
     let mut keys: BTreeMap<&'static str, BTreeMap<String, usize>> = BTreeMap::new();
+    let mut confusions: BTreeMap<(&'static str, &'static str), usize> = BTreeMap::new();
     let (mut scored, mut scene_no, mut attempts) = (0usize, 0u64, 0usize);
     while scored < frames && attempts < frames * 40 {
         let kind = kinds[(scene_no % 3) as usize];
@@ -159,6 +162,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 };
                 let key = key_name(img.pixel(i % img.width, i / img.width));
                 *keys.entry(truth).or_default().entry(key).or_default() += 1;
+            }
+            // What each candidate's point lies on, where it is not its class.
+            for c in candidates.iter().filter(|c| c.area >= 150) {
+                let (x, y) = (c.point[0] as usize, c.point[1] as usize);
+                let id = f.instance.get(y * f.width as usize + x).copied();
+                let on = match id.and_then(object_index).and_then(|k| scene.objects.get(k)) {
+                    Some(o) => o.class.name(),
+                    None if id == Some(GROUND_ID) => "ground",
+                    None => "sky",
+                };
+                if on != c.class.name() {
+                    *confusions.entry((c.class.name(), on)).or_default() += 1;
+                }
             }
             let Some(truth) = truth_point(f, case.target) else {
                 continue;
@@ -253,6 +269,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .collect();
         println!("keys of {truth:<11} {}", top.join(", "));
     }
+    let mut worst: Vec<(&(&str, &str), &usize)> = confusions.iter().collect();
+    worst.sort_by(|a, b| b.1.cmp(a.1));
+    let top: Vec<String> = worst
+        .iter()
+        .take(24)
+        .map(|((seen, on), n)| format!("{seen} on {on} {n}"))
+        .collect();
+    println!(
+        "candidates (>= 150 px) whose point lies on another class: {}",
+        top.join(", ")
+    );
     println!(
         "{:<12} {:>4} {:>5} {:>5} {:>5} {:>8} {:>6}",
         "class", "n", "none", "far", "near", "med err", "far≤40"

@@ -514,6 +514,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     cut_poles_off_grey_bodies(&label, &mut comps, w);
     classify(&mut comps, &neighbours);
     join_sign_posts(&mut comps);
+    cars_without_posts(&mut comps);
     join_plinths(&mut comps, &neighbours);
     // One luma map for the two passes that read luma across pixels.
     let lumas: Vec<f64> = (0..n).map(|i| luma(image.pixel(i % w, i / w))).collect();
@@ -748,7 +749,6 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
             Key::Gate => Some(Class::Gate),
             Key::Building => Some(Class::Building),
             Key::Fountain => Some(Class::Fountain),
-            Key::Bin => Some(Class::Bin),
             Key::Fence => Some(Class::Fence),
             Key::Pink => Some(Class::Pedestrian),
             Key::Red => Some(Class::Car),
@@ -759,12 +759,22 @@ fn classify(comps: &mut [Comp], neighbours: &[Vec<(usize, usize)>]) {
             } else {
                 Class::Sign
             }),
-            Key::Yellow => Some(if wide(c, 1.3) && c.fill() >= 0.45 {
-                Class::Car
+            // A bicycle is open (tubes, spokes, dark tyres) and fills
+            // under half its box; a yellow car's paint fills more.
+            Key::Yellow => Some(
+                if c.fill() >= MIN_CAR_PAINT_FILL || (wide(c, 1.3) && c.fill() >= 0.45) {
+                    Class::Car
+                } else {
+                    Class::Bicycle
+                },
+            ),
+            // A bin stands twice as tall as it is wide; a green car seen
+            // end on, roof and all, is about as tall as it is wide.
+            Key::Bin | Key::GreenPaint => Some(if c.h() as f64 >= BIN_TALL * c.w() as f64 {
+                Class::Bin
             } else {
-                Class::Bicycle
+                Class::Car
             }),
-            Key::GreenPaint => Some(if wide(c, 1.3) { Class::Car } else { Class::Bin }),
             Key::None
             | Key::Sky
             | Key::Ground
@@ -946,6 +956,37 @@ fn join_sign_posts(comps: &mut [Comp]) {
                 .min_by_key(|j| comps[*j].y0);
             let Some(j) = next else { break };
             merge(comps, j, s);
+        }
+    }
+}
+
+/// A bicycle's yellow frame fills under this share of its box (about a
+/// third, rarely over 0.45); a yellow car's paint, seen any way, more.
+const MIN_CAR_PAINT_FILL: f64 = 0.5;
+/// A bin (0.5 m across, 1 m tall) is at least this many times as tall
+/// as it is wide in the image, even seen from above; a car is not.
+const BIN_TALL: f64 = 1.3;
+/// A sign with its post is several times taller than wide; one less than
+/// this many times is a plate alone.
+const MAX_PLATE_TALL: f64 = 1.3;
+/// A sign's plate this large is nearer than some 10 m, where its post is
+/// some 120 px long and rarely all hidden.
+const MIN_POSTLESS_CAR_PX: usize = 1500;
+
+/// A sign's plate (0.7 × 0.56 m) stands on a post three times as tall,
+/// so a sign seen whole is several times taller than wide. A large blue
+/// blob that stayed squat after [`join_sign_posts`] shows no post: it is
+/// a blue car seen end on, 1.8 m wide and some 1.3 m tall of paint. (On
+/// the calibration frames, 3 of 221 signs lose their post so.)
+fn cars_without_posts(comps: &mut [Comp]) {
+    for c in comps.iter_mut() {
+        let squat = (c.h() as f64) < MAX_PLATE_TALL * c.w() as f64;
+        if c.parent.is_none()
+            && c.class == Some(Class::Sign)
+            && squat
+            && c.area >= MIN_POSTLESS_CAR_PX
+        {
+            c.class = Some(Class::Car);
         }
     }
 }
@@ -1427,6 +1468,58 @@ mod tests {
         let cars = of_class(&found, Class::Car);
         assert_eq!(cars.len(), 1, "{found:?}");
         assert_eq!(cars[0].bbox, [120.0, 190.0, 200.0, 260.0], "{found:?}");
+    }
+
+    #[test]
+    fn painted_cars_seen_end_on_are_cars_and_signs_bins_and_bicycles_keep_their_shapes() {
+        let paint = |c: [f64; 3]| rendered(c, 0.8, 0.01).map(|v| v.round() as u8);
+        let classes = |shape: &dyn Fn(usize, usize) -> Option<[u8; 3]>| -> Vec<Class> {
+            let found = segment(&street(shape));
+            let mut out: Vec<Class> = found
+                .iter()
+                .filter(|c| !c.class.is_ground_cover())
+                .map(|c| c.class)
+                .collect();
+            out.dedup();
+            out
+        };
+        // The rear of a car, roof and all: 80 px wide, 70 tall.
+        let rear = |x: usize, y: usize| (120..200).contains(&x) && (190..260).contains(&y);
+        for color in [
+            [30.0, 60.0, 200.0],
+            [30.0, 140.0, 60.0],
+            [230.0, 200.0, 20.0],
+        ] {
+            let car = paint(color);
+            assert_eq!(
+                classes(&|x, y| rear(x, y).then_some(car)),
+                [Class::Car],
+                "{color:?}"
+            );
+        }
+        // A sign's plate on its post, a bin twice as tall as wide and a
+        // bicycle's open frame keep their class.
+        let plate = |x: usize, y: usize| (140..180).contains(&x) && (120..152).contains(&y);
+        let post = |x: usize, y: usize| (158..162).contains(&x) && (152..240).contains(&y);
+        let (sign, grey) = (paint([30.0, 90.0, 200.0]), paint([60.0, 60.0, 60.0]));
+        let signs = classes(&|x, y| plate(x, y).then_some(sign).or(post(x, y).then_some(grey)));
+        assert_eq!(signs, [Class::Sign]);
+        let bin = paint([20.0, 110.0, 60.0]);
+        let tall = |x: usize, y: usize| (150..172).contains(&x) && (200..244).contains(&y);
+        assert_eq!(classes(&|x, y| tall(x, y).then_some(bin)), [Class::Bin]);
+        // A bicycle's yellow parts: the top tube, the post at the front
+        // wheel and the handlebar across it (the wheels are black).
+        let frame = paint([240.0, 200.0, 0.0]);
+        let bicycle = |x: usize, y: usize| {
+            let (tube, post) = ((130..190).contains(&x), (186..190).contains(&x));
+            (tube && (222..226).contains(&y))
+                || (post && (205..250).contains(&y))
+                || ((180..196).contains(&x) && (203..206).contains(&y))
+        };
+        assert_eq!(
+            classes(&|x, y| bicycle(x, y).then_some(frame)),
+            [Class::Bicycle]
+        );
     }
 
     #[test]
