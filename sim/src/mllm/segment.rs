@@ -461,7 +461,7 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
         comps.push(comp);
     }
     for (id, comp) in comps.iter_mut().enumerate() {
-        if comp.key == Key::Bush && (comp.fill() < MIN_BUSH_FILL || comp.area >= MIN_STRIP_PX) {
+        if comp.key == Key::Bush {
             trim_to_dome(image, &mut label, comp, id as u32);
         }
     }
@@ -602,9 +602,9 @@ const MIN_DOME_CORE_PX: usize = 20;
 /// How deep in the component a dome's core pixel is (px): deeper than a
 /// seam is thick.
 const DOME_DEPTH_PX: usize = 2;
-/// Bush components this large are cut to their dome whatever their fill,
-/// and are no bush without one: a dome this size has a core of some 30
-/// pixels, a strip of seam along a grass edge none.
+/// Bush components this large are no bush without a dome's core: a dome
+/// this size has a core of some 30 pixels, a strip of seam along a grass
+/// edge none.
 const MIN_STRIP_PX: usize = 150;
 
 /// Cuts a bush component down to its dome. Where grass meets bare ground
@@ -661,9 +661,11 @@ fn trim_to_dome(image: &RgbImage, label: &mut [u32], comp: &mut Comp, id: u32) {
     }
     // A seam alone is no bush: one thick in spots has almost no interior,
     // and [`candidates`] drops it as a seam; a strip as thick as a seam
-    // along a whole grass edge has interior, but no core.
+    // along a whole grass edge has interior, but no core; a speck of it
+    // four pixels thick has not one core pixel (a dome 15 px wide has a
+    // few). A small dome with a small core stays whole.
     if best_size < MIN_DOME_CORE_PX {
-        if comp.area >= MIN_STRIP_PX {
+        if comp.area >= MIN_STRIP_PX || best_size == 0 {
             comp.key = Key::None;
         }
         return;
@@ -1546,5 +1548,28 @@ mod tests {
             .collect();
         assert_eq!(bushes.len(), 1, "{bushes:?}");
         assert_eq!(bushes[0].bbox, [80.0, 40.0, 120.0, 80.0]);
+    }
+
+    #[test]
+    fn a_speck_four_pixels_thick_is_no_bush_and_a_small_dome_is() {
+        let grass = [114, 170, 76];
+        let bush = [94, 143, 50];
+        // A speck of JPEG seam (120 px), and a dome 15 px wide, 8 tall.
+        let speck = |x: usize, y: usize| (40..70).contains(&x) && (60..64).contains(&y);
+        let dome = |x: usize, y: usize| {
+            let (dx, dy) = ((x as f64 - 140.0) / 7.5, (y as f64 - 68.0) / 8.0);
+            y < 68 && dx * dx + dy * dy <= 1.0
+        };
+        let scene = image(200, 120, |x, y| {
+            if speck(x, y) || dome(x, y) {
+                bush
+            } else {
+                grass
+            }
+        });
+        let found = segment(&scene);
+        let bushes = of_class(&found, Class::Bush);
+        assert_eq!(bushes.len(), 1, "{found:?}");
+        assert!(bushes[0].bbox[0] >= 132.0, "{bushes:?}");
     }
 }
