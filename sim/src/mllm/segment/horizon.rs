@@ -27,6 +27,10 @@ const BINS: usize = 16;
 /// The horizon tilts by at most this (rows per column): a drone's roll of
 /// about 15°.
 const MAX_SLOPE: f64 = 0.27;
+/// A bin whose sky ends this close above the horizon line lies on it
+/// (the line is fitted to bins some 56 px wide: JPEG and the bin's
+/// deepest column move its value by a row or two).
+const MEETS_ROWS: f64 = 3.0;
 /// Rows just above the horizon line left alone: JPEG mixes the two there.
 const MARGIN_ROWS: f64 = 2.0;
 /// How far (RGB) a pixel below the horizon may differ from the wall face
@@ -346,9 +350,12 @@ fn follow_rekeyed_faces(image: &RgbImage, keys: &mut [Key], rekeyed: &[bool]) {
 
 /// Where the sky meets what stands below it: the lowest row of the sky
 /// that reaches down from the top of each column, pooled per bin of
-/// columns, and the line that lies on or below every bin's value (objects
-/// standing in front of the horizon only lift a bin) with the least area
-/// between. `None` when too little sky is seen to place it.
+/// columns, and the line that lies on or below every bin's value and
+/// meets the most of them (within [`MEETS_ROWS`]), then has the least area
+/// between. Objects standing in front of the horizon only lift the bins
+/// they stand in; the bins they leave alone all lie on the true line. (The
+/// least area alone tilts the line towards a row of buildings that lift
+/// half the bins.) `None` when too little sky is seen to place it.
 pub(super) fn horizon(keys: &[Key], w: usize, h: usize) -> Option<Horizon> {
     let bin_w = w.div_ceil(BINS).max(1);
     let mut deepest: Vec<Option<(f64, f64)>> = vec![None; w.div_ceil(bin_w)];
@@ -366,7 +373,7 @@ pub(super) fn horizon(keys: &[Key], w: usize, h: usize) -> Option<Horizon> {
     if points.len() * 4 < BINS {
         return None;
     }
-    let mut best: Option<(f64, Horizon)> = None;
+    let mut best: Option<(usize, f64, Horizon)> = None;
     for (i, p) in points.iter().enumerate() {
         for q in &points[i..] {
             let b = if q.0 > p.0 {
@@ -385,13 +392,14 @@ pub(super) fn horizon(keys: &[Key], w: usize, h: usize) -> Option<Horizon> {
             if gaps.iter().any(|g| *g < -0.5) {
                 continue;
             }
+            let meets = gaps.iter().filter(|g| **g <= MEETS_ROWS).count();
             let area: f64 = gaps.iter().sum();
-            if best.is_none_or(|(a, _)| area < a) {
-                best = Some((area, line));
+            if best.is_none_or(|(m, a, _)| meets > m || (meets == m && area < a)) {
+                best = Some((meets, area, line));
             }
         }
     }
-    best.map(|(_, line)| line)
+    best.map(|(_, _, line)| line)
 }
 
 #[cfg(test)]
@@ -428,6 +436,28 @@ mod tests {
                 "column {x}: {} vs {}",
                 line.row_at(x),
                 true_row(x)
+            );
+        }
+    }
+
+    #[test]
+    fn buildings_over_most_of_the_view_do_not_tilt_the_horizon() {
+        // A level horizon at row 460; buildings rise over the left ten
+        // bins of sixteen, with a gap between two at column 552 where the
+        // sky ends a row early. The two bins either side of the gap would
+        // tilt the line by a row in eight columns.
+        let (w, h) = (896, 896);
+        let keys = keys_with_sky_to(w, h, |x| match x {
+            552 => 459,
+            0..560 => 260 + x / 4,
+            _ => 460,
+        });
+        let line = horizon(&keys, w, h).expect("a horizon");
+        for x in [0, 300, 600, 895] {
+            assert!(
+                (line.row_at(x) - 460.0).abs() <= 1.5,
+                "column {x}: {}",
+                line.row_at(x)
             );
         }
     }
