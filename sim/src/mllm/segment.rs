@@ -514,7 +514,6 @@ pub fn segment(image: &RgbImage) -> Vec<Candidate> {
     cut_poles_off_grey_bodies(&label, &mut comps, w);
     classify(&mut comps, &neighbours);
     join_sign_posts(&mut comps);
-    cars_without_posts(&mut comps);
     join_plinths(&mut comps, &neighbours);
     // One luma map for the two passes that read luma across pixels.
     let lumas: Vec<f64> = (0..n).map(|i| luma(image.pixel(i % w, i / w))).collect();
@@ -935,6 +934,13 @@ fn hangs_below(post: &Comp, plate: &Comp) -> bool {
 /// the horizon or a ground edge (JPEG mixes it with what lies behind): grey
 /// pieces that hang below the sign, each starting within half a plate of
 /// the bottom reached so far, join it from the top down.
+///
+/// A large blue plate (0.7 × 0.56 m) that found no post under it, or only
+/// a short one, is no sign: it is a blue car seen end on, 1.8 m wide and
+/// some 1.3 m tall of paint, whose dark wheels may hang below it as a
+/// stub. (On the calibration frames this takes 38 of the 81 blue-car
+/// candidates back from signs, and 29 sign candidates, their posts hidden
+/// behind something, for cars; a post of 1.5 plates does worse.)
 fn join_sign_posts(comps: &mut [Comp]) {
     let signs: Vec<usize> = (0..comps.len())
         .filter(|i| comps[*i].parent.is_none() && comps[*i].class == Some(Class::Sign))
@@ -959,6 +965,11 @@ fn join_sign_posts(comps: &mut [Comp]) {
             let Some(j) = next else { break };
             merge(comps, j, s);
         }
+        if plate.area >= MIN_POSTLESS_CAR_PX
+            && (comps[s].h() as f64) < MIN_POST_PLATES * plate.h() as f64
+        {
+            comps[s].class = Some(Class::Car);
+        }
     }
 }
 
@@ -968,30 +979,13 @@ const MIN_CAR_PAINT_FILL: f64 = 0.5;
 /// A bin (0.5 m across, 1 m tall) is at least this many times as tall
 /// as it is wide in the image, even seen from above; a car is not.
 const BIN_TALL: f64 = 1.3;
-/// A sign with its post is several times taller than wide; one less than
-/// this many times is a plate alone.
-const MAX_PLATE_TALL: f64 = 1.3;
+/// A sign's post is three and a half times as long as its plate is
+/// tall; a sign whose post below reaches less than this many plates (the
+/// plate included) stands on none.
+const MIN_POST_PLATES: f64 = 2.0;
 /// A sign's plate this large is nearer than some 10 m, where its post is
 /// some 120 px long and rarely all hidden.
 const MIN_POSTLESS_CAR_PX: usize = 1500;
-
-/// A sign's plate (0.7 × 0.56 m) stands on a post three times as tall,
-/// so a sign seen whole is several times taller than wide. A large blue
-/// blob that stayed squat after [`join_sign_posts`] shows no post: it is
-/// a blue car seen end on, 1.8 m wide and some 1.3 m tall of paint. (On
-/// the calibration frames, 3 of 221 signs lose their post so.)
-fn cars_without_posts(comps: &mut [Comp]) {
-    for c in comps.iter_mut() {
-        let squat = (c.h() as f64) < MAX_PLATE_TALL * c.w() as f64;
-        if c.parent.is_none()
-            && c.class == Some(Class::Sign)
-            && squat
-            && c.area >= MIN_POSTLESS_CAR_PX
-        {
-            c.class = Some(Class::Car);
-        }
-    }
-}
 
 /// A statue stands on a plinth of grey stone (150, 150, 150), which
 /// in the shade has the road's colour: a small patch of "road" under the
@@ -1499,6 +1493,11 @@ mod tests {
                 "{color:?}"
             );
         }
+        // A blue car cut by the image's edge is taller than wide, but
+        // has no post.
+        let blue = paint([30.0, 60.0, 200.0]);
+        let cut = |x: usize, y: usize| x >= 280 && (190..260).contains(&y);
+        assert_eq!(classes(&|x, y| cut(x, y).then_some(blue)), [Class::Car]);
         // A sign's plate on its post, a bin twice as tall as wide and a
         // bicycle's open frame keep their class.
         let plate = |x: usize, y: usize| (140..180).contains(&x) && (120..152).contains(&y);
