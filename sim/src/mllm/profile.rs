@@ -12,25 +12,26 @@
 //!   mean); every other profile keeps the same P95/mean ratio (1.52).
 //! * **Wrong instance** in repeated scenes scales with the paper's
 //!   *ambiguous accuracy* gap: `6.1 % × (100 − amb) / (100 − 82.4)`. The
-//!   segmenter's own picks take another instance in 3.6 % of repeated
+//!   segmenter's own picks take another instance in 3.2 % of repeated
 //!   frames ([`SEGMENTER_WRONG_INSTANCE`]), so a profile draws the rest. A
 //!   draw takes the runner-up of the clause's ranking (the second from the
 //!   left for "the leftmost"), and only where the segmenter sees more than
 //!   one instance of the class, so about 0.45 of a draw shows in the
 //!   measured rate ([`DRAW_GAIN`]) and the draw rate is the missing rate
-//!   over that: 5.6 % for the 32B, 10.4 % for the 7B, 12.9 % for the 3B,
-//!   3.4–4.1 % for the proprietary models.
+//!   over that: 6.4 % for the 32B, 11.3 % for the 7B, 13.8 % for the 3B,
+//!   4.3–5.0 % for the proprietary models.
 //! * **Invalid output** for the models without a figure: 2.0 % (7B),
 //!   3.0 % (3B), 0.8 % (proprietary), a smaller model following the format
 //!   less reliably.
 //! * **Point noise** `point_sigma_px` is the σ of an isotropic Gaussian
 //!   added to the segmenter's representative point, tuned with the
 //!   `calibrate_sweep` example together with the segmenter's own errors
-//!   and the wrong instances: 3 px for the 32B (86.8 % against 86.4), 5 px
-//!   for the 7B (81.9 % against 82.1), 6.3 px for the 3B (between 80.1 %
-//!   at 6 px and 75.4 % at 8 px, against 79.4), 2–2.5 px for the
-//!   proprietary models (not re-measured since the segmenter reached 88 %).
-//!   All with `calibrate_sweep PROFILE 1000 0 own SIGMA`.
+//!   and the wrong instances: 3 px for the 32B (87.8 % against 86.4; the
+//!   mean error is its gap, and more noise adds to it), 5.5 px for the 7B
+//!   (82.4 % against 82.1), 7 px for the 3B (79.3 % against 79.4), 2–2.5 px
+//!   for the proprietary models (not re-measured since the segmenter
+//!   reached 88 %). All with `calibrate_sweep PROFILE 1000 0 own SIGMA`
+//!   (second session of 2026-12-22).
 
 use std::fmt;
 
@@ -126,13 +127,17 @@ fn wrong_instance(ambiguous_acc_pct: f64) -> f64 {
 
 /// How often the segmenter alone takes another instance of a repeated
 /// class: `fly0-sim calibrate --frames 1000 --seed 0` with no draws
-/// (`calibrate_sweep qwen2.5-vl-32b 1000 0 0 3`, 2026-12-22).
-const SEGMENTER_WRONG_INSTANCE: f64 = 0.036;
+/// (`calibrate_sweep qwen2.5-vl-32b 1000 0 0 3`, second session of
+/// 2026-12-22; 3.6 % in the first).
+const SEGMENTER_WRONG_INSTANCE: f64 = 0.032;
 
 /// Measured wrong-instance rate gained per draw (`calibrate_sweep
-/// qwen2.5-vl-32b 1000 0 DRAWS 3`): draws at 5 % and 8.3 % took it from
-/// 3.6 % to 5.1 % and 7.7 % (the least-squares slope is 0.44), draws at
-/// 15.6 % for the 7B to 10.8 % (0.46).
+/// qwen2.5-vl-32b 1000 0 DRAWS 3`): draws at 6.4 % and 7.4 % took it from
+/// 3.2 % to 5.7 % and 6.5 % (0.39 and 0.45; second session of 2026-12-22);
+/// with the segmenter of the first session, draws at 5 % and 8.3 % took it
+/// from 3.6 % to 5.1 % and 7.7 % (0.44), draws at 15.6 % for the 7B to
+/// 10.8 % (0.46). Over some 500 repeated frames a rate's standard error
+/// is about 1 %, so the spread is noise.
 const DRAW_GAIN: f64 = 0.45;
 
 /// The wrong-instance draws on top of the segmenter's own: what the
@@ -230,7 +235,7 @@ impl Profile {
                 76.1,
                 0.02,
                 318.0,
-                5.0,
+                5.5,
             ),
             profile(
                 "minicpm-v-3b",
@@ -241,7 +246,7 @@ impl Profile {
                 72.9,
                 0.03,
                 284.0,
-                6.3,
+                7.0,
             ),
             profile(
                 "gpt-5",
