@@ -27,7 +27,7 @@ use fly0_sim::mllm::segment::{key_name, pixel_key_names, segment, Candidate};
 use fly0_sim::mllm::Profile;
 use fly0_sim::rng::Rng;
 use fly0_sim::scene::generate::generate;
-use fly0_sim::scene::{object_index, SceneKind, GROUND_ID};
+use fly0_sim::scene::{object_index, Scene, SceneKind, GROUND_ID};
 use fly0_sim::trace::Tracer;
 
 #[derive(Default)]
@@ -63,6 +63,16 @@ fn rect(img: &mut RgbImage, b: [f64; 4], c: [u8; 3]) {
     for y in y0..y1 {
         paint(img, x0, y, c);
         paint(img, x1 - 1, y, c);
+    }
+}
+
+/// What the instance buffer's `id` is: an object's class, the ground or
+/// the sky.
+fn surface(scene: &Scene, id: u32) -> &'static str {
+    match object_index(id).and_then(|k| scene.objects.get(k)) {
+        Some(o) => o.class.name(),
+        None if id == GROUND_ID => "ground",
+        None => "sky",
     }
 }
 
@@ -155,23 +165,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let img = decode_jpeg(&jpeg)?;
             let candidates = segment(&img);
             for (i, id) in f.instance.iter().enumerate() {
-                let truth = match object_index(*id).and_then(|k| scene.objects.get(k)) {
-                    Some(o) => o.class.name(),
-                    None if *id == GROUND_ID => "ground",
-                    None => "sky",
-                };
+                let truth = surface(&scene, *id);
                 let key = key_name(img.pixel(i % img.width, i / img.width));
                 *keys.entry(truth).or_default().entry(key).or_default() += 1;
             }
             // What each candidate's point lies on, where it is not its class.
             for c in candidates.iter().filter(|c| c.area >= 150) {
                 let (x, y) = (c.point[0] as usize, c.point[1] as usize);
-                let id = f.instance.get(y * f.width as usize + x).copied();
-                let on = match id.and_then(object_index).and_then(|k| scene.objects.get(k)) {
-                    Some(o) => o.class.name(),
-                    None if id == Some(GROUND_ID) => "ground",
-                    None => "sky",
+                let Some(id) = f.instance.get(y * f.width as usize + x) else {
+                    continue;
                 };
+                let on = surface(&scene, *id);
                 if on != c.class.name() {
                     *confusions.entry((c.class.name(), on)).or_default() += 1;
                 }
