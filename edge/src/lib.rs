@@ -28,14 +28,20 @@ pub mod planner;
 pub mod projection;
 pub mod schedule;
 
-// The flight loop that strings the core together (sans-I/O).
+// The pilot that strings the core together for one mission, and the
+// flight loop around it (PX4 session, sensor intake, missions, status,
+// records), both sans-I/O.
+pub mod flight_loop;
 pub mod pilot;
 // Record → replay of the core's anchor decisions (sans-I/O).
 pub mod replay;
 
-// Adapters (the only I/O).
+// Adapters. The PX4 protocol and the recorder's encoding are sans-I/O; the
+// PX4 transport (sockets, serial) is behind the `service` feature.
 pub mod px4;
 pub mod recorder;
 
-// The `fly0-edge` service: the pilot over zenoh, MAVLink and the recorder.
+// The `fly0-edge` service (feature `service`, on by default): the flight
+// loop over zenoh, UDP or serial, the clock and signals.
+#[cfg(feature = "service")]
 pub mod service;

@@ -13,82 +13,44 @@
 //! ```
 //!
 //! The pump never blocks on the caller: the session lock is held only to
-//! feed or poll, never across I/O. `udpin` replies to the sender of the
-//! last datagram; until one arrives, outgoing messages are counted as
-//! `unsent_no_peer` and dropped. A serial line is a byte stream: a
-//! [`StreamDecoder`] reassembles frames split across reads. Dropping the
-//! [`Px4Link`] stops and joins the thread.
+//! feed or poll, never across I/O. The transport is [`super::transport`]'s;
+//! messages with no peer yet (`udpin`) are counted as `unsent_no_peer` and
+//! dropped. Dropping the [`Px4Link`] stops and joins the thread.
+//!
+//! This is the session alone over a transport, for tools and tests that
+//! talk to PX4 without flying a mission. The `fly0-edge` service does not
+//! use it: its [`crate::flight_loop::FlightLoop`] owns the session, and the
+//! service's shell moves the bytes.
 
 use std::collections::VecDeque;
-use std::io::{ErrorKind, Read, Write};
-use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, ToSocketAddrs, UdpSocket};
+use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock, PoisonError};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use glam::DVec3;
-use thiserror::Error;
 
-use super::address::{AddressError, ConnectionAddress};
+use super::address::ConnectionAddress;
 use super::command::Command;
-use super::config::{Px4Config, Px4ConfigError};
+use super::config::Px4Config;
 use super::session::{
     CommandTicket, Event, LinkCounters, LinkStatus, OffboardSession, Sequence, SequenceError,
 };
 use super::setpoint::{Setpoint, SetpointError};
 use super::state::VehicleState;
-use super::wire::{Encoder, StreamDecoder};
+use super::transport::{
+    LinkError, Received, Transport, TransportReader, TransportWriter, MAX_WAIT,
+};
+use super::wire::Encoder;
+use crate::service::clock::monotonic_now;
 use crate::time::Nanos;
-
-/// Longest the pump sleeps in `recv_from` before polling the session.
-const MAX_WAIT: Duration = Duration::from_millis(5);
 /// Shortest read timeout (0 would mean "block forever").
 const MIN_WAIT: Duration = Duration::from_micros(200);
 /// Events kept for a caller that does not read them; older ones are dropped.
 const EVENT_QUEUE_LIMIT: usize = 1024;
 /// Largest UDP datagram.
 const RECV_BUFFER: usize = 65_536;
-
-/// Why the link could not be opened.
-#[derive(Debug, Error)]
-pub enum LinkError {
-    /// The configuration is invalid.
-    #[error(transparent)]
-    Config(#[from] Px4ConfigError),
-    /// The connection string does not parse.
-    #[error(transparent)]
-    Address(#[from] AddressError),
-    /// The serial device cannot be opened or configured.
-    #[error("cannot open serial {device} at {baud} baud: {source}")]
-    Serial {
-        /// Device path.
-        device: String,
-        /// Baud rate.
-        baud: u32,
-        /// The driver's error.
-        source: serialport::Error,
-    },
-    /// The host does not resolve.
-    #[error("cannot resolve {address}: {source}")]
-    Resolve {
-        /// `host:port`.
-        address: String,
-        /// The resolver's error.
-        source: std::io::Error,
-    },
-    /// The socket cannot be bound or configured.
-    #[error("cannot bind {address}: {source}")]
-    Bind {
-        /// What was bound.
-        address: String,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The pump thread cannot be started.
-    #[error("cannot start the MAVLink pump thread: {0}")]
-    Spawn(std::io::Error),
-}
 
 /// Transport-level counters (the session counts protocol-level ones).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -106,14 +68,6 @@ pub struct IoCounters {
     pub recv_errors: u64,
     /// Events dropped because nobody read them.
     pub events_dropped: u64,
-}
-
-/// The process-wide monotonic clock this adapter stamps with (ns since the
-/// first call in the process).
-pub fn monotonic_now() -> Nanos {
-    static EPOCH: OnceLock<Instant> = OnceLock::new();
-    let epoch = *EPOCH.get_or_init(Instant::now);
-    Nanos::try_from(epoch.elapsed().as_nanos()).unwrap_or(Nanos::MAX)
 }
 
 struct Shared {
@@ -147,35 +101,17 @@ impl std::fmt::Debug for Px4Link {
     }
 }
 
-fn resolve(host: &str, port: u16) -> Result<SocketAddr, LinkError> {
-    let address = format!("{host}:{port}");
-    let mut addrs = (host, port)
-        .to_socket_addrs()
-        .map_err(|source| LinkError::Resolve {
-            address: address.clone(),
-            source,
-        })?;
-    addrs.next().ok_or_else(|| LinkError::Resolve {
-        address,
-        source: std::io::Error::new(ErrorKind::NotFound, "no address"),
-    })
-}
-
-fn bind(addr: SocketAddr) -> Result<UdpSocket, LinkError> {
-    UdpSocket::bind(addr).map_err(|source| LinkError::Bind {
-        address: addr.to_string(),
-        source,
-    })
-}
-
 impl Px4Link {
     /// Opens the connection named by `config.connection` and starts the
     /// pump.
     pub fn open(config: Px4Config) -> Result<Self, LinkError> {
         let address: ConnectionAddress = config.connection.parse()?;
         let session = OffboardSession::new(config.clone())?;
-        let transport = Transport::open(&address)?;
-        let local_addr = transport.local_addr(&address)?;
+        let Transport {
+            reader,
+            writer,
+            local_addr,
+        } = Transport::open(&address)?;
         let shared = Arc::new(Shared {
             session: Mutex::new(session),
             events: Mutex::new(VecDeque::new()),
@@ -187,7 +123,7 @@ impl Px4Link {
         let pump_shared = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
             .name("fly0-px4-link".to_owned())
-            .spawn(move || pump(&pump_shared, transport, encoder))
+            .spawn(move || pump(&pump_shared, reader, writer, encoder))
             .map_err(LinkError::Spawn)?;
         Ok(Px4Link {
             shared,
@@ -301,134 +237,12 @@ impl Drop for Px4Link {
     }
 }
 
-fn is_timeout(kind: ErrorKind) -> bool {
-    matches!(
-        kind,
-        ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
-    )
-}
-
-/// What the pump reads from and writes to.
-enum Transport {
-    /// A UDP socket; `peer` is fixed for `udpout`, learnt for `udpin`.
-    Udp {
-        socket: UdpSocket,
-        peer: Option<SocketAddr>,
-        fixed_peer: bool,
-    },
-    /// A serial line: a byte stream, frames reassembled across reads.
-    Serial {
-        port: Box<dyn serialport::SerialPort>,
-        decoder: StreamDecoder,
-    },
-}
-
-/// What one receive produced.
-enum Received {
-    /// A whole datagram.
-    Datagram(usize),
-    /// Bytes of a stream, decoded.
-    Stream(super::wire::Decoded),
-    /// Nothing within the wait.
-    Nothing,
-}
-
-impl Transport {
-    fn open(address: &ConnectionAddress) -> Result<Self, LinkError> {
-        let udp = |socket, peer: Option<SocketAddr>| Transport::Udp {
-            socket,
-            fixed_peer: peer.is_some(),
-            peer,
-        };
-        Ok(match address {
-            ConnectionAddress::Serial { device, baud } => {
-                let port = serialport::new(device.as_str(), *baud)
-                    .timeout(MAX_WAIT)
-                    .open()
-                    .map_err(|source| LinkError::Serial {
-                        device: device.clone(),
-                        baud: *baud,
-                        source,
-                    })?;
-                Transport::Serial {
-                    port,
-                    decoder: StreamDecoder::new(),
-                }
-            }
-            ConnectionAddress::UdpIn { host, port } => udp(bind(resolve(host, *port)?)?, None),
-            ConnectionAddress::UdpOut { host, port } => {
-                let target = resolve(host, *port)?;
-                let any: IpAddr = match (target.ip().is_loopback(), target.is_ipv4()) {
-                    (true, true) => Ipv4Addr::LOCALHOST.into(),
-                    (true, false) => Ipv6Addr::LOCALHOST.into(),
-                    (false, true) => Ipv4Addr::UNSPECIFIED.into(),
-                    (false, false) => Ipv6Addr::UNSPECIFIED.into(),
-                };
-                udp(bind(SocketAddr::new(any, 0))?, Some(target))
-            }
-        })
-    }
-
-    fn local_addr(&self, address: &ConnectionAddress) -> Result<Option<SocketAddr>, LinkError> {
-        match self {
-            Transport::Udp { socket, .. } => {
-                socket
-                    .local_addr()
-                    .map(Some)
-                    .map_err(|source| LinkError::Bind {
-                        address: address.to_string(),
-                        source,
-                    })
-            }
-            Transport::Serial { .. } => Ok(None),
-        }
-    }
-
-    /// Waits up to `wait` for input.
-    fn receive(&mut self, buffer: &mut [u8], wait: Duration) -> std::io::Result<Received> {
-        match self {
-            Transport::Udp {
-                socket,
-                peer,
-                fixed_peer,
-            } => {
-                socket.set_read_timeout(Some(wait))?;
-                match socket.recv_from(buffer) {
-                    Ok((len, from)) => {
-                        if !*fixed_peer {
-                            *peer = Some(from);
-                        }
-                        Ok(Received::Datagram(len))
-                    }
-                    Err(e) if is_timeout(e.kind()) => Ok(Received::Nothing),
-                    Err(e) => Err(e),
-                }
-            }
-            Transport::Serial { port, decoder } => {
-                port.set_timeout(wait)?;
-                match port.read(buffer) {
-                    Ok(0) => Ok(Received::Nothing),
-                    Ok(len) => Ok(Received::Stream(decoder.push(&buffer[..len]))),
-                    Err(e) if is_timeout(e.kind()) => Ok(Received::Nothing),
-                    Err(e) => Err(e),
-                }
-            }
-        }
-    }
-
-    /// Sends one frame; `Ok(false)` when there is nobody to send to yet.
-    fn send(&mut self, bytes: &[u8]) -> std::io::Result<bool> {
-        match self {
-            Transport::Udp { socket, peer, .. } => match peer {
-                None => Ok(false),
-                Some(to) => socket.send_to(bytes, *to).map(|_| true),
-            },
-            Transport::Serial { port, .. } => port.write_all(bytes).map(|()| true),
-        }
-    }
-}
-
-fn pump(shared: &Shared, mut transport: Transport, mut encoder: Encoder) {
+fn pump(
+    shared: &Shared,
+    mut reader: TransportReader,
+    mut writer: TransportWriter,
+    mut encoder: Encoder,
+) {
     let mut buffer = vec![0u8; RECV_BUFFER];
     while !shared.stop.load(Ordering::Relaxed) {
         let now = monotonic_now();
@@ -437,7 +251,7 @@ fn pump(shared: &Shared, mut transport: Transport, mut encoder: Encoder) {
             .map(Duration::from_nanos)
             .unwrap_or(Duration::ZERO)
             .clamp(MIN_WAIT, MAX_WAIT);
-        match transport.receive(&mut buffer, wait) {
+        match reader.receive(&mut buffer, wait) {
             Ok(Received::Datagram(len)) => {
                 lock(&shared.io).datagrams_in += 1;
                 let mut session = lock(&shared.session);
@@ -463,7 +277,7 @@ fn pump(shared: &Shared, mut transport: Transport, mut encoder: Encoder) {
         };
         for message in &outgoing {
             let bytes = encoder.encode(message);
-            let sent = transport.send(&bytes);
+            let sent = writer.send(&bytes);
             let mut io = lock(&shared.io);
             match sent {
                 Ok(true) => io.datagrams_out += 1,
@@ -487,6 +301,7 @@ fn pump(shared: &Shared, mut transport: Transport, mut encoder: Encoder) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::io::{Read, Write};
 
     #[test]
     fn a_serial_device_that_does_not_exist_is_a_typed_error() {
@@ -595,12 +410,5 @@ mod tests {
         // Nothing to answer yet: the heartbeat has no peer.
         assert_eq!(link.next_event(Duration::from_millis(50)), None);
         drop(link);
-    }
-
-    #[test]
-    fn monotonic_clock_does_not_go_back() {
-        let a = monotonic_now();
-        let b = monotonic_now();
-        assert!(b >= a);
     }
 }

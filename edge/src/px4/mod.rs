@@ -14,7 +14,11 @@
 //! * [`session`]: [`OffboardSession`], the sans-I/O protocol state machine
 //!   (heartbeat, 50 Hz stream, OFFBOARD gate, command retries, sequences,
 //!   link-loss timer). Time is an input.
-//! * [`link`]: [`Px4Link`], the only I/O: a `UdpSocket` pump thread.
+//! * [`transport`] (feature `service`): the only I/O, a UDP socket or a
+//!   serial line split into a reader and a writer.
+//! * [`link`] (feature `service`): [`Px4Link`], the session alone pumped
+//!   over a transport by a thread with the wall clock (tools and tests; the
+//!   flight loop owns its own session).
 //!
 //! See the crate README (`edge/README.md`, *PX4 offboard link*) for
 //! connection strings, ids, the type mask, the command sequence, state
@@ -24,11 +28,14 @@ pub mod address;
 pub mod command;
 pub mod config;
 pub mod frames;
+#[cfg(feature = "service")]
 pub mod link;
 pub mod mode;
 pub mod session;
 pub mod setpoint;
 pub mod state;
+#[cfg(feature = "service")]
+pub mod transport;
 pub mod wire;
 
 #[cfg(test)]
@@ -37,7 +44,8 @@ mod session_tests;
 pub use address::{AddressError, ConnectionAddress};
 pub use command::{AbortReason, Command, CommandOutcome, Denial};
 pub use config::{Px4Config, Px4ConfigError};
-pub use link::{monotonic_now, IoCounters, LinkError, Px4Link};
+#[cfg(feature = "service")]
+pub use link::{IoCounters, Px4Link};
 pub use mode::{AutoSubMode, FlightMode, PositionSubMode};
 pub use session::{
     CommandTicket, Event, LinkCounters, LinkStatus, OffboardSession, Sequence, SequenceError,
@@ -45,3 +53,5 @@ pub use session::{
 };
 pub use setpoint::{Setpoint, SetpointError, SetpointField, SETPOINT_TYPE_MASK};
 pub use state::{TelemetryRejection, VehicleState};
+#[cfg(feature = "service")]
+pub use transport::{LinkError, Received, Transport, TransportReader, TransportWriter};

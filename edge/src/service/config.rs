@@ -26,6 +26,7 @@ use thiserror::Error;
 
 use crate::camera::forward_camera_mount;
 use crate::config::{CoreConfig, CoreConfigError};
+pub use crate::flight_loop::OnExit;
 use crate::geometry::Pose;
 use crate::pilot::{PilotConfig, PilotConfigError};
 use crate::planner::{PlannerConfig, PlannerConfigError};
@@ -74,19 +75,6 @@ pub enum ServiceConfigError {
         /// The rule it breaks.
         rule: String,
     },
-}
-
-/// What the service does with the vehicle when it is told to stop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum OnExit {
-    /// Switch PX4 to its own position hold (AUTO.LOITER) at the current
-    /// position before the setpoint stream stops, so that the vehicle hovers
-    /// under PX4's control, not under the offboard-loss failsafe.
-    #[default]
-    Hover,
-    /// Hand over to PX4's landing (AUTO.LAND) where the vehicle is.
-    Land,
 }
 
 /// The zenoh session.

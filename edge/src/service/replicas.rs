@@ -15,7 +15,7 @@ use fly0_proto::routing;
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
-use super::zenoh_io::IoError;
+use super::zenoh_error::IoError;
 
 /// The replicas this edge has seen alive, shared with the liveliness callback.
 #[derive(Debug, Clone, Default)]

@@ -19,64 +19,20 @@ use fly0_proto::cloud_to_edge::GroundingReply;
 use fly0_proto::edge_to_cloud::GroundingQuery;
 use fly0_proto::keys::{self, KeyId, Sensor};
 use fly0_proto::sensors::{CameraMessage, LidarMessage, PoseMessage};
-use thiserror::Error;
 use zenoh::Wait;
 
+use super::clock::monotonic_now;
 use super::replicas::LiveReplicas;
-use super::status::{bump, ServiceCounters};
-use crate::px4::monotonic_now;
+use super::zenoh_error::{io_error, IoError};
+use crate::flight_loop::{bump, LoopCounters, LoopInput, ReplyFailure};
 use crate::time::Nanos;
 
-/// A zenoh call failed.
-#[derive(Debug, Error)]
-#[error("zenoh: {what}: {detail}")]
-pub struct IoError {
-    /// What was attempted.
-    pub what: &'static str,
-    /// zenoh's message.
-    pub detail: String,
-}
-
-fn io_error(what: &'static str) -> impl FnOnce(zenoh::Error) -> IoError {
-    move |e| IoError {
-        what,
-        detail: e.to_string(),
-    }
-}
-
-/// Why a grounding query produced no usable reply.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum ReplyFailure {
-    /// zenoh's own timeout (the pilot's deadline has passed too).
-    Timeout,
-    /// An error reply (its payload as text).
-    Error(String),
-    /// A reply whose payload is not a `GroundingReply`.
-    Malformed(String),
-    /// The query ended with no reply at all: the replica serving it went
-    /// away (the router ends its pending queries) or none was reachable.
-    Unanswered,
-}
-
-/// What the zenoh side hands to the flight loop.
+/// What the zenoh side (and the MAVLink reader) hands to the shell.
 #[derive(Debug)]
 pub enum Input {
-    /// A decoded camera frame and its receive time (edge clock).
-    Camera(Box<CameraMessage>, Nanos),
-    /// A decoded LiDAR scan and its receive time.
-    Lidar(LidarMessage, Nanos),
-    /// A decoded VIO pose and its receive time.
-    Vio(PoseMessage, Nanos),
-    /// The answer to grounding query `request_id`.
-    Reply {
-        /// The query's request id.
-        request_id: u64,
-        /// The decoded reply, or why there is none.
-        result: Result<GroundingReply, ReplyFailure>,
-        /// When it arrived (edge clock).
-        received: Nanos,
-    },
-    /// A mission request, answered by the loop.
+    /// An input for the flight loop and its receive time (edge clock).
+    Loop(LoopInput, Nanos),
+    /// A mission request, answered by the shell.
     Mission(zenoh::query::Query),
     /// Stop: run the exit action and return.
     Shutdown,
@@ -84,7 +40,13 @@ pub enum Input {
 
 impl Input {
     fn is_sensor(&self) -> bool {
-        matches!(self, Input::Camera(..) | Input::Lidar(..) | Input::Vio(..))
+        matches!(
+            self,
+            Input::Loop(
+                LoopInput::Camera(..) | LoopInput::Lidar(..) | LoopInput::Vio(..),
+                _
+            )
+        )
     }
 }
 
@@ -94,12 +56,12 @@ pub struct Inbox {
     tx: Sender<Input>,
     queued: Arc<AtomicUsize>,
     max_queued: usize,
-    counters: Arc<ServiceCounters>,
+    counters: Arc<LoopCounters>,
 }
 
 impl Inbox {
     /// An inbox feeding `tx`; at most `max_queued` sensor messages wait.
-    pub fn new(tx: Sender<Input>, max_queued: usize, counters: Arc<ServiceCounters>) -> Self {
+    pub fn new(tx: Sender<Input>, max_queued: usize, counters: Arc<LoopCounters>) -> Self {
         Inbox {
             tx,
             queued: Arc::new(AtomicUsize::new(0)),
@@ -144,7 +106,7 @@ pub struct ZenohIo {
     uav: KeyId,
     replicas: LiveReplicas,
     inbox: Inbox,
-    counters: Arc<ServiceCounters>,
+    counters: Arc<LoopCounters>,
     // Held to keep the declarations alive; undeclared on drop.
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     _mission: zenoh::query::Queryable<()>,
@@ -170,11 +132,11 @@ struct Unanswered {
 impl Drop for Unanswered {
     fn drop(&mut self) {
         if !self.answered.load(Ordering::Relaxed) {
-            self.inbox.send(Input::Reply {
+            let input = LoopInput::Reply {
                 request_id: self.request_id,
                 result: Err(ReplyFailure::Unanswered),
-                received: monotonic_now(),
-            });
+            };
+            self.inbox.send(Input::Loop(input, monotonic_now()));
         }
     }
 }
@@ -213,7 +175,7 @@ impl ZenohIo {
                     let input = match sensor {
                         Sensor::Camera => match CameraMessage::decode(&bytes) {
                             Ok(m) => Some((
-                                Input::Camera(Box::new(m), received),
+                                Input::Loop(LoopInput::Camera(Box::new(m)), received),
                                 &counters.camera_received,
                             )),
                             Err(e) => {
@@ -222,14 +184,20 @@ impl ZenohIo {
                             }
                         },
                         Sensor::Lidar => match LidarMessage::decode(&bytes) {
-                            Ok(m) => Some((Input::Lidar(m, received), &counters.lidar_received)),
+                            Ok(m) => Some((
+                                Input::Loop(LoopInput::Lidar(m), received),
+                                &counters.lidar_received,
+                            )),
                             Err(e) => {
                                 log_malformed(&counters.lidar_malformed, "LiDAR", key, &e);
                                 None
                             }
                         },
                         Sensor::Vio => match PoseMessage::decode(&bytes) {
-                            Ok(m) => Some((Input::Vio(m, received), &counters.vio_received)),
+                            Ok(m) => Some((
+                                Input::Loop(LoopInput::Vio(m), received),
+                                &counters.vio_received,
+                            )),
                             Err(e) => {
                                 log_malformed(&counters.vio_malformed, "VIO", key, &e);
                                 None
@@ -323,11 +291,8 @@ impl ZenohIo {
                     bump(&counters.reply_malformed);
                 }
                 end.answered.store(true, Ordering::Relaxed);
-                inbox.send(Input::Reply {
-                    request_id,
-                    result,
-                    received: monotonic_now(),
-                });
+                let input = LoopInput::Reply { request_id, result };
+                inbox.send(Input::Loop(input, monotonic_now()));
             })
             .wait()
             .map_err(io_error("sending a grounding query"))

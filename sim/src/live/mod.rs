@@ -23,8 +23,8 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use fly0_edge::flight_loop::status::ServiceStatus;
 use fly0_edge::mission::Mode;
-use fly0_edge::service::status::ServiceStatus;
 use fly0_proto::keys::{self, KeyId};
 use glam::DVec3;
 use thiserror::Error;
@@ -199,7 +199,7 @@ pub struct LiveResult {
     /// Status publications received.
     pub statuses: usize,
     /// The edge's reply-arrival → decision latency, from its last status.
-    pub reply_to_decision: Option<fly0_edge::service::status::LatencySummary>,
+    pub reply_to_decision: Option<fly0_edge::flight_loop::status::LatencySummary>,
 }
 
 fn file_err(path: &Path, e: impl std::fmt::Display) -> LiveError {

@@ -8,7 +8,7 @@
 //!
 //! `error` is one of `empty`, `not_utf8`, `too_long`, `instruction` (the
 //! clause parser refused it), `busy` (a mission is flying: a new one is
-//! accepted while the current one is `Idle` or has ended).
+//! accepted while the current one is `Idle` or has ended), `shutting_down`.
 
 use serde::Serialize;
 use thiserror::Error;
@@ -40,6 +40,9 @@ pub enum MissionRefusal {
         /// Its mode.
         mode: String,
     },
+    /// The edge is shutting down (its exit action is under way).
+    #[error("the edge is shutting down")]
+    ShuttingDown,
 }
 
 impl MissionRefusal {
@@ -51,6 +54,7 @@ impl MissionRefusal {
             MissionRefusal::TooLong(_) => "too_long",
             MissionRefusal::Instruction(_) => "instruction",
             MissionRefusal::Busy { .. } => "busy",
+            MissionRefusal::ShuttingDown => "shutting_down",
         }
     }
 

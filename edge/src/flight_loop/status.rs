@@ -1,4 +1,4 @@
-//! What the service publishes on `fly0/uav/{uav}/status` (JSON, ≥ 5 Hz)
+//! What the edge publishes on `fly0/uav/{uav}/status` (JSON, ≥ 5 Hz)
 //! and the counters behind it.
 //!
 //! ```json
@@ -24,19 +24,19 @@ use crate::time::Nanos;
 
 macro_rules! counters {
     ($($(#[$doc:meta])* $name:ident,)*) => {
-        /// Counters shared by the zenoh callbacks and the flight loop.
+        /// Counters shared by the flight loop and the shell that feeds it (decode failures, backlog drops).
         #[derive(Debug, Default)]
-        pub struct ServiceCounters {
+        pub struct LoopCounters {
             $($(#[$doc])* pub $name: AtomicU64,)*
         }
 
-        /// A copy of [`ServiceCounters`] at one instant.
+        /// A copy of [`LoopCounters`] at one instant.
         #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
         pub struct CounterSnapshot {
             $($(#[$doc])* pub $name: u64,)*
         }
 
-        impl ServiceCounters {
+        impl LoopCounters {
             /// Reads every counter.
             pub fn snapshot(&self) -> CounterSnapshot {
                 CounterSnapshot { $($name: self.$name.load(Ordering::Relaxed),)* }
@@ -78,6 +78,14 @@ counters! {
     missions_refused,
     /// Status publications that failed.
     status_failed,
+    /// MAVLink frames the transport had nobody to send to yet (`udpin`
+    /// before PX4's first datagram).
+    mavlink_no_peer,
+    /// MAVLink frames the transport failed to send.
+    mavlink_send_failed,
+    /// Transport receive failures (ICMP port unreachable, a serial device
+    /// unplugged).
+    mavlink_recv_failed,
     /// Loop periods missed because a tick ran late.
     tick_overruns,
     /// Records the recorder could not write (after its first failure it is
@@ -210,7 +218,7 @@ mod tests {
 
     #[test]
     fn counters_snapshot_and_bump_report_the_first_occurrence() {
-        let c = ServiceCounters::default();
+        let c = LoopCounters::default();
         assert_eq!(bump(&c.camera_malformed), 0);
         assert_eq!(bump(&c.camera_malformed), 1);
         bump(&c.tick_overruns);
