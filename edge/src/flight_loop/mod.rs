@@ -187,6 +187,35 @@ pub struct LoopConfig {
     pub recording: bool,
 }
 
+impl LoopConfig {
+    /// The defaults the service's configuration file starts from.
+    pub const DEFAULT_MAX_ESTIMATE_AGE_S: f64 = 0.2;
+    /// Default status rate (Hz).
+    pub const DEFAULT_STATUS_RATE_HZ: f64 = 10.0;
+    /// Default wait for the exit command's acknowledgement (s).
+    pub const DEFAULT_EXIT_TIMEOUT_S: f64 = 3.0;
+    /// Default period of the recorded pose (s).
+    pub const DEFAULT_POSE_PERIOD_S: f64 = 0.1;
+    /// Default period of the recorded map (s).
+    pub const DEFAULT_MAP_PERIOD_S: f64 = 2.0;
+
+    /// A loop for `uav` with `pilot`, PX4's default session and the
+    /// defaults above, not recording.
+    pub fn new(uav: KeyId, pilot: PilotConfig) -> Self {
+        LoopConfig {
+            uav,
+            pilot,
+            px4: Px4Config::default(),
+            max_estimate_age_s: Self::DEFAULT_MAX_ESTIMATE_AGE_S,
+            status_rate_hz: Self::DEFAULT_STATUS_RATE_HZ,
+            exit_timeout_s: Self::DEFAULT_EXIT_TIMEOUT_S,
+            pose_period_s: Self::DEFAULT_POSE_PERIOD_S,
+            map_period_s: Self::DEFAULT_MAP_PERIOD_S,
+            recording: false,
+        }
+    }
+}
+
 /// A mission and its pilot.
 #[derive(Debug)]
 struct ActiveMission {

@@ -14,15 +14,8 @@ const MS: Nanos = 1_000_000;
 
 fn config() -> LoopConfig {
     LoopConfig {
-        uav: KeyId::new("loop-test").unwrap(),
-        pilot: PilotConfig::default(),
-        px4: Px4Config::default(),
-        max_estimate_age_s: 0.2,
-        status_rate_hz: 10.0,
-        exit_timeout_s: 3.0,
-        pose_period_s: 0.1,
-        map_period_s: 2.0,
         recording: true,
+        ..LoopConfig::new(KeyId::new("loop-test").unwrap(), PilotConfig::default())
     }
 }
 

@@ -26,6 +26,7 @@ use thiserror::Error;
 
 use crate::camera::forward_camera_mount;
 use crate::config::{CoreConfig, CoreConfigError};
+use crate::flight_loop::LoopConfig;
 pub use crate::flight_loop::OnExit;
 use crate::geometry::Pose;
 use crate::pilot::{PilotConfig, PilotConfigError};
@@ -233,8 +234,8 @@ impl Default for RecorderSection {
             path: None,
             flush_period_s: r.flush_period_s,
             chunk_size_bytes: r.chunk_size_bytes,
-            pose_period_s: 0.1,
-            map_period_s: 2.0,
+            pose_period_s: LoopConfig::DEFAULT_POSE_PERIOD_S,
+            map_period_s: LoopConfig::DEFAULT_MAP_PERIOD_S,
         }
     }
 }
@@ -265,7 +266,7 @@ pub struct SensorSection {
 impl Default for SensorSection {
     fn default() -> Self {
         SensorSection {
-            max_estimate_age_s: 0.2,
+            max_estimate_age_s: LoopConfig::DEFAULT_MAX_ESTIMATE_AGE_S,
             max_queued: 32,
         }
     }
@@ -284,8 +285,8 @@ pub struct LoopSection {
 impl Default for LoopSection {
     fn default() -> Self {
         LoopSection {
-            status_rate_hz: 10.0,
-            exit_timeout_s: 3.0,
+            status_rate_hz: LoopConfig::DEFAULT_STATUS_RATE_HZ,
+            exit_timeout_s: LoopConfig::DEFAULT_EXIT_TIMEOUT_S,
         }
     }
 }

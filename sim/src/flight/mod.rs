@@ -1,23 +1,26 @@
 //! One flight of the whole system in lock-step virtual time, in one
-//! process: the simulated world and vehicle, the edge's [`Pilot`] and PX4
-//! offboard session, and the cloud's grounding pipeline as library code
-//! calling the simulated MLLM in-process.
+//! process: the simulated world and vehicle, the edge's shipped
+//! [`FlightLoop`] (pilot, PX4 offboard session, sensor intake), and the
+//! cloud's grounding pipeline as library code calling the simulated MLLM
+//! in-process.
 //!
 //! ```text
-//!  World (250 Hz) ──MAVLink bytes──▶ OffboardSession ──state──▶ Pilot.tick (50 Hz)
-//!        ▲                                   ▲                    │ │ │
-//!        └──────────MAVLink bytes────────────┘◀──setpoint/commands┘ │ │
-//!  World.scan_lidar (10 Hz) ──────────────────────────▶ Pilot.on_lidar │
-//!  World.render_camera (on demand) ───────────────────▶ Pilot.on_camera│
-//!  Grounder (cloud lib) ◀──────────── query ───────────────────────────┘
+//!  World (250 Hz) ── MAVLink datagrams ─────────────▶ FlightLoop.handle
+//!        │ LiDAR scan, VIO pose (as sensor messages) ─▶      │
+//!        │ camera frame, rendered when capture_wanted ▶      │
+//!        ▲                                           FlightLoop.poll (tick 50 Hz)
+//!        └──────────── MAVLink bytes ◀──────────────────────┤
+//!  Grounder (cloud lib) ◀──────── grounding query ◀──────────┘
 //!     └─ LockstepModel (sim MLLM) ── reply delivered after the modelled
-//!        latency + link delay ──▶ Pilot.on_reply
+//!        latency + link delay ──▶ FlightLoop.handle (Reply)
 //! ```
 //!
-//! Everything the edge believes comes through the same interfaces as in a
-//! real flight (MAVLink telemetry with VIO drift, LiDAR points in the
-//! sensor frame, JPEG queries); the [`FlightLog`] records ground truth
-//! beside it for the metrics.
+//! The edge side is the code the `fly0-edge` service runs: the same type,
+//! fed the same inputs (MAVLink telemetry with VIO drift, sensor messages
+//! built by the same functions the live world publishes with, JPEG
+//! queries), with virtual time instead of the wall clock. The
+//! [`FlightLog`] records ground truth beside it for the metrics; a
+//! [`Tape`] can keep every input for a replay.
 //!
 //! Time: the grounder runs on a current-thread runtime and answers at once;
 //! the model's latency is virtual. A model answer slower than the query's
@@ -26,20 +29,19 @@
 
 mod log;
 mod model;
+mod tape;
 #[cfg(test)]
 mod tests;
 
 pub use log::{EndReason, FlightLog, LogSample};
 pub use model::LockstepModel;
+pub use tape::{Tape, TapeError, TapeInput, TapeOutput, TapeStep};
 
 use std::sync::Arc;
 
 use fly0_cloud::{Config as CloudConfig, Grounder, Metrics};
-use fly0_edge::pilot::{CameraFrame, Pilot, PilotCommand, PilotConfig, Tick};
-use fly0_edge::px4::wire::Encoder;
-use fly0_edge::px4::{
-    Command, Event, OffboardSession, Px4Config, Sequence, StartOrder, VehicleState,
-};
+use fly0_edge::flight_loop::{FlightLoop, LoopConfig, LoopInput, MissionRefusal};
+use fly0_edge::pilot::{Pilot, PilotConfig};
 use fly0_edge::time::{secs, Nanos};
 use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, RejectionReason};
 use fly0_proto::edge_to_cloud::GroundingQuery;
@@ -48,15 +50,16 @@ use glam::DVec3;
 use thiserror::Error;
 
 use crate::mllm::SimMllm;
+use crate::publish;
 use crate::scene::Scene;
 use crate::world::{World, WorldConfig};
 
 /// Why a flight could not start.
 #[derive(Debug, Error)]
 pub enum FlightError {
-    /// The edge refused the instruction or its configuration.
+    /// The edge refused the mission (its instruction or configuration).
     #[error("edge: {0}")]
-    Pilot(#[from] fly0_edge::pilot::PilotError),
+    Mission(#[from] MissionRefusal),
     /// The PX4 session configuration.
     #[error("px4 session: {0}")]
     Px4(#[from] fly0_edge::px4::Px4ConfigError),
@@ -122,9 +125,6 @@ impl Default for FlightConfig {
 /// The simulated UAV's id on the wire.
 pub const SIM_UAV: &str = "sim-uav";
 
-/// Pilot tick period: the planner's 50 Hz.
-const TICK: Nanos = 20_000_000;
-
 /// A reply on its way to the edge.
 struct InFlight {
     arrives_at: Nanos,
@@ -136,16 +136,14 @@ pub struct Flight {
     spec: FlightSpec,
     config: FlightConfig,
     world: World,
-    session: OffboardSession,
-    encoder: Encoder,
-    pilot: Pilot,
+    flight_loop: FlightLoop,
     grounder: Grounder,
     model: Arc<LockstepModel>,
     runtime: tokio::runtime::Runtime,
-    in_flight: Option<InFlight>,
-    next_tick: Nanos,
+    in_flight: Vec<InFlight>,
     next_sample: Nanos,
     log: FlightLog,
+    tape: Option<Tape>,
 }
 
 impl std::fmt::Debug for Flight {
@@ -167,13 +165,14 @@ impl Flight {
             ..config.world
         };
         let world = World::new(spec.scene.clone(), world_config);
-        let pilot_config = PilotConfig {
+        let pilot = PilotConfig {
             body_from_camera: world_config.camera.body_from_camera,
             body_from_lidar: world_config.lidar.body_from_lidar,
             ..config.pilot.clone()
         };
-        let uav = KeyId::new(SIM_UAV)?;
-        let pilot = Pilot::new(&spec.instruction, uav, pilot_config)?;
+        let mut flight_loop =
+            FlightLoop::new(LoopConfig::new(KeyId::new(SIM_UAV)?, pilot), Arc::default())?;
+        flight_loop.start_mission(world.now(), &spec.instruction)?;
         let model = Arc::new(LockstepModel::new(mllm));
         let mut cloud = config.cloud.clone();
         cloud.mllm.model = model.model().to_owned();
@@ -184,20 +183,29 @@ impl Flight {
             .build()?;
         let log = FlightLog::new(&spec);
         Ok(Flight {
-            session: OffboardSession::new(Px4Config::default())?,
-            encoder: Encoder::new(1, 191),
             world,
-            pilot,
+            flight_loop,
             grounder,
             model,
             runtime,
-            in_flight: None,
-            next_tick: 0,
+            in_flight: Vec::new(),
             next_sample: 0,
             log,
+            tape: None,
             spec,
             config,
         })
+    }
+
+    /// Keeps every input of the flight loop, as wire bytes, for a replay
+    /// (see [`Tape`]).
+    pub fn with_tape(mut self) -> Self {
+        // Called before `run` (which consumes the flight), so the world is
+        // still at the instant the mission was started.
+        let mut tape = Tape::default();
+        tape.start(self.world.now(), &self.spec.instruction);
+        self.tape = Some(tape);
+        self
     }
 
     /// The world (ground truth).
@@ -205,9 +213,14 @@ impl Flight {
         &self.world
     }
 
-    /// The edge.
+    /// The edge's flight loop.
+    pub fn flight_loop(&self) -> &FlightLoop {
+        &self.flight_loop
+    }
+
+    /// The edge's pilot of this flight's mission.
     pub fn pilot(&self) -> &Pilot {
-        &self.pilot
+        mission_pilot(&self.flight_loop)
     }
 
     /// The log so far.
@@ -217,7 +230,12 @@ impl Flight {
 
     /// Flies until the mission ends, the vehicle collides, or the time
     /// budget runs out; `progress` is called at every log sample.
-    pub fn run(mut self, mut progress: impl FnMut(&Flight)) -> FlightLog {
+    pub fn run(self, progress: impl FnMut(&Flight)) -> FlightLog {
+        self.run_taped(progress).0
+    }
+
+    /// [`Flight::run`], also returning the tape if one was kept.
+    pub fn run_taped(mut self, mut progress: impl FnMut(&Flight)) -> (FlightLog, Option<Tape>) {
         let budget = secs(self.spec.time_budget_s);
         let reason = loop {
             self.step();
@@ -232,15 +250,17 @@ impl Flight {
         if self.log.samples.last().map(|s| s.t_nanos) != Some(self.world.now()) {
             self.sample();
         }
-        self.log.finish(reason, &self.world, &self.pilot);
-        self.log
+        let pilot = mission_pilot(&self.flight_loop);
+        self.log.finish(reason, &self.world, pilot);
+        (self.log, self.tape)
     }
 
     fn end_reason(&self, budget: Nanos) -> Option<EndReason> {
+        let pilot = self.pilot();
         if self.world.metrics().collision_steps > 0 {
             Some(EndReason::Collision)
-        } else if self.pilot.is_finished() {
-            Some(EndReason::Mission(self.pilot.mode()))
+        } else if pilot.is_finished() {
+            Some(EndReason::Mission(pilot.mode()))
         } else if self.world.now() >= budget {
             Some(EndReason::TimeBudget)
         } else {
@@ -248,103 +268,66 @@ impl Flight {
         }
     }
 
-    /// One physics step, and whatever the edge does at this instant.
+    /// One physics step, then the flight loop at the new instant: what the
+    /// world produced goes in as the edge service would receive it (MAVLink
+    /// datagrams, sensor messages with the VIO-believed header pose, as the
+    /// live world publishes them), a camera frame is rendered only when the
+    /// loop's tick will use one, and what comes out goes back to the world
+    /// (MAVLink) or to the cloud pipeline (queries).
     fn step(&mut self) {
-        let now = self.world.now();
-        for message in self.session.poll(now) {
-            let bytes = self.encoder.encode(&message);
-            self.world.receive(&bytes);
-        }
         let out = self.world.step();
         let now = self.world.now();
-        for datagram in &out.mavlink {
-            self.session.handle_datagram(now, datagram);
+        let believed = self.world.vio().estimate(&self.world.vehicle().pose());
+        let mut inputs: Vec<LoopInput> = out.mavlink.into_iter().map(LoopInput::Datagram).collect();
+        if let Some(scan) = &out.lidar {
+            inputs.push(LoopInput::Lidar(publish::lidar_message(scan, &believed)));
         }
-        for event in self.session.take_events() {
-            // As the edge service does: a refused start is asked again later.
-            if let Event::SequenceFinished {
-                sequence: Sequence::StartOffboard(_),
-                result: Err(error),
-            } = event
-            {
-                tracing::warn!(?error, "PX4 refused the start sequence");
-                self.pilot.on_start_refused(now);
-            }
+        if let Some((stamp, pose)) = &out.vio {
+            inputs.push(LoopInput::Vio(publish::pose_message(*stamp, pose)));
         }
-        if let (Some(scan), Some(state)) = (out.lidar, self.session.vehicle_state()) {
-            if let Err(error) =
-                self.pilot
-                    .on_lidar(&scan.points_in_lidar, &state.world_from_body, scan.stamp)
-            {
-                tracing::debug!(%error, "scan refused");
-            }
+        let (due, waiting) = std::mem::take(&mut self.in_flight)
+            .into_iter()
+            .partition(|f| f.arrives_at <= now);
+        self.in_flight = waiting;
+        inputs.extend(due.into_iter().map(|f: InFlight| LoopInput::Reply {
+            request_id: f.reply.request_id,
+            result: Ok(f.reply),
+        }));
+        for input in inputs {
+            self.hand(now, input);
         }
-        if self.in_flight.as_ref().is_some_and(|f| f.arrives_at <= now) {
-            if let Some(f) = self.in_flight.take() {
-                self.log.on_reply(now, self.pilot.on_reply(now, &f.reply));
-            }
+        if self.flight_loop.capture_wanted(now) {
+            let frame = self.world.render_camera();
+            let k = &self.config.world.camera.intrinsics;
+            let message = publish::camera_message(&frame, k, &believed);
+            self.hand(now, LoopInput::Camera(Box::new(message)));
         }
-        if now >= self.next_tick {
-            self.next_tick = now + TICK;
-            self.tick(now);
+        self.flight_loop.poll(now);
+        let output = self.flight_loop.take_output();
+        if let Some(tape) = &mut self.tape {
+            tape.poll(now, &output);
         }
-    }
-
-    fn tick(&mut self, now: Nanos) {
-        let state = self.session.vehicle_state();
-        if let Some(state) = state.filter(|_| self.pilot.capture_wanted(now)) {
-            self.capture(now, &state);
+        for bytes in &output.mavlink {
+            self.world.receive(bytes);
         }
-        let tick = self
-            .pilot
-            .tick(now, state.as_ref(), self.session.link_status());
-        self.apply(now, &tick);
-        if let Some(query) = &tick.query {
+        let pilot = mission_pilot(&self.flight_loop);
+        for decision in output.decisions {
+            self.log.on_reply(decision.at, decision.handling);
+        }
+        for tick in &output.ticks {
+            self.log.on_tick(now, tick, pilot);
+        }
+        for query in &output.queries {
             self.ground(now, query);
         }
-        self.log.on_tick(now, &tick, &self.pilot);
     }
 
-    fn capture(&mut self, now: Nanos, state: &VehicleState) {
-        let frame = self.world.render_camera();
-        let depth = match frame.depth_frame() {
-            Ok(depth) => depth,
-            Err(error) => {
-                tracing::warn!(%error, "rendered frame has no usable depth");
-                return;
-            }
-        };
-        let frame = CameraFrame {
-            stamp: now,
-            rgb: frame.rgb,
-            depth,
-            intrinsics: self.config.world.camera.intrinsics,
-            world_from_body: state.world_from_body,
-        };
-        if let Err(error) = self.pilot.on_camera(frame) {
-            tracing::warn!(%error, "frame refused");
+    /// One input into the loop (and onto the tape).
+    fn hand(&mut self, now: Nanos, input: LoopInput) {
+        if let Some(tape) = &mut self.tape {
+            tape.input(&input);
         }
-    }
-
-    fn apply(&mut self, now: Nanos, tick: &Tick) {
-        match tick.setpoint {
-            Some(setpoint) => self.session.set_setpoint(now, setpoint),
-            None => self.session.stop_setpoints(),
-        }
-        for command in &tick.commands {
-            match command {
-                PilotCommand::StartOffboard => {
-                    let start = Sequence::StartOffboard(StartOrder::OffboardThenArm);
-                    if let Err(error) = self.session.start_sequence(now, start) {
-                        tracing::warn!(%error, "offboard start refused");
-                        self.pilot.on_start_refused(now);
-                    }
-                }
-                PilotCommand::Land => {
-                    self.session.send_command(now, Command::Land);
-                }
-            }
-        }
+        self.flight_loop.handle(now, input);
     }
 
     /// Runs the cloud pipeline on a query and schedules its reply.
@@ -370,7 +353,7 @@ impl Flight {
             model_nanos
         };
         self.log.on_query(now, cloud_nanos);
-        self.in_flight = Some(InFlight {
+        self.in_flight.push(InFlight {
             arrives_at: now + 2 * link + cloud_nanos,
             reply,
         });
@@ -379,11 +362,19 @@ impl Flight {
     fn sample(&mut self) {
         let period = secs(self.config.sample_period_s).max(1);
         self.next_sample = self.world.now() + period;
-        let anchor_true = self
-            .pilot
+        let pilot = mission_pilot(&self.flight_loop);
+        let anchor_true = pilot
             .core()
             .anchor()
             .map(|a| self.world.vio().true_point(a.position).to_array());
-        self.log.sample(&self.world, &self.pilot, anchor_true);
+        self.log.sample(&self.world, pilot, anchor_true);
     }
+}
+
+/// The pilot of the flight's one mission, which [`Flight::new`] starts
+/// before the loop sees any input (so it is there for the whole flight).
+fn mission_pilot(flight_loop: &FlightLoop) -> &Pilot {
+    flight_loop
+        .pilot()
+        .expect("Flight::new starts the flight's mission")
 }

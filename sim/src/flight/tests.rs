@@ -75,3 +75,36 @@ fn a_seed_replays_bit_for_bit() {
     assert_eq!(a.samples, b.samples);
     assert_eq!(a.end, b.end);
 }
+
+/// The lock-step flight feeds the edge's loop what the service would
+/// receive: its tape, decoded from wire bytes into a fresh loop, gives the
+/// same MAVLink bytes, queries and reply decisions at every step.
+#[test]
+fn the_flight_loop_replays_its_tape_from_wire_bytes() {
+    let seed = 3;
+    let mllm = SimMllm::new(Profile::default_profile(), seed);
+    let spec = FlightSpec {
+        time_budget_s: 12.0,
+        ..spec("fly to the front of the red car", seed)
+    };
+    let flight = Flight::new(spec, FlightConfig::default(), mllm)
+        .unwrap()
+        .with_tape();
+    let config = flight.flight_loop().config().clone();
+    let (log, tape) = flight.run_taped(|_| {});
+    let tape = tape.unwrap();
+    assert!(log.counters.replies >= 1, "{:?}", log.counters);
+    let taped: Vec<&TapeOutput> = tape.steps.iter().map(|s| &s.output).collect();
+    let queries: usize = taped.iter().map(|o| o.queries.len()).sum();
+    let decisions: usize = taped.iter().map(|o| o.decisions.len()).sum();
+    assert!(
+        queries >= 1 && decisions >= 1,
+        "{queries} queries, {decisions} decisions"
+    );
+    let mut fresh = FlightLoop::new(config, Default::default()).unwrap();
+    let replayed = tape.replay(&mut fresh).unwrap();
+    assert_eq!(replayed.len(), taped.len());
+    for (step, (again, first)) in tape.steps.iter().zip(replayed.iter().zip(taped)) {
+        assert_eq!(again, first, "diverged at {} ns", step.at);
+    }
+}
