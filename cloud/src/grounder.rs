@@ -9,27 +9,32 @@
 //! ```
 //!
 //! Every path ends in a [`GroundingReply`]: a validated grounding, or a typed
-//! rejection with a detail. The decisions are made by the sans-I/O modules
-//! ([`crate::deadline`], [`crate::json_mode`], [`crate::profile`],
-//! [`crate::chat`]); this module strings them together around the HTTP
-//! adapter and the clock.
+//! rejection with a detail. The pipeline itself is the sans-I/O
+//! [`GroundingJob`](crate::job::GroundingJob) (built on [`crate::deadline`],
+//! [`crate::json_mode`], [`crate::profile`], [`crate::chat`]); the
+//! [`Grounder`] holds what jobs share (the endpoint's JSON-mode state, the
+//! profile, the retry policy, the metrics) and drives a job with the wall
+//! clock and the HTTP adapter in [`Grounder::ground`].
 
+use std::collections::HashMap;
+use std::future::Future;
 use std::sync::{Arc, Mutex};
+use std::task::Poll;
 use std::time::{Duration, Instant};
 
-use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, RejectionReason, Timings};
+use fly0_proto::cloud_to_edge::{GroundingReply, RejectionReason};
 use fly0_proto::edge_to_cloud::{GroundingQuery, MAX_ATTACHMENT_BYTES};
 use fly0_proto::keys::uav_of_grounding_key;
-use fly0_proto::prompt::{grounding_prompt, repair_prompt};
 use fly0_proto::{Grounding, ImageSize, WireError};
 
-use crate::chat::{jpeg_data_url, parse_answer, ChatRequest};
+use crate::chat::ChatRequest;
 use crate::config::{ApiKey, Config};
-use crate::deadline::{nanos_to_us, Deadline, RetryPolicy};
+use crate::deadline::{nanos_to_duration, RetryPolicy};
 use crate::error::Result;
-use crate::json_mode::{classify, error_message, Failure, JsonMode, Negotiation};
-use crate::metrics::{CallResult, Metrics};
-use crate::mllm::{CallError, ChatEndpoint, MllmClient};
+use crate::job::{build_reply, CallId, CallStats, GroundingJob, Rejection};
+use crate::json_mode::{JsonMode, Negotiation};
+use crate::metrics::Metrics;
+use crate::mllm::{ChatEndpoint, ChatFuture, MllmClient};
 use crate::profile::CoordinateProfile;
 
 /// A reply and what a caller may want to know beyond it.
@@ -40,45 +45,6 @@ pub struct Grounded {
     /// No connection to the model server could be made at all (the one-shot
     /// CLI exits 2 for it rather than 3).
     pub connection_failed: bool,
-}
-
-/// A typed rejection on its way into a reply.
-#[derive(Debug, Clone, PartialEq)]
-struct Rejection {
-    reason: RejectionReason,
-    detail: String,
-}
-
-impl Rejection {
-    fn new(reason: RejectionReason, detail: impl Into<String>) -> Self {
-        Rejection {
-            reason,
-            detail: detail.into(),
-        }
-    }
-}
-
-/// What the model calls of one query cost.
-#[derive(Debug, Default)]
-struct CallStats {
-    attempts: u32,
-    model_nanos: i64,
-    first_call_nanos: Option<i64>,
-    connect_failures: u32,
-    answers: u32,
-}
-
-impl CallStats {
-    fn merge(&mut self, other: CallStats) {
-        self.attempts += other.attempts;
-        self.model_nanos += other.model_nanos;
-        self.first_call_nanos = match (self.first_call_nanos, other.first_call_nanos) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        };
-        self.connect_failures += other.connect_failures;
-        self.answers += other.answers;
-    }
 }
 
 /// The grounding service's core: model client, JSON-mode state of the
@@ -176,6 +142,7 @@ impl Grounder {
                 let reply = self.reply(
                     request_id,
                     receipt_nanos,
+                    self.now_nanos(),
                     &CallStats::default(),
                     Err(rejection),
                     ImageSize::GROUNDING,
@@ -200,6 +167,7 @@ impl Grounder {
         let reply = self.reply(
             request_id,
             receipt_nanos,
+            self.now_nanos(),
             &CallStats::default(),
             Err(rejection),
             ImageSize::GROUNDING,
@@ -208,266 +176,116 @@ impl Grounder {
         reply
     }
 
-    /// Grounds a decoded query received at `receipt_nanos`.
+    /// Grounds a decoded query received at `receipt_nanos`: the
+    /// [`GroundingJob`] driven with the wall clock ([`Grounder::now_nanos`])
+    /// and the endpoint. Calls the job no longer waits for (abandoned at
+    /// the deadline) are dropped, which cancels their requests.
     pub async fn ground(&self, query: &GroundingQuery, receipt_nanos: i64) -> Grounded {
-        self.metrics.query();
-        let deadline = Deadline::from_budget(receipt_nanos, query.budget_ms());
-        let image = query.image_size();
-        let mut stats = CallStats::default();
-        let now = self.now_nanos();
-        let result = if deadline.too_late_for(now, self.min_call) {
-            Err(Rejection::new(
-                RejectionReason::DeadlineExceeded,
-                format!(
-                    "{} ms of the {} ms budget were gone before the model could be called",
-                    deadline.elapsed_us(now) / 1000,
-                    query.budget_ms()
-                ),
-            ))
-        } else {
-            let url = jpeg_data_url(query.jpeg());
-            match query.between() {
-                None => self
-                    .referent(query.clause(), None, &url, image, &deadline, &mut stats)
-                    .await
-                    .map(|g| (g, None)),
-                Some([first, second]) => {
-                    let mut other = CallStats::default();
-                    let (a, b) = tokio::join!(
-                        self.referent(
-                            query.clause(),
-                            Some(first.as_str()),
-                            &url,
-                            image,
-                            &deadline,
-                            &mut stats
-                        ),
-                        self.referent(
-                            query.clause(),
-                            Some(second.as_str()),
-                            &url,
-                            image,
-                            &deadline,
-                            &mut other
-                        ),
-                    );
-                    stats.merge(other);
-                    match (a, b) {
-                        (Ok(a), Ok(b)) => Ok((a, Some(b))),
-                        (Err(e), _) | (_, Err(e)) => Err(e),
+        let mut job = GroundingJob::new(self, query, receipt_nanos);
+        let mut calls: HashMap<CallId, ChatFuture<'_>> = HashMap::new();
+        loop {
+            let poll = job.poll(self, self.now_nanos());
+            if let Some(grounded) = poll.done {
+                return grounded;
+            }
+            for call in poll.calls {
+                calls.insert(call.id, self.client.post(call.body));
+            }
+            calls.retain(|id, _| job.awaits(*id));
+            let wait = nanos_to_duration(poll.wake_at.unwrap_or(0) - self.now_nanos());
+            let mut sleep = std::pin::pin!(tokio::time::sleep(wait));
+            let answered = std::future::poll_fn(|cx| {
+                for (id, call) in calls.iter_mut() {
+                    if let Poll::Ready(answer) = call.as_mut().poll(cx) {
+                        return Poll::Ready(Some((*id, answer)));
                     }
                 }
+                match sleep.as_mut().poll(cx) {
+                    Poll::Ready(()) => Poll::Ready(None),
+                    Poll::Pending => Poll::Pending,
+                }
+            })
+            .await;
+            if let Some((id, answer)) = answered {
+                calls.remove(&id);
+                job.on_answer(self, self.now_nanos(), id, answer);
             }
-        };
-        if let Err(rejection) = &result {
-            tracing::debug!(
-                request_id = query.request_id(),
-                uav = %query.uav(),
-                reason = rejection.reason.as_str(),
-                detail = %rejection.detail,
-                "rejected"
-            );
-        }
-        let connection_failed = stats.connect_failures > 0 && stats.answers == 0;
-        let reply = self.reply(query.request_id(), receipt_nanos, &stats, result, image);
-        self.metrics.reply(&reply);
-        Grounded {
-            reply,
-            connection_failed,
         }
     }
 
-    fn reply(
+    pub(crate) fn reply(
         &self,
         request_id: u64,
         receipt_nanos: i64,
+        end_nanos: i64,
         stats: &CallStats,
         result: Result<(Grounding, Option<Grounding>), Rejection>,
         image: ImageSize,
     ) -> GroundingReply {
-        let end = self.now_nanos();
-        let total_us = nanos_to_us(end - receipt_nanos);
-        let timings = Timings {
-            queue_us: stats
-                .first_call_nanos
-                .map_or(total_us, |t| nanos_to_us(t - receipt_nanos)),
-            model_us: nanos_to_us(stats.model_nanos),
-            total_us,
-        };
-        let outcome = match result {
-            Ok((grounding, second)) => Outcome::Grounded {
-                image,
-                grounding,
-                second,
-            },
-            Err(Rejection { reason, detail }) => Outcome::Rejected { reason, detail },
-        };
-        GroundingReply {
+        build_reply(
+            &self.model,
             request_id,
-            model: self.model.clone(),
-            attempts: stats.attempts,
-            timings,
-            outcome,
-        }
+            receipt_nanos,
+            end_nanos,
+            stats,
+            result,
+            image,
+        )
     }
 
-    /// Grounds one referent: the call, the parse, at most one repair.
-    async fn referent(
-        &self,
-        clause: &str,
-        referent: Option<&str>,
-        image_url: &str,
-        image: ImageSize,
-        deadline: &Deadline,
-        stats: &mut CallStats,
-    ) -> Result<Grounding, Rejection> {
-        let prompt = grounding_prompt(clause, referent, image);
-        let text = self
-            .complete(&prompt, Some(image_url), deadline, stats)
-            .await?;
-        let error = match self.profile.parse(&text, image) {
-            Ok(grounding) => return Ok(grounding),
-            Err(error) => error,
-        };
-        self.metrics.invalid_output(error.kind());
-        self.metrics.repair_retry();
-        tracing::debug!(kind = error.kind(), %error, "invalid model output; one schema-repair retry");
-        let shown = self.profile.error_in_model_units(&error, image);
-        let repair = repair_prompt(&text, &shown);
-        let text = self.complete(&repair, None, deadline, stats).await?;
-        self.profile.parse(&text, image).map_err(|error| {
-            self.metrics.invalid_output(error.kind());
-            Rejection::new(
-                RejectionReason::InvalidOutput,
-                format!("after the schema-repair retry: {error}"),
-            )
-        })
+    /// The least time worth giving a model call.
+    pub(crate) fn min_call(&self) -> Duration {
+        self.min_call
     }
 
-    /// One prompt to answer text: JSON-mode fallback, transient retries with
-    /// backoff, everything within the deadline.
-    async fn complete(
+    /// The retry policy of transient failures.
+    pub(crate) fn retry_policy(&self) -> &RetryPolicy {
+        &self.retry
+    }
+
+    /// `text` without secrets (the endpoint's API key).
+    pub(crate) fn scrub(&self, text: &str) -> String {
+        self.client.scrub(text)
+    }
+
+    /// A chat-completions body for `prompt` (with the image, if given).
+    pub(crate) fn request_body(
         &self,
         prompt: &str,
-        image_url: Option<&str>,
-        deadline: &Deadline,
-        stats: &mut CallStats,
-    ) -> Result<String, Rejection> {
-        let mut mode = self.json_mode();
-        let mut failures = 0u32;
-        let mut fallbacks = 0usize;
-        loop {
-            let now = self.now_nanos();
-            if deadline.too_late_for(now, self.min_call) {
-                return Err(Rejection::new(
-                    RejectionReason::DeadlineExceeded,
-                    format!("the budget ran out after {} model call(s)", stats.attempts),
-                ));
-            }
-            let body = ChatRequest {
-                model: &self.model,
-                prompt,
-                image_data_url: image_url,
-                mode,
-                max_tokens: self.max_tokens,
-            }
-            .body();
-            stats.attempts += 1;
-            stats.first_call_nanos.get_or_insert(now);
-            let outcome =
-                tokio::time::timeout(deadline.remaining(now), self.client.post(body)).await;
-            stats.model_nanos += self.now_nanos() - now;
-            let (detail, retry_after) = match outcome {
-                Err(_elapsed) => {
-                    self.metrics.call(CallResult::Abandoned);
-                    return Err(Rejection::new(
-                        RejectionReason::DeadlineExceeded,
-                        format!("model call {} abandoned at the deadline", stats.attempts),
-                    ));
-                }
-                Ok(Err(error)) => {
-                    self.metrics.call(CallResult::TransportError);
-                    if matches!(error, CallError::Connect(_)) {
-                        stats.connect_failures += 1;
-                    }
-                    (error.to_string(), None)
-                }
-                Ok(Ok(answer)) if (200..300).contains(&answer.status) => {
-                    stats.answers += 1;
-                    match parse_answer(&answer.body) {
-                        Ok(parsed) => {
-                            self.metrics.call(CallResult::Ok);
-                            if let Ok(mut n) = self.negotiation.lock() {
-                                n.on_answer(mode);
-                            }
-                            if parsed.finish_reason.as_deref() == Some("length") {
-                                tracing::debug!("model answer cut by max_tokens");
-                            }
-                            return Ok(parsed.text);
-                        }
-                        Err(error) => {
-                            self.metrics.call(CallResult::TransportError);
-                            (format!("HTTP {}: {error}", answer.status), None)
-                        }
-                    }
-                }
-                Ok(Ok(answer)) => {
-                    stats.answers += 1;
-                    self.metrics.call(CallResult::HttpError);
-                    let detail = format!(
-                        "HTTP {} from the model server: {}",
-                        answer.status,
-                        self.client.scrub(&error_message(&answer.body))
-                    );
-                    match classify(answer.status, &answer.body, mode) {
-                        Failure::ModeUnsupported if fallbacks < JsonMode::ALL.len() => {
-                            let next = self
-                                .negotiation
-                                .lock()
-                                .ok()
-                                .and_then(|mut n| n.on_unsupported(mode));
-                            match next {
-                                Some(next) => {
-                                    if next != mode {
-                                        self.metrics.fallback();
-                                        self.metrics.set_json_mode(next);
-                                        tracing::info!(from = mode.as_str(), to = next.as_str(), %detail, "model server refused the JSON mode; falling back");
-                                    }
-                                    mode = next;
-                                    fallbacks += 1;
-                                    continue;
-                                }
-                                None => {
-                                    return Err(Rejection::new(RejectionReason::ModelError, detail))
-                                }
-                            }
-                        }
-                        Failure::Retryable => (detail, answer.retry_after),
-                        Failure::ModeUnsupported | Failure::Fatal => {
-                            return Err(Rejection::new(RejectionReason::ModelError, detail))
-                        }
-                    }
-                }
-            };
-            failures += 1;
-            let now = self.now_nanos();
-            match self
-                .retry
-                .next_delay(failures, retry_after, now, deadline, self.min_call)
-            {
-                Some(delay) => {
-                    self.metrics.retry();
-                    tokio::time::sleep(delay).await;
-                    mode = self.json_mode();
-                }
-                None => {
-                    return Err(Rejection::new(
-                        RejectionReason::ModelError,
-                        format!("{detail} (gave up after {} call(s))", stats.attempts),
-                    ))
-                }
-            }
+        image_data_url: Option<&str>,
+        mode: JsonMode,
+    ) -> Vec<u8> {
+        ChatRequest {
+            model: &self.model,
+            prompt,
+            image_data_url,
+            mode,
+            max_tokens: self.max_tokens,
         }
+        .body()
+    }
+
+    /// The endpoint answered a call made in `mode`.
+    pub(crate) fn on_mode_answered(&self, mode: JsonMode) {
+        if let Ok(mut n) = self.negotiation.lock() {
+            n.on_answer(mode);
+        }
+    }
+
+    /// The endpoint refused `mode`: the mode to call with next, or none
+    /// left. Shared by every job, so one refusal teaches them all.
+    pub(crate) fn on_mode_refused(&self, mode: JsonMode, detail: &str) -> Option<JsonMode> {
+        let next = self
+            .negotiation
+            .lock()
+            .ok()
+            .and_then(|mut n| n.on_unsupported(mode))?;
+        if next != mode {
+            self.metrics.fallback();
+            self.metrics.set_json_mode(next);
+            tracing::info!(from = mode.as_str(), to = next.as_str(), %detail, "model server refused the JSON mode; falling back");
+        }
+        Some(next)
     }
 }
 
@@ -525,6 +343,7 @@ pub fn lenient_request_id(attachment: &[u8]) -> Option<u64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fly0_proto::cloud_to_edge::Outcome;
     use fly0_proto::edge_to_cloud::QueryRequest;
     use fly0_proto::jpeg::header_only_jpeg_for_tests;
     use fly0_proto::keys::KeyId;
@@ -569,28 +388,6 @@ mod tests {
         let (_, r) = decode_query(key, &payload, Some(empty.as_bytes())).unwrap_err();
         assert_eq!(r.reason, RejectionReason::BadQuery);
         assert!(r.detail.contains("clause"), "{}", r.detail);
-    }
-
-    #[test]
-    fn stats_merge_adds_up() {
-        let mut a = CallStats {
-            attempts: 1,
-            model_nanos: 10,
-            first_call_nanos: Some(5),
-            connect_failures: 0,
-            answers: 1,
-        };
-        a.merge(CallStats {
-            attempts: 2,
-            model_nanos: 20,
-            first_call_nanos: Some(3),
-            connect_failures: 1,
-            answers: 0,
-        });
-        assert_eq!(
-            (a.attempts, a.model_nanos, a.first_call_nanos),
-            (3, 30, Some(3))
-        );
     }
 
     /// An in-process endpoint that answers from a script, in order, and

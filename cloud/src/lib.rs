@@ -8,7 +8,10 @@
 //!   ([`profile`]), JSON-mode negotiation and error-body classification
 //!   ([`json_mode`]), deadline and retry arithmetic ([`deadline`]), the
 //!   chat-completions wire format ([`chat`]);
-//! * the pipeline from query to reply ([`grounder`]) with its [`metrics`];
+//! * the pipeline from query to reply as a sans-I/O state machine
+//!   ([`job`]: time and model calls are its inputs and outputs), and the
+//!   [`grounder`] that drives it with the wall clock and the HTTP client,
+//!   with its [`metrics`];
 //! * thin adapters: the HTTP client ([`mllm`]), the zenoh queryable and
 //!   liveliness token ([`service`]), the health and metrics endpoint
 //!   ([`ops`]); and the [`config`].
@@ -34,6 +37,9 @@ pub mod config;
 pub mod deadline;
 pub mod error;
 pub mod grounder;
+pub mod job;
+#[cfg(test)]
+mod job_tests;
 pub mod json_mode;
 pub mod metrics;
 pub mod mllm;
@@ -44,6 +50,7 @@ pub mod service;
 pub use config::{ApiKey, Config};
 pub use error::{Error, Result};
 pub use grounder::{Grounded, Grounder};
+pub use job::{ground_in_virtual_time, GroundingJob, VirtualModel};
 pub use json_mode::JsonMode;
 pub use metrics::Metrics;
 pub use profile::CoordinateProfile;

@@ -181,6 +181,11 @@ impl Metrics {
         self.retries.fetch_add(1, Relaxed);
     }
 
+    /// Transient-failure retries so far.
+    pub fn retries(&self) -> u64 {
+        self.retries.load(Relaxed)
+    }
+
     /// The JSON mode stepped down.
     pub fn fallback(&self) {
         self.fallbacks.fetch_add(1, Relaxed);

@@ -22,10 +22,11 @@
 //! [`FlightLog`] records ground truth beside it for the metrics; a
 //! [`Tape`] can keep every input for a replay.
 //!
-//! Time: the grounder runs on a current-thread runtime and answers at once;
-//! the model's latency is virtual. A model answer slower than the query's
-//! budget is replaced by the `deadline_exceeded` rejection the cloud would
-//! have sent when the budget ran out.
+//! Time: the cloud's [`GroundingJob`](fly0_cloud::GroundingJob) runs in
+//! virtual time ([`ground_in_virtual_time`]): each model call takes the
+//! simulated model's latency, and the job's own rules (deadline shedding
+//! and abandonment, repair, retry backoff) decide what the reply is and
+//! when it is ready, exactly as in the service.
 
 mod log;
 mod model;
@@ -39,11 +40,11 @@ pub use tape::{Tape, TapeError, TapeInput, TapeOutput, TapeStep};
 
 use std::sync::Arc;
 
-use fly0_cloud::{Config as CloudConfig, Grounder, Metrics};
+use fly0_cloud::{ground_in_virtual_time, Config as CloudConfig, Grounder, Metrics};
 use fly0_edge::flight_loop::{FlightLoop, LoopConfig, LoopInput, MissionRefusal};
 use fly0_edge::pilot::{Pilot, PilotConfig};
 use fly0_edge::time::{secs, Nanos};
-use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, RejectionReason};
+use fly0_proto::cloud_to_edge::GroundingReply;
 use fly0_proto::edge_to_cloud::GroundingQuery;
 use fly0_proto::keys::KeyId;
 use glam::DVec3;
@@ -69,9 +70,6 @@ pub enum FlightError {
     /// The UAV id is not a valid key segment.
     #[error("uav id: {0}")]
     Uav(#[from] fly0_proto::keys::KeyIdError),
-    /// The async runtime for the cloud pipeline.
-    #[error("runtime: {0}")]
-    Runtime(#[from] std::io::Error),
 }
 
 /// What to fly.
@@ -139,7 +137,6 @@ pub struct Flight {
     flight_loop: FlightLoop,
     grounder: Grounder,
     model: Arc<LockstepModel>,
-    runtime: tokio::runtime::Runtime,
     in_flight: Vec<InFlight>,
     next_sample: Nanos,
     log: FlightLog,
@@ -178,16 +175,12 @@ impl Flight {
         cloud.mllm.model = model.model().to_owned();
         let grounder =
             Grounder::with_endpoint(&cloud, model.clone(), Arc::new(Metrics::default()))?;
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_time()
-            .build()?;
         let log = FlightLog::new(&spec);
         Ok(Flight {
             world,
             flight_loop,
             grounder,
             model,
-            runtime,
             in_flight: Vec::new(),
             next_sample: 0,
             log,
@@ -330,32 +323,20 @@ impl Flight {
         self.flight_loop.handle(now, input);
     }
 
-    /// Runs the cloud pipeline on a query and schedules its reply.
+    /// Runs the cloud's grounding job on a query in virtual time: it
+    /// arrives a link delay after it was sent, the job's model calls take
+    /// the simulated model's latencies, and the reply comes back a link
+    /// delay after the job finished.
     fn ground(&mut self, now: Nanos, query: &GroundingQuery) {
-        let receipt = self.grounder.now_nanos();
-        let mut reply = self
-            .runtime
-            .block_on(self.grounder.ground(query, receipt))
-            .reply;
-        let model_nanos = self.model.take_spent();
         let link = secs(self.config.link_delay_s);
-        let budget = secs(f64::from(query.budget_ms()) / 1000.0);
-        let cloud_nanos = if model_nanos > budget {
-            reply.outcome = Outcome::Rejected {
-                reason: RejectionReason::DeadlineExceeded,
-                detail: format!(
-                    "model call abandoned at the {} ms deadline",
-                    query.budget_ms()
-                ),
-            };
-            budget
-        } else {
-            model_nanos
-        };
-        self.log.on_query(now, cloud_nanos);
+        let receipt = now + link;
+        let mut model: &LockstepModel = &self.model;
+        let (grounded, ready_at) =
+            ground_in_virtual_time(&self.grounder, query, receipt, &mut model);
+        self.log.on_query(now, ready_at - receipt);
         self.in_flight.push(InFlight {
-            arrives_at: now + 2 * link + cloud_nanos,
-            reply,
+            arrives_at: ready_at + link,
+            reply: grounded.reply,
         });
     }
 

@@ -1,51 +1,57 @@
 //! The simulated MLLM behind the cloud's grounder in lock-step runs: an
-//! in-process [`ChatEndpoint`] that answers at once and adds up, in virtual
-//! time, the latency each answer would have taken.
+//! in-process model that answers at once and says how long the answer
+//! would have taken, so that the cloud's [`GroundingJob`] runs in virtual
+//! time ([`ground_in_virtual_time`]): its deadline shedding, abandonment,
+//! repair and retry timing are the service's, with no copy here.
+//!
+//! [`GroundingJob`]: fly0_cloud::GroundingJob
+//! [`ground_in_virtual_time`]: fly0_cloud::ground_in_virtual_time
 
-use std::sync::atomic::{AtomicI64, Ordering};
+use fly0_cloud::mllm::{CallError, ChatEndpoint, ChatFuture, HttpAnswer};
+use fly0_cloud::VirtualModel;
 
-use fly0_cloud::mllm::{ChatEndpoint, ChatFuture, HttpAnswer};
-use fly0_edge::time::Nanos;
+use crate::mllm::{SimMllm, SimResponse};
 
-use crate::mllm::SimMllm;
-
-/// The endpoint the lock-step grounder posts to.
+/// The model the lock-step grounder asks.
 #[derive(Debug)]
 pub struct LockstepModel {
     mllm: SimMllm,
-    spent_nanos: AtomicI64,
 }
 
 impl LockstepModel {
     /// Wraps a simulated model.
     pub fn new(mllm: SimMllm) -> Self {
-        LockstepModel {
-            mllm,
-            spent_nanos: AtomicI64::new(0),
-        }
+        LockstepModel { mllm }
     }
 
     /// The model's name, as its `/v1/models` reports it.
     pub fn model(&self) -> &str {
         self.mllm.model()
     }
+}
 
-    /// The modelled latency of every answer since the last call.
-    pub fn take_spent(&self) -> Nanos {
-        self.spent_nanos.swap(0, Ordering::Relaxed)
+fn http(response: SimResponse) -> HttpAnswer {
+    HttpAnswer {
+        status: response.status,
+        body: response.body,
+        retry_after: None,
     }
 }
 
+/// In virtual time: the answer and its modelled latency.
+impl VirtualModel for &LockstepModel {
+    fn answer(&mut self, body: &[u8]) -> (Result<HttpAnswer, CallError>, i64) {
+        let response = self.mllm.respond(body);
+        let latency = response.latency_nanos.max(0);
+        (Ok(http(response)), latency)
+    }
+}
+
+/// As an endpoint (the grounder's constructor wants one; the lock-step
+/// flight drives the grounder in virtual time, not through `post`).
 impl ChatEndpoint for LockstepModel {
     fn post(&self, body: Vec<u8>) -> ChatFuture<'_> {
-        let response = self.mllm.respond(&body);
-        self.spent_nanos
-            .fetch_add(response.latency_nanos.max(0), Ordering::Relaxed);
-        Box::pin(std::future::ready(Ok(HttpAnswer {
-            status: response.status,
-            body: response.body,
-            retry_after: None,
-        })))
+        Box::pin(std::future::ready(Ok(http(self.mllm.respond(&body)))))
     }
 
     fn url(&self) -> &str {
