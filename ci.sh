@@ -48,6 +48,17 @@ cargo fmt --all -- --check
 step "clippy"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
+step "edge core without I/O"
+# The sans-I/O core and flight loop build without the service feature, and
+# then pull in no async runtime, no zenoh, no CLI parser, no serial driver.
+cargo check -p fly0-edge --no-default-features --locked
+io_deps="$(cargo tree -p fly0-edge --no-default-features -e normal --prefix none --locked \
+  | awk '{print $1}' | grep -E '^(zenoh|tokio|clap|serialport|tracing-subscriber|anyhow)$' | sort -u || true)"
+if [[ -n "$io_deps" ]]; then
+  echo "fly0-edge --no-default-features depends on I/O crates: $io_deps" >&2
+  exit 1
+fi
+
 step "tests"
 cargo nextest run --workspace --locked --no-fail-fast
 cargo test --workspace --doc --locked

@@ -18,47 +18,33 @@
 
 use std::collections::HashMap;
 use std::future::Future;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::task::Poll;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use fly0_proto::cloud_to_edge::{GroundingReply, RejectionReason};
 use fly0_proto::edge_to_cloud::{GroundingQuery, MAX_ATTACHMENT_BYTES};
 use fly0_proto::keys::uav_of_grounding_key;
-use fly0_proto::{Grounding, ImageSize, WireError};
+use fly0_proto::{ImageSize, WireError};
 
-use crate::chat::ChatRequest;
 use crate::config::{ApiKey, Config};
-use crate::deadline::{nanos_to_duration, RetryPolicy};
+use crate::deadline::nanos_to_duration;
 use crate::error::Result;
-use crate::job::{build_reply, CallId, CallStats, GroundingJob, Rejection};
-use crate::json_mode::{JsonMode, Negotiation};
+use crate::job::{CallId, GroundingJob, VirtualModel};
+use crate::json_mode::JsonMode;
 use crate::metrics::Metrics;
-use crate::mllm::{ChatEndpoint, ChatFuture, MllmClient};
+use crate::mllm::{CallError, ChatEndpoint, ChatFuture, HttpAnswer, MllmClient};
+use crate::pipeline::Pipeline;
 use crate::profile::CoordinateProfile;
+use crate::reply::{CallStats, Rejection};
 
-/// A reply and what a caller may want to know beyond it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Grounded {
-    /// The reply to send.
-    pub reply: GroundingReply,
-    /// No connection to the model server could be made at all (the one-shot
-    /// CLI exits 2 for it rather than 3).
-    pub connection_failed: bool,
-}
+pub use crate::reply::Grounded;
 
-/// The grounding service's core: model client, JSON-mode state of the
-/// endpoint, coordinate profile, retry policy and metrics.
+/// The grounding service's core: the [`Pipeline`] every job shares, the
+/// service clock, and the drivers that run a [`GroundingJob`].
 #[derive(Debug)]
 pub struct Grounder {
-    client: Arc<dyn ChatEndpoint>,
-    model: String,
-    profile: CoordinateProfile,
-    negotiation: Mutex<Negotiation>,
-    retry: RetryPolicy,
-    min_call: Duration,
-    max_tokens: u32,
-    metrics: Arc<Metrics>,
+    pipeline: Pipeline,
     origin: Instant,
 }
 
@@ -77,21 +63,15 @@ impl Grounder {
         endpoint: Arc<dyn ChatEndpoint>,
         metrics: Arc<Metrics>,
     ) -> Result<Self> {
-        config.validate()?;
-        let mllm = &config.mllm;
-        let negotiation = Negotiation::new(mllm.json_mode);
-        metrics.set_json_mode(negotiation.mode());
         Ok(Grounder {
-            client: endpoint,
-            model: mllm.model.clone(),
-            profile: mllm.coordinates.resolve(&mllm.model, mllm.qwen_resize()),
-            negotiation: Mutex::new(negotiation),
-            retry: config.retry.policy(),
-            min_call: Duration::from_millis(config.service.min_model_budget_ms),
-            max_tokens: mllm.max_tokens,
-            metrics,
+            pipeline: Pipeline::new(config, endpoint, metrics)?,
             origin: Instant::now(),
         })
+    }
+
+    /// What the jobs share.
+    pub fn pipeline(&self) -> &Pipeline {
+        &self.pipeline
     }
 
     /// The service clock: nanoseconds since this grounder was built.
@@ -101,27 +81,27 @@ impl Grounder {
 
     /// The model name.
     pub fn model(&self) -> &str {
-        &self.model
+        self.pipeline.model()
     }
 
     /// The coordinate profile in use.
     pub fn profile(&self) -> CoordinateProfile {
-        self.profile
+        self.pipeline.profile()
     }
 
     /// The JSON mode the next call will use.
     pub fn json_mode(&self) -> JsonMode {
-        self.negotiation.lock().map_or(JsonMode::None, |n| n.mode())
+        self.pipeline.json_mode()
     }
 
     /// The metrics.
     pub fn metrics(&self) -> &Arc<Metrics> {
-        &self.metrics
+        self.pipeline.metrics()
     }
 
     /// The model-server endpoint.
     pub fn endpoint(&self) -> &str {
-        self.client.url()
+        self.pipeline.client().url()
     }
 
     /// Answers a query as it came over zenoh: `key` is the key it was asked
@@ -137,9 +117,9 @@ impl Grounder {
         match decode_query(key, payload, attachment) {
             Ok(query) => self.ground(&query, receipt_nanos).await,
             Err((request_id, rejection)) => {
-                self.metrics.query();
+                self.metrics().query();
                 tracing::debug!(request_id, reason = rejection.reason.as_str(), detail = %rejection.detail, "bad query");
-                let reply = self.reply(
+                let reply = self.pipeline.reply(
                     request_id,
                     receipt_nanos,
                     self.now_nanos(),
@@ -147,7 +127,7 @@ impl Grounder {
                     Err(rejection),
                     ImageSize::GROUNDING,
                 );
-                self.metrics.reply(&reply);
+                self.metrics().reply(&reply);
                 Grounded {
                     reply,
                     connection_failed: false,
@@ -158,13 +138,13 @@ impl Grounder {
 
     /// The `overloaded` reply to a query the service has no room for.
     pub fn overloaded(&self, attachment: Option<&[u8]>, receipt_nanos: i64) -> GroundingReply {
-        self.metrics.query();
+        self.metrics().query();
         let rejection = Rejection::new(
             RejectionReason::Overloaded,
             "the service is at capacity (every slot busy, queue full)",
         );
         let request_id = attachment.and_then(lenient_request_id).unwrap_or(0);
-        let reply = self.reply(
+        let reply = self.pipeline.reply(
             request_id,
             receipt_nanos,
             self.now_nanos(),
@@ -172,7 +152,7 @@ impl Grounder {
             Err(rejection),
             ImageSize::GROUNDING,
         );
-        self.metrics.reply(&reply);
+        self.metrics().reply(&reply);
         reply
     }
 
@@ -181,15 +161,16 @@ impl Grounder {
     /// and the endpoint. Calls the job no longer waits for (abandoned at
     /// the deadline) are dropped, which cancels their requests.
     pub async fn ground(&self, query: &GroundingQuery, receipt_nanos: i64) -> Grounded {
-        let mut job = GroundingJob::new(self, query, receipt_nanos);
+        let pipeline = &self.pipeline;
+        let mut job = GroundingJob::new(pipeline, query, receipt_nanos);
         let mut calls: HashMap<CallId, ChatFuture<'_>> = HashMap::new();
         loop {
-            let poll = job.poll(self, self.now_nanos());
+            let poll = job.poll(pipeline, self.now_nanos());
             if let Some(grounded) = poll.done {
                 return grounded;
             }
             for call in poll.calls {
-                calls.insert(call.id, self.client.post(call.body));
+                calls.insert(call.id, pipeline.client().post(call.body));
             }
             calls.retain(|id, _| job.awaits(*id));
             let wait = nanos_to_duration(poll.wake_at.unwrap_or(0) - self.now_nanos());
@@ -208,84 +189,54 @@ impl Grounder {
             .await;
             if let Some((id, answer)) = answered {
                 calls.remove(&id);
-                job.on_answer(self, self.now_nanos(), id, answer);
+                job.on_answer(pipeline, self.now_nanos(), id, answer);
             }
         }
     }
 
-    pub(crate) fn reply(
+    /// Grounds `query`, received at `receipt_nanos`, with `model` in
+    /// virtual time: the same job as [`Grounder::ground`], its waits and
+    /// the model's latencies skipped rather than slept (the simulator's
+    /// lock-step flights, and tests). Returns the reply and the instant it
+    /// was ready.
+    pub fn ground_in_virtual_time(
         &self,
-        request_id: u64,
+        query: &GroundingQuery,
         receipt_nanos: i64,
-        end_nanos: i64,
-        stats: &CallStats,
-        result: Result<(Grounding, Option<Grounding>), Rejection>,
-        image: ImageSize,
-    ) -> GroundingReply {
-        build_reply(
-            &self.model,
-            request_id,
-            receipt_nanos,
-            end_nanos,
-            stats,
-            result,
-            image,
-        )
-    }
-
-    /// The least time worth giving a model call.
-    pub(crate) fn min_call(&self) -> Duration {
-        self.min_call
-    }
-
-    /// The retry policy of transient failures.
-    pub(crate) fn retry_policy(&self) -> &RetryPolicy {
-        &self.retry
-    }
-
-    /// `text` without secrets (the endpoint's API key).
-    pub(crate) fn scrub(&self, text: &str) -> String {
-        self.client.scrub(text)
-    }
-
-    /// A chat-completions body for `prompt` (with the image, if given).
-    pub(crate) fn request_body(
-        &self,
-        prompt: &str,
-        image_data_url: Option<&str>,
-        mode: JsonMode,
-    ) -> Vec<u8> {
-        ChatRequest {
-            model: &self.model,
-            prompt,
-            image_data_url,
-            mode,
-            max_tokens: self.max_tokens,
+        model: &mut impl VirtualModel,
+    ) -> (Grounded, i64) {
+        let pipeline = &self.pipeline;
+        let mut job = GroundingJob::new(pipeline, query, receipt_nanos);
+        let mut now = receipt_nanos;
+        // Answers on their way: (arrives at, call, answer).
+        let mut coming: Vec<(i64, CallId, std::result::Result<HttpAnswer, CallError>)> = Vec::new();
+        loop {
+            let poll = job.poll(pipeline, now);
+            if let Some(grounded) = poll.done {
+                return (grounded, now);
+            }
+            for call in poll.calls {
+                let (answer, latency) = model.answer(&call.body);
+                coming.push((now.saturating_add(latency.max(0)), call.id, answer));
+            }
+            coming.retain(|(_, id, _)| job.awaits(*id));
+            // The job always names a wake-up while unfinished (its deadline
+            // at the latest), so time moves on every turn.
+            let wake_at = poll.wake_at.unwrap_or(now);
+            let first = coming
+                .iter()
+                .enumerate()
+                .min_by_key(|(_, (at, _, _))| *at)
+                .map(|(i, (at, _, _))| (i, *at));
+            match first {
+                Some((index, at)) if at <= wake_at => {
+                    let (at, id, answer) = coming.remove(index);
+                    now = now.max(at);
+                    job.on_answer(pipeline, now, id, answer);
+                }
+                _ => now = now.max(wake_at),
+            }
         }
-        .body()
-    }
-
-    /// The endpoint answered a call made in `mode`.
-    pub(crate) fn on_mode_answered(&self, mode: JsonMode) {
-        if let Ok(mut n) = self.negotiation.lock() {
-            n.on_answer(mode);
-        }
-    }
-
-    /// The endpoint refused `mode`: the mode to call with next, or none
-    /// left. Shared by every job, so one refusal teaches them all.
-    pub(crate) fn on_mode_refused(&self, mode: JsonMode, detail: &str) -> Option<JsonMode> {
-        let next = self
-            .negotiation
-            .lock()
-            .ok()
-            .and_then(|mut n| n.on_unsupported(mode))?;
-        if next != mode {
-            self.metrics.fallback();
-            self.metrics.set_json_mode(next);
-            tracing::info!(from = mode.as_str(), to = next.as_str(), %detail, "model server refused the JSON mode; falling back");
-        }
-        Some(next)
     }
 }
 
@@ -347,6 +298,7 @@ mod tests {
     use fly0_proto::edge_to_cloud::QueryRequest;
     use fly0_proto::jpeg::header_only_jpeg_for_tests;
     use fly0_proto::keys::KeyId;
+    use std::sync::Mutex;
 
     fn query(uav: &str) -> (Vec<u8>, Vec<u8>) {
         let q = GroundingQuery::new(

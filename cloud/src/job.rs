@@ -8,10 +8,11 @@
 //! session: [`GroundingJob::poll`] takes `now` and hands out the calls to
 //! make and when to poll again; [`GroundingJob::on_answer`] takes a call's
 //! answer and when it came. The job never reads a clock, sleeps or posts.
-//! Two drivers run it: the service's tokio driver
-//! ([`Grounder::ground`]) with the wall clock and the HTTP client, and
-//! [`ground_in_virtual_time`] with a model that says how long it took
-//! (the simulator's lock-step flights, and the tests).
+//! Two drivers run it, both in [`crate::grounder`]: the service's
+//! `Grounder::ground` with the wall clock and the HTTP client, and
+//! `Grounder::ground_in_virtual_time` with a [`VirtualModel`] that says
+//! how long each answer took (the simulator's lock-step flights, and the
+//! tests). What the jobs of one endpoint share is the [`Pipeline`].
 //!
 //! ```text
 //!  new ─▶ lane per referent (two for "between", in parallel)
@@ -25,43 +26,18 @@
 
 use std::time::Duration;
 
-use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, RejectionReason, Timings};
+use fly0_proto::cloud_to_edge::RejectionReason;
 use fly0_proto::edge_to_cloud::GroundingQuery;
 use fly0_proto::prompt::{grounding_prompt, repair_prompt};
 use fly0_proto::{Grounding, ImageSize};
 
 use crate::chat::{jpeg_data_url, parse_answer};
-use crate::deadline::{nanos_to_us, Deadline};
-use crate::grounder::{Grounded, Grounder};
+use crate::deadline::Deadline;
 use crate::json_mode::{classify, error_message, Failure, JsonMode};
 use crate::metrics::CallResult;
 use crate::mllm::{CallError, HttpAnswer};
-
-/// A typed rejection on its way into a reply.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct Rejection {
-    pub(crate) reason: RejectionReason,
-    pub(crate) detail: String,
-}
-
-impl Rejection {
-    pub(crate) fn new(reason: RejectionReason, detail: impl Into<String>) -> Self {
-        Rejection {
-            reason,
-            detail: detail.into(),
-        }
-    }
-}
-
-/// What the model calls of one query cost.
-#[derive(Debug, Default, Clone, PartialEq)]
-pub(crate) struct CallStats {
-    pub(crate) attempts: u32,
-    pub(crate) model_nanos: i64,
-    pub(crate) first_call_nanos: Option<i64>,
-    pub(crate) connect_failures: u32,
-    pub(crate) answers: u32,
-}
+use crate::pipeline::Pipeline;
+use crate::reply::{CallStats, Grounded, Rejection};
 
 /// Names one model call of a job.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -155,10 +131,10 @@ pub struct GroundingJob {
 
 impl GroundingJob {
     /// A job for `query` received at `receipt_nanos` (the driver's clock).
-    pub fn new(grounder: &Grounder, query: &GroundingQuery, receipt_nanos: i64) -> Self {
-        grounder.metrics().query();
+    pub fn new(pipeline: &Pipeline, query: &GroundingQuery, receipt_nanos: i64) -> Self {
+        pipeline.metrics().query();
         let image = query.image_size();
-        let mode = grounder.json_mode();
+        let mode = pipeline.json_mode();
         let lane = |referent: Option<&str>| {
             Lane::new(grounding_prompt(query.clause(), referent, image), mode)
         };
@@ -201,12 +177,12 @@ impl GroundingJob {
     /// Does what is due at `now`: abandons calls past the deadline, ends
     /// waits, starts calls (or sheds them when too little time is left),
     /// and hands out the reply once every referent is done.
-    pub fn poll(&mut self, grounder: &Grounder, now: i64) -> JobPoll {
+    pub fn poll(&mut self, pipeline: &Pipeline, now: i64) -> JobPoll {
         let mut out = JobPoll::default();
         if self.finished {
             return out;
         }
-        let min_call = grounder.min_call();
+        let min_call = pipeline.min_call();
         if !self.started {
             self.started = true;
             if self.deadline.too_late_for(now, min_call) {
@@ -227,7 +203,7 @@ impl GroundingJob {
             match self.lanes[index].state {
                 LaneState::Calling { sent_at, .. } if now >= self.deadline.expires_nanos => {
                     self.stats.model_nanos += now - sent_at;
-                    grounder.metrics().call(CallResult::Abandoned);
+                    pipeline.metrics().call(CallResult::Abandoned);
                     let detail = format!(
                         "model call {} abandoned at the deadline",
                         self.stats.attempts
@@ -239,13 +215,13 @@ impl GroundingJob {
                 }
                 LaneState::Waiting { until } if now >= until => {
                     let lane = &mut self.lanes[index];
-                    lane.mode = grounder.json_mode();
+                    lane.mode = pipeline.json_mode();
                     lane.state = LaneState::Ready;
                 }
                 _ => {}
             }
             if self.lanes[index].state == LaneState::Ready {
-                if let Some(call) = self.start_call(grounder, index, now) {
+                if let Some(call) = self.start_call(pipeline, index, now) {
                     out.calls.push(call);
                 }
             }
@@ -256,7 +232,7 @@ impl GroundingJob {
             .all(|l| matches!(l.state, LaneState::Done(_)))
         {
             self.finished = true;
-            out.done = Some(self.reply(grounder, now));
+            out.done = Some(self.reply(pipeline, now));
             return out;
         }
         let waits = self.lanes.iter().filter_map(|l| match l.state {
@@ -271,7 +247,7 @@ impl GroundingJob {
     /// job no longer waits for (abandoned) is ignored; false then.
     pub fn on_answer(
         &mut self,
-        grounder: &Grounder,
+        pipeline: &Pipeline,
         now: i64,
         id: CallId,
         answer: Result<HttpAnswer, CallError>,
@@ -287,7 +263,7 @@ impl GroundingJob {
         if let LaneState::Calling { sent_at, .. } = self.lanes[index].state {
             self.stats.model_nanos += now - sent_at;
         }
-        let metrics = grounder.metrics();
+        let metrics = pipeline.metrics();
         let mode = self.lanes[index].mode;
         let (detail, retry_after) = match answer {
             Err(error) => {
@@ -302,11 +278,11 @@ impl GroundingJob {
                 match parse_answer(&answer.body) {
                     Ok(parsed) => {
                         metrics.call(CallResult::Ok);
-                        grounder.on_mode_answered(mode);
+                        pipeline.on_mode_answered(mode);
                         if parsed.finish_reason.as_deref() == Some("length") {
                             tracing::debug!("model answer cut by max_tokens");
                         }
-                        self.on_text(grounder, index, &parsed.text);
+                        self.on_text(pipeline, index, &parsed.text);
                         return true;
                     }
                     Err(error) => {
@@ -321,13 +297,13 @@ impl GroundingJob {
                 let detail = format!(
                     "HTTP {} from the model server: {}",
                     answer.status,
-                    grounder.scrub(&error_message(&answer.body))
+                    pipeline.scrub(&error_message(&answer.body))
                 );
                 match classify(answer.status, &answer.body, mode) {
                     Failure::ModeUnsupported
                         if self.lanes[index].fallbacks < JsonMode::ALL.len() =>
                     {
-                        match grounder.on_mode_refused(mode, &detail) {
+                        match pipeline.on_mode_refused(mode, &detail) {
                             Some(next) => {
                                 let lane = &mut self.lanes[index];
                                 lane.mode = next;
@@ -348,12 +324,12 @@ impl GroundingJob {
                 }
             }
         };
-        self.on_transient(grounder, index, now, detail, retry_after);
+        self.on_transient(pipeline, index, now, detail, retry_after);
         true
     }
 
-    fn start_call(&mut self, grounder: &Grounder, index: usize, now: i64) -> Option<ModelCall> {
-        if self.deadline.too_late_for(now, grounder.min_call()) {
+    fn start_call(&mut self, pipeline: &Pipeline, index: usize, now: i64) -> Option<ModelCall> {
+        if self.deadline.too_late_for(now, pipeline.min_call()) {
             let detail = format!(
                 "the budget ran out after {} model call(s)",
                 self.stats.attempts
@@ -366,7 +342,7 @@ impl GroundingJob {
         }
         let lane = &self.lanes[index];
         let image_url = (lane.stage == Stage::Ground).then_some(self.image_url.as_str());
-        let body = grounder.request_body(&lane.prompt, image_url, lane.mode);
+        let body = pipeline.request_body(&lane.prompt, image_url, lane.mode);
         let id = CallId(self.next_call);
         self.next_call += 1;
         self.stats.attempts += 1;
@@ -378,7 +354,7 @@ impl GroundingJob {
     /// A transient failure: back off and call again, or give up.
     fn on_transient(
         &mut self,
-        grounder: &Grounder,
+        pipeline: &Pipeline,
         index: usize,
         now: i64,
         detail: String,
@@ -386,16 +362,16 @@ impl GroundingJob {
     ) {
         let lane = &mut self.lanes[index];
         lane.failures += 1;
-        let delay = grounder.retry_policy().next_delay(
+        let delay = pipeline.retry_policy().next_delay(
             lane.failures,
             retry_after,
             now,
             &self.deadline,
-            grounder.min_call(),
+            pipeline.min_call(),
         );
         match delay {
             Some(delay) => {
-                grounder.metrics().retry();
+                pipeline.metrics().retry();
                 let nanos = i64::try_from(delay.as_nanos()).unwrap_or(i64::MAX);
                 lane.state = LaneState::Waiting {
                     until: now.saturating_add(nanos),
@@ -409,9 +385,9 @@ impl GroundingJob {
     }
 
     /// The model's text: parsed, or repaired once.
-    fn on_text(&mut self, grounder: &Grounder, index: usize, text: &str) {
-        let profile = grounder.profile();
-        let metrics = grounder.metrics();
+    fn on_text(&mut self, pipeline: &Pipeline, index: usize, text: &str) {
+        let profile = pipeline.profile();
+        let metrics = pipeline.metrics();
         let image = self.image;
         let lane = &mut self.lanes[index];
         match (profile.parse(text, image), &lane.stage) {
@@ -424,7 +400,7 @@ impl GroundingJob {
                 // A new prompt: its own transient retries and fallbacks.
                 *lane = Lane {
                     stage: Stage::Repair,
-                    ..Lane::new(repair_prompt(text, &shown), grounder.json_mode())
+                    ..Lane::new(repair_prompt(text, &shown), pipeline.json_mode())
                 };
             }
             (Err(error), Stage::Repair) => {
@@ -437,7 +413,7 @@ impl GroundingJob {
         }
     }
 
-    fn reply(&self, grounder: &Grounder, now: i64) -> Grounded {
+    fn reply(&self, pipeline: &Pipeline, now: i64) -> Grounded {
         let mut results = self.lanes.iter().map(|l| match &l.state {
             LaneState::Done(result) => result.clone(),
             // Unreachable: the reply is built once every lane is done.
@@ -460,7 +436,7 @@ impl GroundingJob {
             );
         }
         let connection_failed = self.stats.connect_failures > 0 && self.stats.answers == 0;
-        let reply = grounder.reply(
+        let reply = pipeline.reply(
             self.request_id,
             self.deadline.receipt_nanos,
             now,
@@ -468,47 +444,11 @@ impl GroundingJob {
             result,
             self.image,
         );
-        grounder.metrics().reply(&reply);
+        pipeline.metrics().reply(&reply);
         Grounded {
             reply,
             connection_failed,
         }
-    }
-}
-
-/// Builds a reply from a result (shared with the rejections of queries
-/// that never became a job).
-pub(crate) fn build_reply(
-    model: &str,
-    request_id: u64,
-    receipt_nanos: i64,
-    end_nanos: i64,
-    stats: &CallStats,
-    result: Result<(Grounding, Option<Grounding>), Rejection>,
-    image: ImageSize,
-) -> GroundingReply {
-    let total_us = nanos_to_us(end_nanos - receipt_nanos);
-    let timings = Timings {
-        queue_us: stats
-            .first_call_nanos
-            .map_or(total_us, |t| nanos_to_us(t - receipt_nanos)),
-        model_us: nanos_to_us(stats.model_nanos),
-        total_us,
-    };
-    let outcome = match result {
-        Ok((grounding, second)) => Outcome::Grounded {
-            image,
-            grounding,
-            second,
-        },
-        Err(Rejection { reason, detail }) => Outcome::Rejected { reason, detail },
-    };
-    GroundingReply {
-        request_id,
-        model: model.to_owned(),
-        attempts: stats.attempts,
-        timings,
-        outcome,
     }
 }
 
@@ -525,46 +465,5 @@ where
 {
     fn answer(&mut self, body: &[u8]) -> (Result<HttpAnswer, CallError>, i64) {
         self(body)
-    }
-}
-
-/// Grounds `query`, received at `receipt_nanos`, with `model` in virtual
-/// time: the same job as the service's, its waits and the model's
-/// latencies skipped rather than slept. Returns the reply and the instant
-/// it was ready.
-pub fn ground_in_virtual_time(
-    grounder: &Grounder,
-    query: &GroundingQuery,
-    receipt_nanos: i64,
-    model: &mut impl VirtualModel,
-) -> (Grounded, i64) {
-    let mut job = GroundingJob::new(grounder, query, receipt_nanos);
-    let mut now = receipt_nanos;
-    // Answers on their way: (arrives at, call, answer), in call order.
-    let mut coming: Vec<(i64, CallId, Result<HttpAnswer, CallError>)> = Vec::new();
-    loop {
-        let poll = job.poll(grounder, now);
-        if let Some(grounded) = poll.done {
-            return (grounded, now);
-        }
-        for call in poll.calls {
-            let (answer, latency) = model.answer(&call.body);
-            coming.push((now.saturating_add(latency.max(0)), call.id, answer));
-        }
-        coming.retain(|(_, id, _)| job.awaits(*id));
-        let wake_at = poll.wake_at.unwrap_or(now);
-        let first = coming
-            .iter()
-            .enumerate()
-            .min_by_key(|(_, (at, _, _))| *at)
-            .map(|(i, (at, _, _))| (i, *at));
-        match first {
-            Some((index, at)) if at <= wake_at => {
-                let (at, id, answer) = coming.remove(index);
-                now = now.max(at);
-                job.on_answer(grounder, now, id, answer);
-            }
-            _ => now = now.max(wake_at),
-        }
     }
 }

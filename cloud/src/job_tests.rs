@@ -10,7 +10,7 @@ use fly0_proto::edge_to_cloud::{GroundingQuery, QueryRequest};
 use fly0_proto::jpeg::header_only_jpeg_for_tests;
 use fly0_proto::keys::KeyId;
 
-use crate::job::{ground_in_virtual_time, GroundingJob, ModelCall};
+use crate::job::{GroundingJob, ModelCall};
 use crate::mllm::{CallError, HttpAnswer};
 use crate::{Config, Grounder, Metrics};
 
@@ -89,7 +89,7 @@ fn one_call(calls: Vec<ModelCall>) -> ModelCall {
 fn a_slow_model_is_abandoned_at_the_deadline_and_its_late_answer_ignored() {
     let g = grounder();
     let mut model = |_: &[u8]| (ok(GOOD), 900 * MS);
-    let (grounded, at) = ground_in_virtual_time(&g, &query(500, None), 1_000 * MS, &mut model);
+    let (grounded, at) = g.ground_in_virtual_time(&query(500, None), 1_000 * MS, &mut model);
     assert_eq!(at, 1_500 * MS);
     let (reason, detail) = rejection(&grounded.reply.outcome);
     assert_eq!(reason, RejectionReason::DeadlineExceeded);
@@ -98,16 +98,16 @@ fn a_slow_model_is_abandoned_at_the_deadline_and_its_late_answer_ignored() {
     assert_eq!(grounded.reply.timings.total_us, 500_000);
     assert_eq!(grounded.reply.timings.model_us, 500_000);
 
-    let mut job = GroundingJob::new(&g, &query(500, None), 0);
-    let call = one_call(job.poll(&g, 0).calls);
-    let done = job.poll(&g, 500 * MS).done.unwrap();
+    let mut job = GroundingJob::new(g.pipeline(), &query(500, None), 0);
+    let call = one_call(job.poll(g.pipeline(), 0).calls);
+    let done = job.poll(g.pipeline(), 500 * MS).done.unwrap();
     assert_eq!(
         rejection(&done.reply.outcome).0,
         RejectionReason::DeadlineExceeded
     );
     assert!(!job.awaits(call.id));
-    assert!(!job.on_answer(&g, 900 * MS, call.id, ok(GOOD)));
-    assert!(job.is_finished() && job.poll(&g, 901 * MS).done.is_none());
+    assert!(!job.on_answer(g.pipeline(), 900 * MS, call.id, ok(GOOD)));
+    assert!(job.is_finished() && job.poll(g.pipeline(), 901 * MS).done.is_none());
 }
 
 /// A 429 with `Retry-After: 0.2` waits 200 ms (longer than the 50 ms
@@ -115,22 +115,22 @@ fn a_slow_model_is_abandoned_at_the_deadline_and_its_late_answer_ignored() {
 #[test]
 fn a_429_waits_for_its_retry_after_then_calls_again() {
     let g = grounder();
-    let mut job = GroundingJob::new(&g, &query(1_000, None), 0);
-    let first = one_call(job.poll(&g, 0).calls);
+    let mut job = GroundingJob::new(g.pipeline(), &query(1_000, None), 0);
+    let first = one_call(job.poll(g.pipeline(), 0).calls);
     let busy = Ok(HttpAnswer {
         status: 429,
         body: br#"{"error":{"message":"slow down"}}"#.to_vec(),
         retry_after: Some(Duration::from_millis(200)),
     });
-    assert!(job.on_answer(&g, 10 * MS, first.id, busy));
-    let waiting = job.poll(&g, 10 * MS);
+    assert!(job.on_answer(g.pipeline(), 10 * MS, first.id, busy));
+    let waiting = job.poll(g.pipeline(), 10 * MS);
     assert!(waiting.calls.is_empty());
     assert_eq!(waiting.wake_at, Some(210 * MS));
-    assert!(job.poll(&g, 209 * MS).calls.is_empty());
-    let second = one_call(job.poll(&g, 210 * MS).calls);
+    assert!(job.poll(g.pipeline(), 209 * MS).calls.is_empty());
+    let second = one_call(job.poll(g.pipeline(), 210 * MS).calls);
     assert_eq!(second.body, first.body, "the same prompt and image again");
-    assert!(job.on_answer(&g, 260 * MS, second.id, ok(GOOD)));
-    let done = job.poll(&g, 260 * MS).done.unwrap();
+    assert!(job.on_answer(g.pipeline(), 260 * MS, second.id, ok(GOOD)));
+    let done = job.poll(g.pipeline(), 260 * MS).done.unwrap();
     assert!(matches!(done.reply.outcome, Outcome::Grounded { .. }));
     assert_eq!(done.reply.attempts, 2);
     assert_eq!(
@@ -146,22 +146,27 @@ fn a_429_waits_for_its_retry_after_then_calls_again() {
 #[test]
 fn the_deadline_cuts_a_repair_or_sheds_it() {
     let g = grounder();
-    let mut job = GroundingJob::new(&g, &query(500, None), 0);
-    let first = one_call(job.poll(&g, 0).calls);
-    assert!(job.on_answer(&g, 300 * MS, first.id, ok("the car is at 450, 460")));
-    let repair = one_call(job.poll(&g, 300 * MS).calls);
+    let mut job = GroundingJob::new(g.pipeline(), &query(500, None), 0);
+    let first = one_call(job.poll(g.pipeline(), 0).calls);
+    assert!(job.on_answer(
+        g.pipeline(),
+        300 * MS,
+        first.id,
+        ok("the car is at 450, 460")
+    ));
+    let repair = one_call(job.poll(g.pipeline(), 300 * MS).calls);
     let text = String::from_utf8(repair.body).unwrap();
     assert!(!text.contains("image_url"), "the repair sends no image");
-    assert!(job.poll(&g, 499 * MS).done.is_none());
-    let done = job.poll(&g, 500 * MS).done.unwrap();
+    assert!(job.poll(g.pipeline(), 499 * MS).done.is_none());
+    let done = job.poll(g.pipeline(), 500 * MS).done.unwrap();
     let (reason, detail) = rejection(&done.reply.outcome);
     assert_eq!(reason, RejectionReason::DeadlineExceeded);
     assert!(detail.contains("model call 2 abandoned"), "{detail}");
 
-    let mut job = GroundingJob::new(&g, &query(500, None), 0);
-    let first = one_call(job.poll(&g, 0).calls);
-    assert!(job.on_answer(&g, 490 * MS, first.id, ok("no json here")));
-    let done = job.poll(&g, 490 * MS).done.unwrap();
+    let mut job = GroundingJob::new(g.pipeline(), &query(500, None), 0);
+    let first = one_call(job.poll(g.pipeline(), 0).calls);
+    assert!(job.on_answer(g.pipeline(), 490 * MS, first.id, ok("no json here")));
+    let done = job.poll(g.pipeline(), 490 * MS).done.unwrap();
     let (reason, detail) = rejection(&done.reply.outcome);
     assert_eq!(reason, RejectionReason::DeadlineExceeded);
     assert!(detail.contains("ran out after 1 model call"), "{detail}");
@@ -171,8 +176,8 @@ fn the_deadline_cuts_a_repair_or_sheds_it() {
 #[test]
 fn a_query_with_no_time_left_is_shed_before_any_call() {
     let g = grounder();
-    let mut job = GroundingJob::new(&g, &query(10, None), 0);
-    let poll = job.poll(&g, 0);
+    let mut job = GroundingJob::new(g.pipeline(), &query(10, None), 0);
+    let poll = job.poll(g.pipeline(), 0);
     assert!(poll.calls.is_empty());
     let (reason, _) = rejection(&poll.done.unwrap().reply.outcome);
     assert_eq!(reason, RejectionReason::DeadlineExceeded);
@@ -183,13 +188,13 @@ fn a_query_with_no_time_left_is_shed_before_any_call() {
 fn two_referents_are_asked_in_parallel() {
     let g = grounder();
     let between = Some(["the red car".to_owned(), "the tree".to_owned()]);
-    let mut job = GroundingJob::new(&g, &query(1_000, between), 0);
-    let calls = job.poll(&g, 0).calls;
+    let mut job = GroundingJob::new(g.pipeline(), &query(1_000, between), 0);
+    let calls = job.poll(g.pipeline(), 0).calls;
     assert_eq!(calls.len(), 2);
-    assert!(job.on_answer(&g, 100 * MS, calls[1].id, ok(GOOD)));
-    assert!(job.poll(&g, 100 * MS).done.is_none());
-    assert!(job.on_answer(&g, 200 * MS, calls[0].id, ok(GOOD)));
-    let done = job.poll(&g, 200 * MS).done.unwrap();
+    assert!(job.on_answer(g.pipeline(), 100 * MS, calls[1].id, ok(GOOD)));
+    assert!(job.poll(g.pipeline(), 100 * MS).done.is_none());
+    assert!(job.on_answer(g.pipeline(), 200 * MS, calls[0].id, ok(GOOD)));
+    let done = job.poll(g.pipeline(), 200 * MS).done.unwrap();
     assert!(
         matches!(
             done.reply.outcome,
@@ -217,7 +222,7 @@ fn transient_errors_give_up_after_the_attempts() {
         });
         (answer, 5 * MS)
     };
-    let (grounded, at) = ground_in_virtual_time(&g, &query(1_000, None), 0, &mut model);
+    let (grounded, at) = g.ground_in_virtual_time(&query(1_000, None), 0, &mut model);
     let (reason, detail) = rejection(&grounded.reply.outcome);
     assert_eq!(reason, RejectionReason::ModelError);
     assert!(detail.contains("gave up after 3 call(s)"), "{detail}");

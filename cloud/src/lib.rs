@@ -44,14 +44,17 @@ pub mod json_mode;
 pub mod metrics;
 pub mod mllm;
 pub mod ops;
+pub mod pipeline;
 pub mod profile;
+pub mod reply;
 pub mod service;
 
 pub use config::{ApiKey, Config};
 pub use error::{Error, Result};
 pub use grounder::{Grounded, Grounder};
-pub use job::{ground_in_virtual_time, GroundingJob, VirtualModel};
+pub use job::{GroundingJob, VirtualModel};
 pub use json_mode::JsonMode;
 pub use metrics::Metrics;
+pub use pipeline::Pipeline;
 pub use profile::CoordinateProfile;
 pub use service::Service;

@@ -45,3 +45,6 @@ pub mod recorder;
 // loop over zenoh, UDP or serial, the clock and signals.
 #[cfg(feature = "service")]
 pub mod service;
+// The one wall clock (monotonic), for the service and the PX4 link tool.
+#[cfg(feature = "service")]
+pub mod clock;

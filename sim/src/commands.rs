@@ -8,7 +8,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use fly0_edge::time::to_secs;
 use fly0_sim::demo::{run_demo, DEMO_INSTRUCTION};
-use fly0_sim::flight::{Flight, FlightConfig};
+use fly0_sim::flight::{Flight, FlightConfig, SensorPose};
 use fly0_sim::metrics::EpisodeMetrics;
 use fly0_sim::mllm::Profile;
 use fly0_sim::runner::{run_all, write_outputs, RunOptions};
@@ -19,6 +19,7 @@ pub fn run_episodes(
     seeds: u32,
     profile: Profile,
     threads: Option<usize>,
+    sensor_pose: SensorPose,
     out: &Path,
 ) -> Result<()> {
     let episodes = fly0_sim::episode::load(episodes_file)
@@ -30,7 +31,10 @@ pub fn run_episodes(
         seeds,
         profile,
         threads,
-        flight: single_threaded_flight(),
+        flight: FlightConfig {
+            sensor_pose,
+            ..single_threaded_flight()
+        },
         base_dir: episodes_file
             .parent()
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf),

@@ -258,6 +258,11 @@ enum Cmd {
         /// With --live: fly only the first N episodes.
         #[arg(long)]
         limit: Option<usize>,
+        /// Lock-step: the pose camera and LiDAR messages carry
+        /// (`associated`: none, the edge uses its newest estimate;
+        /// `header`: the VIO pose at capture, as the live world sends).
+        #[arg(long, value_enum, default_value = "associated")]
+        sensor_pose: SensorPoseArg,
     },
     /// The demo flight: the default scene and a two-clause instruction.
     Demo {
@@ -556,11 +561,20 @@ fn main() -> Result<()> {
             out,
             live,
             limit,
+            sensor_pose,
         } => {
             if live {
                 commands::run_episodes_live(&episodes, &profile, limit, &out)?;
             } else {
-                commands::run_episodes(&episodes, seeds, profile_named(&profile)?, threads, &out)?;
+                let profile = profile_named(&profile)?;
+                commands::run_episodes(
+                    &episodes,
+                    seeds,
+                    profile,
+                    threads,
+                    sensor_pose.into(),
+                    &out,
+                )?;
             }
         }
         Cmd::Demo {
@@ -580,4 +594,20 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `--sensor-pose`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum SensorPoseArg {
+    Associated,
+    Header,
+}
+
+impl From<SensorPoseArg> for fly0_sim::flight::SensorPose {
+    fn from(arg: SensorPoseArg) -> Self {
+        match arg {
+            SensorPoseArg::Associated => fly0_sim::flight::SensorPose::Associated,
+            SensorPoseArg::Header => fly0_sim::flight::SensorPose::Header,
+        }
+    }
 }

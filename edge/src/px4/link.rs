@@ -43,7 +43,7 @@ use super::transport::{
     LinkError, Received, Transport, TransportReader, TransportWriter, MAX_WAIT,
 };
 use super::wire::Encoder;
-use crate::service::clock::monotonic_now;
+use crate::clock::monotonic_now;
 use crate::time::Nanos;
 /// Shortest read timeout (0 would mean "block forever").
 const MIN_WAIT: Duration = Duration::from_micros(200);

@@ -20,10 +20,8 @@
 //! * [`shell`]: the thread that owns the loop, and the exit;
 //! * [`zenoh_io`]: the session, its declarations and the grounding `get`;
 //! * [`replicas`]: the live cloud replicas and which one a query goes to;
-//! * [`clock`]: the monotonic clock every input is stamped with;
 //! * [`zenoh_error`]: the zenoh errors, typed.
 
-pub mod clock;
 pub mod config;
 pub mod replicas;
 pub mod shell;

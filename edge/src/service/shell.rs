@@ -29,9 +29,9 @@ use std::time::Duration;
 
 use zenoh::Wait;
 
-use super::clock::monotonic_now;
 use super::config::{OnExit, Settings};
 use super::zenoh_io::{Inbox, Input, ZenohIo};
+use crate::clock::monotonic_now;
 use crate::flight_loop::status::LatencyWindow;
 use crate::flight_loop::{
     bump, ExitAction, FlightLoop, LoopCounters, LoopInput, LoopOutput, MissionAccepted,

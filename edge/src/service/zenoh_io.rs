@@ -21,9 +21,9 @@ use fly0_proto::keys::{self, KeyId, Sensor};
 use fly0_proto::sensors::{CameraMessage, LidarMessage, PoseMessage};
 use zenoh::Wait;
 
-use super::clock::monotonic_now;
 use super::replicas::LiveReplicas;
 use super::zenoh_error::{io_error, IoError};
+use crate::clock::monotonic_now;
 use crate::flight_loop::{bump, LoopCounters, LoopInput, ReplyFailure};
 use crate::time::Nanos;
 

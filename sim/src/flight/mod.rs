@@ -23,7 +23,7 @@
 //! [`Tape`] can keep every input for a replay.
 //!
 //! Time: the cloud's [`GroundingJob`](fly0_cloud::GroundingJob) runs in
-//! virtual time ([`ground_in_virtual_time`]): each model call takes the
+//! virtual time ([`Grounder::ground_in_virtual_time`]): each model call takes the
 //! simulated model's latency, and the job's own rules (deadline shedding
 //! and abandonment, repair, retry backoff) decide what the reply is and
 //! when it is ready, exactly as in the service.
@@ -40,7 +40,7 @@ pub use tape::{Tape, TapeError, TapeInput, TapeOutput, TapeStep};
 
 use std::sync::Arc;
 
-use fly0_cloud::{ground_in_virtual_time, Config as CloudConfig, Grounder, Metrics};
+use fly0_cloud::{Config as CloudConfig, Grounder, Metrics};
 use fly0_edge::flight_loop::{FlightLoop, LoopConfig, LoopInput, MissionRefusal};
 use fly0_edge::pilot::{Pilot, PilotConfig};
 use fly0_edge::time::{secs, Nanos};
@@ -102,6 +102,21 @@ pub struct FlightConfig {
     pub link_delay_s: f64,
     /// Period of the log's samples (s).
     pub sample_period_s: f64,
+    /// Which pose the camera and LiDAR messages carry.
+    pub sensor_pose: SensorPose,
+}
+
+/// The pose a sensor message reaches the edge with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SensorPose {
+    /// No header pose: the edge's flight loop associates its newest
+    /// estimate (PX4 telemetry or VIO) no older than its age limit, as it
+    /// does for a sensor driver that stamps no pose.
+    #[default]
+    Associated,
+    /// The VIO-believed pose at the capture instant in the header, as the
+    /// live world (`fly0-sim world`) publishes it.
+    Header,
 }
 
 impl Default for FlightConfig {
@@ -116,6 +131,7 @@ impl Default for FlightConfig {
             cloud: CloudConfig::default(),
             link_delay_s: 0.025,
             sample_period_s: 0.02,
+            sensor_pose: SensorPose::default(),
         }
     }
 }
@@ -263,17 +279,23 @@ impl Flight {
 
     /// One physics step, then the flight loop at the new instant: what the
     /// world produced goes in as the edge service would receive it (MAVLink
-    /// datagrams, sensor messages with the VIO-believed header pose, as the
-    /// live world publishes them), a camera frame is rendered only when the
-    /// loop's tick will use one, and what comes out goes back to the world
-    /// (MAVLink) or to the cloud pipeline (queries).
+    /// datagrams, VIO poses, camera and LiDAR messages built by the live
+    /// world's functions, with or without a header pose: [`SensorPose`]), a
+    /// camera frame is rendered only when the loop's tick will use one, and
+    /// what comes out goes back to the world (MAVLink) or to the cloud
+    /// pipeline (queries).
     fn step(&mut self) {
         let out = self.world.step();
         let now = self.world.now();
         let believed = self.world.vio().estimate(&self.world.vehicle().pose());
+        let header = self.config.sensor_pose == SensorPose::Header;
         let mut inputs: Vec<LoopInput> = out.mavlink.into_iter().map(LoopInput::Datagram).collect();
         if let Some(scan) = &out.lidar {
-            inputs.push(LoopInput::Lidar(publish::lidar_message(scan, &believed)));
+            let mut message = publish::lidar_message(scan, &believed);
+            if !header {
+                message.world_from_body = None;
+            }
+            inputs.push(LoopInput::Lidar(message));
         }
         if let Some((stamp, pose)) = &out.vio {
             inputs.push(LoopInput::Vio(publish::pose_message(*stamp, pose)));
@@ -292,7 +314,10 @@ impl Flight {
         if self.flight_loop.capture_wanted(now) {
             let frame = self.world.render_camera();
             let k = &self.config.world.camera.intrinsics;
-            let message = publish::camera_message(&frame, k, &believed);
+            let mut message = publish::camera_message(&frame, k, &believed);
+            if !header {
+                message.world_from_body = None;
+            }
             self.hand(now, LoopInput::Camera(Box::new(message)));
         }
         self.flight_loop.poll(now);
@@ -331,8 +356,9 @@ impl Flight {
         let link = secs(self.config.link_delay_s);
         let receipt = now + link;
         let mut model: &LockstepModel = &self.model;
-        let (grounded, ready_at) =
-            ground_in_virtual_time(&self.grounder, query, receipt, &mut model);
+        let (grounded, ready_at) = self
+            .grounder
+            .ground_in_virtual_time(query, receipt, &mut model);
         self.log.on_query(now, ready_at - receipt);
         self.in_flight.push(InFlight {
             arrives_at: ready_at + link,

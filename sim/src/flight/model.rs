@@ -5,7 +5,7 @@
 //! repair and retry timing are the service's, with no copy here.
 //!
 //! [`GroundingJob`]: fly0_cloud::GroundingJob
-//! [`ground_in_virtual_time`]: fly0_cloud::ground_in_virtual_time
+//! [`ground_in_virtual_time`]: fly0_cloud::Grounder::ground_in_virtual_time
 
 use fly0_cloud::mllm::{CallError, ChatEndpoint, ChatFuture, HttpAnswer};
 use fly0_cloud::VirtualModel;

@@ -24,7 +24,6 @@
 //! time.
 
 pub mod answer;
-pub mod bars;
 pub mod calibrate;
 pub mod clause;
 pub mod faults;

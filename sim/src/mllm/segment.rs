@@ -31,11 +31,12 @@
 //! covers the whole object as a human annotator would draw it. Buildings
 //! all share one beige, so a component of it is split into the buildings
 //! its faces make ([`buildings`]). Lamp posts, a few pixels wide, come from
-//! the bar detector of [`super::bars`] instead.
+//! the bar detector of [`bars`] instead.
 
 use rustc_hash::FxHashMap;
 use std::sync::OnceLock;
 
+mod bars;
 mod buildings;
 mod horizon;
 
@@ -692,11 +693,11 @@ fn trim_to_dome(image: &RgbImage, label: &mut [u32], comp: &mut Comp, id: u32) {
     *comp = Comp::of_pixels(&kept, comp.key, image, |j| label[j] == id);
 }
 
-/// Lamp posts come from the bar detector ([`super::bars`]) first: a thin
+/// Lamp posts come from the bar detector ([`bars`]) first: a thin
 /// component that overlaps one of its bars is a piece of that post. The
 /// components it missed keep the class their darkness gave them.
 fn with_lamp_posts(mut out: Vec<Candidate>, image: &RgbImage, lumas: &[f64]) -> Vec<Candidate> {
-    let posts = super::bars::lamp_posts(image, lumas);
+    let posts = bars::lamp_posts(image, lumas);
     let overlaps = |a: &Candidate, b: &Candidate| {
         a.bbox[0] < b.bbox[2]
             && b.bbox[0] < a.bbox[2]

@@ -15,8 +15,7 @@ use std::ops::Range;
 
 use crate::scene::Class;
 
-use super::image::RgbImage;
-use super::segment::Candidate;
+use super::{Candidate, RgbImage};
 
 /// Pixels darker than this (luma) can be part of a pole.
 const DARK_LUMA: f64 = 58.0;
