@@ -403,9 +403,10 @@ impl FlightLoop {
                 instruction: instruction.to_owned(),
                 config: pilot.config().core.clone(),
             };
-            self.out
-                .records
-                .push(Record::CoreStart { stamp: now, start });
+            self.out.records.push(Record::CoreStart {
+                stamp: now,
+                start: Box::new(start),
+            });
         }
         self.mission = Some(ActiveMission { id, pilot });
         self.asked = None;

@@ -26,7 +26,7 @@ pub enum Record {
         /// Edge clock (ns).
         stamp: Nanos,
         /// The mission and the core's configuration.
-        start: CoreStart,
+        start: Box<CoreStart>,
     },
     /// The JPEG a grounding query carried, stamped with its capture.
     GroundingImage {
