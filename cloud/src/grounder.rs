@@ -10,7 +10,7 @@
 //!
 //! Every path ends in a [`GroundingReply`]: a validated grounding, or a typed
 //! rejection with a detail. The pipeline itself is the sans-I/O
-//! [`GroundingJob`](crate::job::GroundingJob) (built on [`crate::deadline`],
+//! [`GroundingJob`] (built on [`crate::deadline`],
 //! [`crate::json_mode`], [`crate::profile`], [`crate::chat`]); the
 //! [`Grounder`] holds what jobs share (the endpoint's JSON-mode state, the
 //! profile, the retry policy, the metrics) and drives a job with the wall

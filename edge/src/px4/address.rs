@@ -4,7 +4,7 @@
 //! |---|---|
 //! | `udpin:HOST:PORT` | bind `HOST:PORT` and listen; replies go to the sender of the last datagram received (PX4 SITL and PX4's onboard UDP link send to `14540`). `udp:` is accepted as an alias, as in pymavlink. Port 0 binds an ephemeral port ([`super::Px4Link::local_addr`] tells which). |
 //! | `udpout:HOST:PORT` | send to `HOST:PORT` from an ephemeral port (loopback targets bind loopback only) and accept replies there. |
-//! | `serial:DEVICE:BAUD` | e.g. `serial:/dev/ttyACM0:921600`. Parsed, but this build has no serial transport: opening it fails with [`super::LinkError::SerialUnsupported`] (use `mavlink-router` or MAVProxy to bridge serial to UDP). |
+//! | `serial:DEVICE:BAUD` | e.g. `serial:/dev/ttyACM0:921600`: the device opened at BAUD, 8N1 (the transport, feature `service`); frames are reassembled from the byte stream. |
 //!
 //! IPv6 hosts go in brackets: `udpin:[::1]:14540`.
 

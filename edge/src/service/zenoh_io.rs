@@ -250,7 +250,7 @@ impl ZenohIo {
     }
 
     /// Sends a grounding query to the replica that owns it; its reply (or
-    /// failure) comes back as [`Input::Reply`], and a query that ends with no
+    /// failure) comes back as `Input::Loop(LoopInput::Reply { .. })`, and a query that ends with no
     /// reply at all as [`ReplyFailure::Unanswered`]. `timeout` is zenoh's,
     /// the budget plus the link allowance: past it the pilot has given up
     /// anyway.
