@@ -12,12 +12,12 @@ use fly0_edge::lift::{roi_statistics, Capture, DepthFrame, LiftConfig, PixelRect
 use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
 use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::{Grounding, ImageSize, Relation};
-use glam::{DQuat, DVec3};
+use nalgebra::{UnitQuaternion, Vector3};
 use std::hint::black_box;
 use std::time::Instant;
 
 const W: u32 = 896;
-const UAV: DVec3 = DVec3::new(0.0, 0.0, 2.0);
+const UAV: Vector3<f64> = Vector3::new(0.0, 0.0, 2.0);
 
 /// Deterministic xorshift noise in [0, 1).
 struct Noise(u64);
@@ -55,20 +55,20 @@ fn cluttered_map() -> OccupancyMap {
         if (x.abs() < 2.0 && y.abs() < 2.0) || (x > 6.0 && x < 12.0 && y.abs() < 3.0) {
             continue; // keep the UAV and the target's front clear
         }
-        let size = DVec3::new(
+        let size = Vector3::new(
             0.3 + noise.next() * 2.0,
             0.3 + noise.next() * 2.0,
             1.0 + noise.next() * 6.0,
         );
-        let min = DVec3::new(x, y, 0.0);
+        let min = Vector3::new(x, y, 0.0);
         blocks.push((min, min + size));
     }
-    blocks.push((DVec3::new(9.0, -1.0, 0.0), DVec3::new(11.0, 1.0, 1.5))); // the target
+    blocks.push((Vector3::new(9.0, -1.0, 0.0), Vector3::new(11.0, 1.0, 1.5))); // the target
     let mut points = Vec::new();
     for el in -7..=52 {
         for az in 0..360 {
             let (el, az) = (f64::from(el).to_radians(), f64::from(az).to_radians());
-            let dir = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
             let mut nearest = if dir.z < 0.0 {
                 -UAV.z / dir.z
             } else {
@@ -78,12 +78,12 @@ fn cluttered_map() -> OccupancyMap {
                 nearest = nearest.min(slab(*min, *max, UAV, dir));
             }
             if nearest < 30.0 {
-                points.push((dir * nearest).as_vec3());
+                points.push((dir * nearest).map(|c| c as f32));
             }
         }
     }
     let mut map = OccupancyMap::new(OccupancyConfig::default()).expect("default config is valid");
-    let lidar = Pose::new(UAV, DQuat::IDENTITY).expect("unit quaternion");
+    let lidar = Pose::new(UAV, UnitQuaternion::identity()).expect("unit quaternion");
     for stamp in 0..3 {
         map.insert_scan(&points, &lidar, stamp)
             .expect("stamps increase");
@@ -91,7 +91,7 @@ fn cluttered_map() -> OccupancyMap {
     map
 }
 
-fn slab(min: DVec3, max: DVec3, origin: DVec3, dir: DVec3) -> f64 {
+fn slab(min: Vector3<f64>, max: Vector3<f64>, origin: Vector3<f64>, dir: Vector3<f64>) -> f64 {
     let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
     for axis in 0..3 {
         let inv = 1.0 / dir[axis];
@@ -125,7 +125,7 @@ fn capture(depth: &DepthFrame) -> Capture<'_> {
             height: W,
         })
         .expect("non-empty"),
-        body_from_camera: forward_camera_mount(DVec3::ZERO).expect("unit quaternion"),
+        body_from_camera: forward_camera_mount(Vector3::zeros()).expect("unit quaternion"),
         world_from_body: Pose::from_position_yaw(UAV, 0.0).expect("finite"),
         stamp: 10,
     }

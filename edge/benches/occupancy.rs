@@ -17,7 +17,7 @@ use std::time::Duration;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use fly0_edge::occupancy::synthetic::{livox_like_scan, SyntheticScan};
 use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
-use glam::{DVec3, Vec3};
+use nalgebra::Vector3;
 
 const POINTS: usize = 20_000;
 const QUERIES: usize = 1_000;
@@ -26,7 +26,7 @@ struct Fixture {
     scan: SyntheticScan,
     empty: OccupancyMap,
     filled: OccupancyMap,
-    probes: Vec<DVec3>,
+    probes: Vec<Vector3<f64>>,
 }
 
 fn fixture() -> Result<Fixture, Box<dyn std::error::Error>> {
@@ -43,8 +43,8 @@ fn fixture() -> Result<Fixture, Box<dyn std::error::Error>> {
     let probes = (0..QUERIES)
         .map(|i| {
             let p = scan.points_in_lidar[(i * 7919) % POINTS];
-            let end = scan.world_from_lidar.transform_point(p.as_dvec3());
-            origin.lerp(end, 0.3 + 0.7 * ((i as f64 * 0.618_034) % 1.0))
+            let end = scan.world_from_lidar.transform_point(p.map(f64::from));
+            origin.lerp(&end, 0.3 + 0.7 * ((i as f64 * 0.618_034) % 1.0))
         })
         .collect();
     Ok(Fixture {
@@ -63,7 +63,7 @@ fn benches(c: &mut Criterion) {
             return;
         }
     };
-    let points: &[Vec3] = &f.scan.points_in_lidar;
+    let points: &[Vector3<f32>] = &f.scan.points_in_lidar;
     let pose = f.scan.world_from_lidar;
 
     let mut group = c.benchmark_group("insert_scan");
@@ -97,7 +97,7 @@ fn benches(c: &mut Criterion) {
         b.iter(|| {
             flip = !flip;
             let dx = if flip { 0.2 } else { 0.0 };
-            black_box(map.recenter(center + DVec3::new(dx, 0.0, 0.0)))
+            black_box(map.recenter(center + Vector3::new(dx, 0.0, 0.0)))
         })
     });
     group.finish();

@@ -18,15 +18,15 @@ use fly0_edge::planner::field::ClearanceField;
 use fly0_edge::planner::scenes::{ScanPattern, Scene, SplitMix};
 use fly0_edge::planner::{PlanAction, Planner, PlannerConfig, VehicleState};
 use fly0_edge::time::{secs, Nanos};
-use glam::DVec3;
+use nalgebra::Vector3;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 const CYCLE: Nanos = 20_000_000;
 
-fn map_of(scene: &Scene, views: &[DVec3]) -> OccupancyMap {
+fn map_of(scene: &Scene, views: &[Vector3<f64>]) -> OccupancyMap {
     let mut map = OccupancyMap::new(OccupancyConfig::default()).expect("default config");
-    map.recenter(DVec3::new(0.0, 0.0, 2.0)).expect("finite");
+    map.recenter(Vector3::new(0.0, 0.0, 2.0)).expect("finite");
     for (i, v) in views.iter().enumerate() {
         for k in 0..2 {
             scene
@@ -45,7 +45,7 @@ fn planner() -> Planner {
     .expect("valid config")
 }
 
-fn state(p: DVec3, v: DVec3, yaw: f64) -> VehicleState {
+fn state(p: Vector3<f64>, v: Vector3<f64>, yaw: f64) -> VehicleState {
     VehicleState {
         position: p,
         velocity: v,
@@ -55,21 +55,21 @@ fn state(p: DVec3, v: DVec3, yaw: f64) -> VehicleState {
 
 struct Episode {
     map: OccupancyMap,
-    start: DVec3,
-    goal: DVec3,
+    start: Vector3<f64>,
+    goal: Vector3<f64>,
 }
 
 fn episode(seed: u64) -> Episode {
     let mut rng = SplitMix(seed ^ 0x5EED);
-    let start = DVec3::new(-10.0, rng.range(-8.0, 8.0), rng.range(1.5, 3.0));
-    let goal = DVec3::new(10.0, rng.range(-8.0, 8.0), rng.range(1.5, 3.0));
+    let start = Vector3::new(-10.0, rng.range(-8.0, 8.0), rng.range(1.5, 3.0));
+    let goal = Vector3::new(10.0, rng.range(-8.0, 8.0), rng.range(1.5, 3.0));
     let scene = Scene::cluttered(seed, &[start, goal]);
     let views = [
         start,
         (start + goal) * 0.5,
         goal,
-        DVec3::new(0.0, 8.0, 2.0),
-        DVec3::new(0.0, -8.0, 2.0),
+        Vector3::new(0.0, 8.0, 2.0),
+        Vector3::new(0.0, -8.0, 2.0),
     ];
     Episode {
         map: map_of(&scene, &views),
@@ -83,7 +83,7 @@ fn episode(seed: u64) -> Episode {
 /// without a setpoint in inflated space.
 fn fly(ep: &Episode, record: bool) -> (Vec<(Planner, Nanos, VehicleState)>, bool) {
     let mut p = planner();
-    let mut s = state(ep.start, DVec3::ZERO, 0.0);
+    let mut s = state(ep.start, Vector3::zeros(), 0.0);
     let request = TrajectoryRequest::Track { goal: ep.goal };
     let mut out = Vec::new();
     let mut clean = true;
@@ -107,7 +107,7 @@ fn fly(ep: &Episode, record: bool) -> (Vec<(Planner, Nanos, VehicleState)>, bool
             clean = false;
         }
         s = state(sp.position, sp.velocity, sp.yaw_rad);
-        if (s.position - ep.goal).length() < 0.05 && s.velocity.length() < 0.05 {
+        if (s.position - ep.goal).norm() < 0.05 && s.velocity.norm() < 0.05 {
             return (out, clean);
         }
     }
@@ -168,7 +168,7 @@ fn main() {
     for (ep, _) in &replans {
         for k in 0..10 {
             let mut p = planner();
-            let s = state(ep.start, DVec3::ZERO, 0.0);
+            let s = state(ep.start, Vector3::zeros(), 0.0);
             let request = TrajectoryRequest::Track { goal: ep.goal };
             let t = Instant::now();
             let o = p
@@ -201,7 +201,7 @@ fn main() {
     group.bench_function("cold", |b| {
         b.iter(|| {
             let mut p = planner();
-            let s = state(ep0.start, DVec3::ZERO, 0.0);
+            let s = state(ep0.start, Vector3::zeros(), 0.0);
             let request = TrajectoryRequest::Track { goal: ep0.goal };
             black_box(
                 p.step(secs(1.0), &s, &request, &ep0.map, true)
@@ -212,7 +212,7 @@ fn main() {
     group.finish();
 
     // The distance term's source, per query, along the planned trajectories.
-    let points: Vec<DVec3> = rs0
+    let points: Vec<Vector3<f64>> = rs0
         .iter()
         .filter_map(|(p, _, _)| p.active().map(|a| a.spline().control_points().to_vec()))
         .flatten()

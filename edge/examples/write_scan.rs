@@ -19,7 +19,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let config = OccupancyConfig::default();
     let mut map = OccupancyMap::new(config.clone())?;
     map.recenter(scan.world_from_lidar.translation())?;
-    let ranges: Vec<f32> = scan.points_in_lidar.iter().map(|p| p.length()).collect();
+    let ranges: Vec<f32> = scan.points_in_lidar.iter().map(|p| p.norm()).collect();
     let mean = ranges.iter().sum::<f32>() / ranges.len().max(1) as f32;
     let beyond = ranges
         .iter()

@@ -4,7 +4,7 @@
 //! detection.
 
 use fly0_proto::PixelBox;
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use crate::time::{secs, Nanos};
 
@@ -68,7 +68,7 @@ impl Default for AnchorConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Anchor {
     /// ḡ in the world frame.
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// Capture stamp of the last update that refreshed it.
     pub refreshed_at: Nanos,
 }
@@ -84,12 +84,12 @@ impl Anchor {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Candidate {
     /// g_nav.
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// The lifted object g_obj (the first referent's) that g_nav was derived
     /// from: the repeated-object test compares objects, not goals, because a
     /// relation goal such as `front` moves with the viewpoint while its
     /// object stays put.
-    pub object: DVec3,
+    pub object: Vector3<f64>,
     /// Semantic-geometric confidence w.
     pub weight: f64,
     /// Model-reported confidence c.
@@ -97,7 +97,7 @@ pub struct Candidate {
     /// The grounded box, for the repeated-object IoU test.
     pub bbox: PixelBox,
     /// Camera centre at capture, for the second-viewpoint test.
-    pub viewpoint: DVec3,
+    pub viewpoint: Vector3<f64>,
     /// Capture stamp.
     pub stamp: Nanos,
 }
@@ -149,7 +149,7 @@ struct Pending {
 
 #[derive(Debug, Clone, Copy)]
 struct CacheEntry {
-    object: DVec3,
+    object: Vector3<f64>,
     bbox: PixelBox,
     confidence: f64,
     stamp: Nanos,
@@ -219,7 +219,7 @@ impl AnchorMemory {
             self.set_anchor(candidate.position, candidate.stamp);
             return AnchorDecision::Accepted;
         };
-        let residual_m = (candidate.position - anchor.position).length();
+        let residual_m = (candidate.position - anchor.position).norm();
         if let Some(decision) = self.try_confirm(&candidate) {
             return decision;
         }
@@ -245,7 +245,7 @@ impl AnchorMemory {
         AnchorDecision::Fused { alpha, residual_m }
     }
 
-    fn set_anchor(&mut self, position: DVec3, stamp: Nanos) {
+    fn set_anchor(&mut self, position: Vector3<f64>, stamp: Nanos) {
         self.anchor = Some(Anchor {
             position,
             refreshed_at: stamp,
@@ -258,12 +258,12 @@ impl AnchorMemory {
     fn try_confirm(&mut self, candidate: &Candidate) -> Option<AnchorDecision> {
         let pending = self.pending?;
         let tentative = pending.candidate;
-        if (candidate.position - tentative.position).length() > self.config.agree_m {
+        if (candidate.position - tentative.position).norm() > self.config.agree_m {
             return None;
         }
         let by = if pending.awaiting_next {
             Confirmation::Consecutive
-        } else if (candidate.viewpoint - tentative.viewpoint).length()
+        } else if (candidate.viewpoint - tentative.viewpoint).norm()
             >= self.config.viewpoint_baseline_m
         {
             Confirmation::SecondViewpoint
@@ -296,7 +296,7 @@ impl AnchorMemory {
         if confident(candidate.confidence) {
             let competing = self.cache.iter().any(|entry| {
                 confident(entry.confidence)
-                    && ((entry.object - candidate.object).length()
+                    && ((entry.object - candidate.object).norm()
                         > self.config.repeated_separation_m
                         || entry.bbox.iou(&candidate.bbox) < self.config.repeated_iou)
             });

@@ -13,7 +13,7 @@
 //! ZED 2i's aligned depth and the simulator's camera provide.
 
 use fly0_proto::{ImageSize, PixelPoint};
-use glam::{DMat3, DQuat, DVec3};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use thiserror::Error;
 
 use crate::geometry::Pose;
@@ -95,8 +95,8 @@ impl Intrinsics {
 
     /// The camera-frame point at z-depth `depth_m` seen at pixel `(u, v)`:
     /// `d · K⁻¹ [u, v, 1]ᵀ` (camera optical frame: x right, y down, z forward).
-    pub fn back_project(&self, u: f64, v: f64, depth_m: f64) -> DVec3 {
-        DVec3::new(
+    pub fn back_project(&self, u: f64, v: f64, depth_m: f64) -> Vector3<f64> {
+        Vector3::new(
             (u - self.cx) / self.fx * depth_m,
             (v - self.cy) / self.fy * depth_m,
             depth_m,
@@ -104,7 +104,7 @@ impl Intrinsics {
     }
 
     /// The pixel where a camera-frame point projects, if it is in front of the camera.
-    pub fn project(&self, point_in_camera: DVec3) -> Option<PixelPoint> {
+    pub fn project(&self, point_in_camera: Vector3<f64>) -> Option<PixelPoint> {
         (point_in_camera.z > 0.0).then(|| PixelPoint {
             x: self.fx * point_in_camera.x / point_in_camera.z + self.cx,
             y: self.fy * point_in_camera.y / point_in_camera.z + self.cy,
@@ -116,9 +116,11 @@ impl Intrinsics {
 /// straight ahead: optical z along body x (forward), optical x along body −y
 /// (right), optical y along body −z (down), its centre at `translation_in_body`.
 pub fn forward_camera_mount(
-    translation_in_body: DVec3,
+    translation_in_body: Vector3<f64>,
 ) -> Result<Pose, crate::geometry::PoseError> {
-    let rotation = DQuat::from_mat3(&DMat3::from_cols(-DVec3::Y, -DVec3::Z, DVec3::X));
+    let body_from_optical = Matrix3::from_columns(&[-Vector3::y(), -Vector3::z(), Vector3::x()]);
+    let rotation =
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(body_from_optical));
     Pose::new(translation_in_body, rotation)
 }
 
@@ -323,18 +325,18 @@ mod tests {
         assert_eq!(p.z, 7.5);
         let pixel = k.project(p).unwrap();
         assert!((pixel.x - 600.0).abs() < 1e-9 && (pixel.y - 300.0).abs() < 1e-9);
-        assert!(k.project(DVec3::new(0.0, 0.0, -1.0)).is_none());
+        assert!(k.project(Vector3::new(0.0, 0.0, -1.0)).is_none());
     }
 
     #[test]
     fn the_forward_mount_looks_along_body_x() {
-        let mount = forward_camera_mount(DVec3::new(0.1, 0.0, 0.05)).unwrap();
+        let mount = forward_camera_mount(Vector3::new(0.1, 0.0, 0.05)).unwrap();
         // A point 5 m down the optical axis is 5 m ahead of the camera.
-        let ahead = mount.transform_point(DVec3::new(0.0, 0.0, 5.0));
-        assert!((ahead - DVec3::new(5.1, 0.0, 0.05)).length() < 1e-12);
+        let ahead = mount.transform_point(Vector3::new(0.0, 0.0, 5.0));
+        assert!((ahead - Vector3::new(5.1, 0.0, 0.05)).norm() < 1e-12);
         // Image right is body right (−y), image down is body down (−z).
-        assert!((mount.transform_vector(DVec3::X) + DVec3::Y).length() < 1e-12);
-        assert!((mount.transform_vector(DVec3::Y) + DVec3::Z).length() < 1e-12);
+        assert!((mount.transform_vector(Vector3::x()) + Vector3::y()).norm() < 1e-12);
+        assert!((mount.transform_vector(Vector3::y()) + Vector3::z()).norm() < 1e-12);
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! target `g_obj + Δ(r, ψ, R)` in a frame frozen at grounding time.
 
 use fly0_proto::Relation;
-use glam::DVec3;
+use nalgebra::Vector3;
 use thiserror::Error;
 
 /// Relation offsets, the altitude band and the free-space projection
@@ -64,12 +64,12 @@ impl Default for GoalConfig {
 
 impl GoalConfig {
     /// Whether a point's altitude is inside the accepted band.
-    pub fn in_band(&self, p: DVec3) -> bool {
+    pub fn in_band(&self, p: Vector3<f64>) -> bool {
         (self.min_altitude_m..=self.max_altitude_m).contains(&p.z)
     }
 
-    fn clamp_to_band(&self, p: DVec3) -> DVec3 {
-        DVec3::new(
+    fn clamp_to_band(&self, p: Vector3<f64>) -> Vector3<f64> {
+        Vector3::new(
             p.x,
             p.y,
             p.z.clamp(self.min_altitude_m, self.max_altitude_m),
@@ -82,26 +82,26 @@ impl GoalConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RelationFrame {
     /// e_f: the UAV heading axis at grounding time.
-    pub forward: DVec3,
+    pub forward: Vector3<f64>,
     /// e_l: the UAV-left axis at grounding time.
-    pub left: DVec3,
+    pub left: Vector3<f64>,
     /// e_vis: horizontal unit vector from the object to the UAV.
-    pub visible: DVec3,
+    pub visible: Vector3<f64>,
 }
 
 impl RelationFrame {
     /// The frame for a UAV at `uav_world` with heading `yaw_rad` looking at an
     /// object at `object_world`. When the UAV is straight above the object,
     /// e_vis is taken as −e_f (the side the UAV came from).
-    pub fn freeze(uav_world: DVec3, yaw_rad: f64, object_world: DVec3) -> Self {
-        let forward = DVec3::new(yaw_rad.cos(), yaw_rad.sin(), 0.0);
-        let left = DVec3::new(-yaw_rad.sin(), yaw_rad.cos(), 0.0);
-        let to_uav = DVec3::new(
+    pub fn freeze(uav_world: Vector3<f64>, yaw_rad: f64, object_world: Vector3<f64>) -> Self {
+        let forward = Vector3::new(yaw_rad.cos(), yaw_rad.sin(), 0.0);
+        let left = Vector3::new(-yaw_rad.sin(), yaw_rad.cos(), 0.0);
+        let to_uav = Vector3::new(
             uav_world.x - object_world.x,
             uav_world.y - object_world.y,
             0.0,
         );
-        let visible = to_uav.try_normalize().unwrap_or(-forward);
+        let visible = to_uav.try_normalize(0.0).unwrap_or(-forward);
         RelationFrame {
             forward,
             left,
@@ -114,10 +114,10 @@ impl RelationFrame {
 #[derive(Debug, Clone, PartialEq)]
 pub enum RawTarget {
     /// One point.
-    Point(DVec3),
+    Point(Vector3<f64>),
     /// `around`: ring candidates, ordered from the incoming direction (e_vis)
     /// outwards, alternating sides.
-    Ring(Vec<DVec3>),
+    Ring(Vec<Vector3<f64>>),
 }
 
 /// Why a relation cannot produce a target.
@@ -150,10 +150,10 @@ pub enum GoalRejection {
 /// at g_obj.
 pub fn relation_origin(
     relation: Relation,
-    object: DVec3,
+    object: Vector3<f64>,
     half_width_m: f64,
     frame: &RelationFrame,
-) -> DVec3 {
+) -> Vector3<f64> {
     let reach = if half_width_m.is_finite() {
         half_width_m.max(0.0)
     } else {
@@ -169,12 +169,12 @@ pub fn relation_origin(
 /// The raw relation target `g_obj + Δ(r, ψ, R)`, clamped to the altitude band.
 pub fn raw_target(
     relation: Relation,
-    object: DVec3,
-    second: Option<DVec3>,
+    object: Vector3<f64>,
+    second: Option<Vector3<f64>>,
     frame: &RelationFrame,
     config: &GoalConfig,
 ) -> Result<RawTarget, GoalRejection> {
-    let up = DVec3::Z;
+    let up = Vector3::z();
     let point = match relation {
         Relation::None | Relation::Inside => object,
         Relation::Front => object + config.front_m * frame.visible,
@@ -204,7 +204,7 @@ pub fn raw_target(
 
 /// Ring candidates around the object at its (band-clamped) height, the first
 /// on the visible side, then alternating ±1, ±2, … steps around the ring.
-fn ring(object: DVec3, frame: &RelationFrame, config: &GoalConfig) -> Vec<DVec3> {
+fn ring(object: Vector3<f64>, frame: &RelationFrame, config: &GoalConfig) -> Vec<Vector3<f64>> {
     let n = config.around_candidates.max(1);
     let start = frame.visible.y.atan2(frame.visible.x);
     let step = std::f64::consts::TAU / n as f64;
@@ -218,7 +218,7 @@ fn ring(object: DVec3, frame: &RelationFrame, config: &GoalConfig) -> Vec<DVec3>
                 -(i as f64) / 2.0
             };
             let angle = start + k * step;
-            centre + config.around_radius_m * DVec3::new(angle.cos(), angle.sin(), 0.0)
+            centre + config.around_radius_m * Vector3::new(angle.cos(), angle.sin(), 0.0)
         })
         .collect()
 }

@@ -6,7 +6,7 @@
 
 use fly0_proto::cloud_to_edge::{Outcome, RejectionReason};
 use fly0_proto::{Grounding, Relation};
-use glam::DVec3;
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::anchor::{Anchor, AnchorDecision, AnchorMemory, Candidate};
@@ -170,7 +170,7 @@ pub struct UpdateReport {
     /// The lifted referent(s), when lifting succeeded.
     pub lifted: Vec<Lifted>,
     /// The raw relation target's first point, when one was produced.
-    pub raw_target: Option<DVec3>,
+    pub raw_target: Option<Vector3<f64>>,
     /// g_nav, when free-space projection succeeded, or the unobserved raw
     /// target flown towards instead.
     pub goal: Option<Projected>,
@@ -336,7 +336,7 @@ impl InterfaceCore {
 #[derive(Debug, Default)]
 struct Trace {
     lifted: Vec<Lifted>,
-    raw_target: Option<DVec3>,
+    raw_target: Option<Vector3<f64>>,
     goal: Option<Projected>,
 }
 

@@ -4,7 +4,7 @@
 //! the semantic-geometric confidence `w = c·exp(−σ²/τσ²)`.
 
 use fly0_proto::{Grounding, PixelBox, PixelPoint};
-use glam::DVec3;
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::camera::{CameraError, GroundingFraming, Intrinsics};
@@ -356,9 +356,9 @@ impl LiftRejection {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Lifted {
     /// g_obj in the world frame.
-    pub object_world: DVec3,
+    pub object_world: Vector3<f64>,
     /// The camera centre in the world at capture time.
-    pub camera_world: DVec3,
+    pub camera_world: Vector3<f64>,
     /// Depth statistics of the support region.
     pub stats: RoiStats,
     /// The patch side used, grounding px.
@@ -436,7 +436,7 @@ pub fn lift(
         camera_world: world_from_camera.translation(),
         stats,
         patch_side_px,
-        half_width_m: 0.5 * side(bbox.x1).distance(side(bbox.x2)),
+        half_width_m: 0.5 * side(bbox.x1).metric_distance(&side(bbox.x2)),
         confidence,
         weight,
     })

@@ -10,7 +10,7 @@
 //! point on the way; an update made from closer projects the target again.
 //! A target the map has seen, with no free point near it, is still rejected.
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use crate::goal::{GoalConfig, GoalRejection, RawTarget};
 use crate::occupancy::{OccupancyMap, VoxelState};
@@ -19,18 +19,18 @@ use crate::occupancy::{OccupancyMap, VoxelState};
 /// obstacles. Unknown space is never navigable.
 pub trait FreeSpace {
     /// Whether `p_world` may be a goal.
-    fn is_navigable(&self, p_world: DVec3) -> bool;
+    fn is_navigable(&self, p_world: Vector3<f64>) -> bool;
     /// Whether the map holds evidence about `p_world`: inside the window and
     /// passed or hit by a ray.
-    fn is_observed(&self, p_world: DVec3) -> bool;
+    fn is_observed(&self, p_world: Vector3<f64>) -> bool;
 }
 
 impl FreeSpace for OccupancyMap {
-    fn is_navigable(&self, p_world: DVec3) -> bool {
+    fn is_navigable(&self, p_world: Vector3<f64>) -> bool {
         OccupancyMap::is_navigable(self, p_world)
     }
 
-    fn is_observed(&self, p_world: DVec3) -> bool {
+    fn is_observed(&self, p_world: Vector3<f64>) -> bool {
         self.state(p_world) != VoxelState::Unknown
     }
 }
@@ -39,15 +39,15 @@ impl FreeSpace for OccupancyMap {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Projected {
     /// A navigable lattice point: g_nav.
-    Free(DVec3),
+    Free(Vector3<f64>),
     /// The raw target, where the map has no evidence yet and no navigable
     /// point is near it: flown towards, never into (module docs).
-    Unobserved(DVec3),
+    Unobserved(Vector3<f64>),
 }
 
 impl Projected {
     /// The goal point.
-    pub fn position(self) -> DVec3 {
+    pub fn position(self) -> Vector3<f64> {
         match self {
             Projected::Free(p) | Projected::Unobserved(p) => p,
         }
@@ -60,7 +60,7 @@ impl Projected {
 /// can win.
 #[derive(Debug, Clone)]
 pub struct Projector {
-    offsets: Vec<(DVec3, f64)>,
+    offsets: Vec<(Vector3<f64>, f64)>,
     config: GoalConfig,
 }
 
@@ -73,8 +73,8 @@ impl Projector {
             for j in -steps..=steps {
                 for k in -steps..=steps {
                     let offset =
-                        config.lattice_m * DVec3::new(f64::from(i), f64::from(j), f64::from(k));
-                    let length = offset.length();
+                        config.lattice_m * Vector3::new(f64::from(i), f64::from(j), f64::from(k));
+                    let length = offset.norm();
                     if length <= config.max_search_radius_m + 1e-9 {
                         offsets.push((offset, length));
                     }
@@ -98,13 +98,13 @@ impl Projector {
     /// in the altitude band that the map calls navigable.
     pub fn project(
         &self,
-        raw: DVec3,
-        anchor: Option<DVec3>,
+        raw: Vector3<f64>,
+        anchor: Option<Vector3<f64>>,
         map: &impl FreeSpace,
-    ) -> Option<DVec3> {
+    ) -> Option<Vector3<f64>> {
         let lambda = self.config.smoothness_weight;
-        let anchor_distance = anchor.map_or(0.0, |a| (raw - a).length());
-        let mut best: Option<(DVec3, f64)> = None;
+        let anchor_distance = anchor.map_or(0.0, |a| (raw - a).norm());
+        let mut best: Option<(Vector3<f64>, f64)> = None;
         for &(offset, r) in &self.offsets {
             if let Some((_, best_cost)) = best {
                 // |p − anchor| ≥ D − r, so no point at this radius or beyond
@@ -117,7 +117,7 @@ impl Projector {
             if !self.config.in_band(p) || !map.is_navigable(p) {
                 continue;
             }
-            let cost = r + anchor.map_or(0.0, |a| lambda * (p - a).length());
+            let cost = r + anchor.map_or(0.0, |a| lambda * (p - a).norm());
             if best.is_none_or(|(_, c)| cost < c) {
                 best = Some((p, cost));
             }
@@ -134,7 +134,7 @@ impl Projector {
     pub fn resolve(
         &self,
         raw: &RawTarget,
-        anchor: Option<DVec3>,
+        anchor: Option<Vector3<f64>>,
         map: &impl FreeSpace,
     ) -> Result<Projected, GoalRejection> {
         let target = match raw {
@@ -162,10 +162,10 @@ impl Projector {
     /// The least-cost ring candidate that is navigable itself.
     fn free_on_ring(
         &self,
-        candidates: &[DVec3],
-        anchor: Option<DVec3>,
+        candidates: &[Vector3<f64>],
+        anchor: Option<Vector3<f64>>,
         map: &impl FreeSpace,
-    ) -> Option<DVec3> {
+    ) -> Option<Vector3<f64>> {
         let step =
             std::f64::consts::TAU * self.config.around_radius_m / candidates.len().max(1) as f64;
         let lambda = self.config.smoothness_weight;
@@ -176,7 +176,7 @@ impl Projector {
             .map(|(i, c)| {
                 // Candidate i sits ⌈i/2⌉ steps from the incoming direction.
                 let arc = step * i.div_ceil(2) as f64;
-                let cost = arc + anchor.map_or(0.0, |a| lambda * (*c - a).length());
+                let cost = arc + anchor.map_or(0.0, |a| lambda * (*c - a).norm());
                 (*c, cost)
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))

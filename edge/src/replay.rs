@@ -15,6 +15,7 @@
 //! (`/fly0/core/start`, `/fly0/core/input`) and [`read_mcap`] reads them
 //! back; `fly0-edge replay FLIGHT.mcap` prints the comparison.
 
+use crate::geometry::Componentwise;
 use std::cell::{Cell, RefCell};
 use std::collections::HashMap;
 
@@ -22,7 +23,7 @@ use base64::engine::general_purpose::STANDARD as BASE64;
 use base64::Engine;
 use fly0_proto::cloud_to_edge::{GroundingReply, Outcome};
 use fly0_proto::ImageSize;
-use glam::{DQuat, DVec3};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -149,16 +150,13 @@ impl RecordedPose {
     fn of(pose: &Pose) -> Self {
         RecordedPose {
             translation: pose.translation().to_array(),
-            rotation: pose.rotation().to_array(),
+            rotation: pose.rotation_xyzw(),
         }
     }
 
     fn pose(&self) -> Result<Pose, ReplayError> {
-        Pose::from_recorded(
-            DVec3::from_array(self.translation),
-            DQuat::from_array(self.rotation),
-        )
-        .map_err(|e| ReplayError::BadInput(format!("pose: {e}")))
+        Pose::from_recorded(Vector3::from(self.translation), self.rotation)
+            .map_err(|e| ReplayError::BadInput(format!("pose: {e}")))
     }
 }
 
@@ -194,7 +192,7 @@ impl<'a, M: FreeSpace> Taped<'a, M> {
 }
 
 impl<M: FreeSpace> FreeSpace for Taped<'_, M> {
-    fn is_navigable(&self, p_world: DVec3) -> bool {
+    fn is_navigable(&self, p_world: Vector3<f64>) -> bool {
         let answer = self.map.is_navigable(p_world);
         self.tape
             .borrow_mut()
@@ -203,7 +201,7 @@ impl<M: FreeSpace> FreeSpace for Taped<'_, M> {
         answer
     }
 
-    fn is_observed(&self, p_world: DVec3) -> bool {
+    fn is_observed(&self, p_world: Vector3<f64>) -> bool {
         let answer = self.map.is_observed(p_world);
         self.tape
             .borrow_mut()
@@ -232,7 +230,7 @@ impl Played {
         }
     }
 
-    fn answer(&self, table: &HashMap<[u64; 3], bool>, p: DVec3, unrecorded: bool) -> bool {
+    fn answer(&self, table: &HashMap<[u64; 3], bool>, p: Vector3<f64>, unrecorded: bool) -> bool {
         table.get(&bits(p.to_array())).copied().unwrap_or_else(|| {
             self.unrecorded.set(self.unrecorded.get() + 1);
             unrecorded
@@ -245,11 +243,11 @@ fn bits(p: [f64; 3]) -> [u64; 3] {
 }
 
 impl FreeSpace for Played {
-    fn is_navigable(&self, p_world: DVec3) -> bool {
+    fn is_navigable(&self, p_world: Vector3<f64>) -> bool {
         self.answer(&self.navigable, p_world, false)
     }
 
-    fn is_observed(&self, p_world: DVec3) -> bool {
+    fn is_observed(&self, p_world: Vector3<f64>) -> bool {
         self.answer(&self.observed, p_world, true)
     }
 }

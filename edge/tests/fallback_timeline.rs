@@ -16,10 +16,10 @@ use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
 use fly0_edge::time::{secs, Nanos};
 use fly0_proto::cloud_to_edge::{Outcome, RejectionReason};
 use fly0_proto::{Grounding, ImageSize, Relation};
-use glam::{DQuat, DVec3, Vec3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 const W: u32 = 896;
-const FLYING: DVec3 = DVec3::new(0.0, 0.0, 2.5);
+const FLYING: Vector3<f64> = Vector3::new(0.0, 0.0, 2.5);
 
 /// Open ground with one 2 m block 9–11 m east, scanned from the flying position.
 fn map() -> OccupancyMap {
@@ -27,7 +27,7 @@ fn map() -> OccupancyMap {
     for el in -30..=40 {
         for az in -90..=90 {
             let (el, az) = (f64::from(el).to_radians(), f64::from(az).to_radians());
-            let dir = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
             let mut t = if dir.z < 0.0 {
                 -FLYING.z / dir.z
             } else {
@@ -41,14 +41,15 @@ fn map() -> OccupancyMap {
                 }
             }
             if t < 30.0 {
-                points.push((dir * t).as_vec3());
+                points.push((dir * t).map(|c| c as f32));
             }
         }
     }
     let mut map = OccupancyMap::new(OccupancyConfig::default()).unwrap();
-    let lidar = Pose::new(FLYING, DQuat::IDENTITY).unwrap();
+    let lidar = Pose::new(FLYING, UnitQuaternion::identity()).unwrap();
     map.insert_scan(&points, &lidar, 0).unwrap();
-    map.insert_scan(&[Vec3::ZERO; 0], &lidar, 1).unwrap();
+    map.insert_scan(&[Vector3::<f32>::zeros(); 0], &lidar, 1)
+        .unwrap();
     map
 }
 
@@ -68,7 +69,7 @@ fn capture(depth: &DepthFrame, stamp: Nanos) -> Capture<'_> {
             height: W,
         })
         .unwrap(),
-        body_from_camera: forward_camera_mount(DVec3::ZERO).unwrap(),
+        body_from_camera: forward_camera_mount(Vector3::zeros()).unwrap(),
         world_from_body: Pose::from_position_yaw(FLYING, 0.0).unwrap(),
         stamp,
     }
@@ -111,7 +112,10 @@ impl Flight {
 
     /// The first step, on the ground at the home position.
     fn take_off(&mut self) {
-        let out = self.mission.step(&StepInput::new(0, DVec3::ZERO)).unwrap();
+        let out = self
+            .mission
+            .step(&StepInput::new(0, Vector3::zeros()))
+            .unwrap();
         assert_eq!(out.mode, Mode::TakingOff);
     }
 
@@ -154,7 +158,7 @@ fn anchor_hold_hover_return_home_and_recovery() {
     // Box centre (448, 524) at 9 m: 76/448·9 m below the camera, so g_obj ≈ (9, 0, 0.97)
     // and its front, 2 m towards the UAV, is ≈ (7, 0, 0.97).
     assert!(
-        (goal - DVec3::new(7.0, 0.0, 0.973)).length() < 0.3,
+        (goal - Vector3::new(7.0, 0.0, 0.973)).norm() < 0.3,
         "front of the block: {goal:?}"
     );
 

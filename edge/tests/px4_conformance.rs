@@ -20,7 +20,7 @@ use fly0_edge::px4::{
     Px4Link, Sequence, SequenceFailure, SetpointError, SetpointField, StartOrder,
     SETPOINT_TYPE_MASK,
 };
-use glam::DVec3;
+use nalgebra::Vector3;
 use serde_json::Value;
 
 const MAV_CMD_NAV_RETURN_TO_LAUNCH: u64 = 20;
@@ -298,8 +298,8 @@ fn accept_all_takeoff_offboard_rtl_land() {
     // Telemetry arrives in ENU: the script reports NED (10, 5, -3), velocity
     // (1, 2, -0.5), heading 0.3 rad east of north.
     let state = wait_until(STEP, "a complete vehicle state", || link.vehicle_state());
-    assert!((state.position_enu - DVec3::new(5.0, 10.0, 3.0)).length() < 1e-5);
-    assert!((state.velocity_enu - DVec3::new(2.0, 1.0, 0.5)).length() < 1e-5);
+    assert!((state.position_enu - Vector3::new(5.0, 10.0, 3.0)).norm() < 1e-5);
+    assert!((state.velocity_enu - Vector3::new(2.0, 1.0, 0.5)).norm() < 1e-5);
     let yaw = state.world_from_body.yaw_rad();
     assert!(
         (yaw - (std::f64::consts::FRAC_PI_2 - 0.3)).abs() < 1e-5,
@@ -337,7 +337,7 @@ fn accept_all_takeoff_offboard_rtl_land() {
     });
 
     // Offboard: the stream starts now, so the gate must hold the request.
-    link.update_setpoint(state.position_enu, DVec3::ZERO, DVec3::ZERO, yaw)
+    link.update_setpoint(state.position_enu, Vector3::zeros(), Vector3::zeros(), yaw)
         .expect("valid setpoint");
     let start = Sequence::StartOffboard(StartOrder::OffboardThenArm);
     link.start_sequence(start).expect("start offboard");
@@ -355,9 +355,9 @@ fn accept_all_takeoff_offboard_rtl_land() {
     // A NaN setpoint is refused; the last safe one keeps streaming.
     assert_eq!(
         link.update_setpoint(
-            DVec3::new(f64::NAN, 0.0, 0.0),
-            DVec3::ZERO,
-            DVec3::ZERO,
+            Vector3::new(f64::NAN, 0.0, 0.0),
+            Vector3::zeros(),
+            Vector3::zeros(),
             yaw
         ),
         Err(SetpointError::NonFinite(SetpointField::Position))
@@ -450,8 +450,13 @@ fn denied_arming_is_typed_and_stops_the_sequence_over_udpout() {
     wait_for(&link, &mut seen, STARTUP, "the first heartbeat", |e| {
         *e == Event::LinkEstablished
     });
-    link.update_setpoint(DVec3::new(0.0, 0.0, 2.0), DVec3::ZERO, DVec3::ZERO, 0.0)
-        .expect("valid setpoint");
+    link.update_setpoint(
+        Vector3::new(0.0, 0.0, 2.0),
+        Vector3::zeros(),
+        Vector3::zeros(),
+        0.0,
+    )
+    .expect("valid setpoint");
 
     let start = Sequence::StartOffboard(StartOrder::ArmThenOffboard);
     link.start_sequence(start).expect("start");

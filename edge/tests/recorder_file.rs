@@ -17,7 +17,7 @@ use fly0_edge::geometry::Pose;
 use fly0_edge::recorder::{LogLevel, Recorder, RecorderConfig, Topic};
 use fly0_edge::time::Nanos;
 use fly0_proto::{Grounding, ImageSize, Relation};
-use glam::{DQuat, DVec3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 const S: Nanos = 1_000_000_000;
 /// Set in the child process of the SIGKILL test: where to record.
@@ -56,7 +56,11 @@ fn run_python(script: &str, file: &Path) -> String {
 }
 
 fn pose_at(k: i64) -> Pose {
-    Pose::new(DVec3::new(0.1 * k as f64, 0.0, 2.0), DQuat::IDENTITY).expect("unit")
+    Pose::new(
+        Vector3::new(0.1 * k as f64, 0.0, 2.0),
+        UnitQuaternion::identity(),
+    )
+    .expect("unit")
 }
 
 #[test]
@@ -77,9 +81,10 @@ fn a_finished_flight_reads_back_with_the_python_reader() {
     }
     rec.grounding_image(2 * S, &jpeg).expect("write");
     rec.grounding(2 * S, &grounding, None).expect("write");
-    rec.trajectory(2 * S, &[DVec3::ZERO, DVec3::new(5.0, 0.0, 2.0)])
+    rec.trajectory(2 * S, &[Vector3::zeros(), Vector3::new(5.0, 0.0, 2.0)])
         .expect("write");
-    rec.map(3 * S, [DVec3::new(4.0, 1.0, 1.0)]).expect("write");
+    rec.map(3 * S, [Vector3::new(4.0, 1.0, 1.0)])
+        .expect("write");
     rec.log(4 * S, LogLevel::Info, "fly0_edge::test", "done")
         .expect("write");
     rec.finish().expect("finish");

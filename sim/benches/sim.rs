@@ -23,13 +23,13 @@ use fly0_sim::scene::generate::generate;
 use fly0_sim::scene::SceneKind;
 use fly0_sim::trace::Tracer;
 use fly0_sim::world::{World, WorldConfig};
-use glam::DVec3;
+use nalgebra::Vector3;
 use std::hint::black_box;
 
 fn sensors(c: &mut Criterion) {
     let scene = generate(SceneKind::Campus, 1).expect("scene");
     let tracer = Tracer::new(&scene);
-    let body = Pose::from_position_yaw(DVec3::new(0.0, -5.0, 3.0), std::f64::consts::FRAC_PI_2)
+    let body = Pose::from_position_yaw(Vector3::new(0.0, -5.0, 3.0), std::f64::consts::FRAC_PI_2)
         .expect("pose");
     let camera = CameraConfig::default();
     let lidar = LidarConfig::default();
@@ -72,12 +72,12 @@ fn mllm(c: &mut Criterion) {
     group.finish();
 }
 
-fn flight_30s() -> DVec3 {
+fn flight_30s() -> Vector3<f64> {
     let scene = generate(SceneKind::Campus, 1).expect("scene");
     let mut world = World::new(scene, WorldConfig::default());
     let mut session = OffboardSession::new(Px4Config::default()).expect("session");
     let mut encoder = Encoder::new(1, 191);
-    let goal = DVec3::new(0.0, 4.0, 4.0);
+    let goal = Vector3::new(0.0, 4.0, 4.0);
     let mut started = false;
     while world.now() < secs(30.0) {
         let now = world.now();

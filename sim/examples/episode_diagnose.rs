@@ -23,6 +23,7 @@ use fly0_sim::metrics::EpisodeMetrics;
 use fly0_sim::mllm::Profile;
 use fly0_sim::runner::{fly_episode, run_all, run_seed, RunOptions};
 use fly0_sim::scene::{Scene, SceneObject};
+use nalgebra::Vector3;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -181,7 +182,7 @@ fn nearest_objects(
         objects: Vec::new(),
         ..scene.clone()
     };
-    let at = glam::DVec3::from_array(tight.position_m);
+    let at = Vector3::from(tight.position_m);
     let t_s = to_secs(tight.t_nanos);
     let mut near: Vec<(f64, usize)> = scene
         .objects

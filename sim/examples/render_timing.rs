@@ -32,7 +32,7 @@ use fly0_sim::rng::Rng;
 use fly0_sim::scene::generate::generate;
 use fly0_sim::scene::SceneKind;
 use fly0_sim::trace::Tracer;
-use glam::{DQuat, DVec3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 /// FNV-1a over bytes.
 fn fnv(mut h: u64, bytes: &[u8]) -> u64 {
@@ -68,14 +68,15 @@ fn hashes() {
         let mut h = 0xcbf2_9ce4_8422_2325u64;
         for i in 0..40 {
             let [ex, ey] = scene.extent_m;
-            let position = DVec3::new(
+            let position = Vector3::new(
                 rng.range(-0.4 * ex, 0.4 * ex),
                 rng.range(-0.4 * ey, 0.4 * ey),
                 rng.range(0.4, 20.0),
             );
-            let rotation = DQuat::from_rotation_z(rng.range(-3.2, 3.2))
-                * DQuat::from_rotation_y(rng.range(-0.7, 1.2))
-                * DQuat::from_rotation_x(rng.range(-0.3, 0.3));
+            let rotation =
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.range(-3.2, 3.2))
+                    * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), rng.range(-0.7, 1.2))
+                    * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), rng.range(-0.3, 0.3));
             let body = Pose::new(position, rotation).expect("pose");
             let config = CameraConfig {
                 seed: i,
@@ -123,7 +124,7 @@ fn main() {
     }
     let scene = generate(SceneKind::Campus, 1).expect("scene");
     let tracer = Tracer::new(&scene);
-    let body = Pose::from_position_yaw(DVec3::new(0.0, -5.0, 3.0), std::f64::consts::FRAC_PI_2)
+    let body = Pose::from_position_yaw(Vector3::new(0.0, -5.0, 3.0), std::f64::consts::FRAC_PI_2)
         .expect("pose");
     let config = CameraConfig::default();
     let mut ms: Vec<f64> = (0..30)

@@ -24,13 +24,14 @@
 //!   [`crate::scene::GROUND_ID`] or the object id; for metrics only, never
 //!   sent to the edge or the MLLM.
 
+use fly0_edge::geometry::FloatComponentwise;
 use std::io::BufWriter;
 use std::path::Path;
 
 use fly0_edge::camera::{forward_camera_mount, Intrinsics};
 use fly0_edge::geometry::Pose;
 use fly0_edge::time::Nanos;
-use glam::DVec3;
+use nalgebra::{Matrix3, Vector3};
 use thiserror::Error;
 
 use crate::geometry::Aabb;
@@ -104,7 +105,7 @@ impl Default for CameraConfig {
                 width: 896,
                 height: 896,
             },
-            body_from_camera: forward_camera_mount(DVec3::new(0.10, 0.0, 0.05))
+            body_from_camera: forward_camera_mount(Vector3::new(0.10, 0.0, 0.05))
                 .expect("a constant rotation matrix is a valid pose"),
             depth_min_m: 0.3,
             depth_max_m: 35.0,
@@ -136,14 +137,14 @@ pub struct RgbdFrame {
     pub world_from_camera: Pose,
 }
 
-const SUN: DVec3 = DVec3::new(0.35, 0.25, 0.9);
+const SUN: Vector3<f64> = Vector3::new(0.35, 0.25, 0.9);
 const SKY_HORIZON: [f64; 3] = [205.0, 222.0, 240.0];
 const SKY_ZENITH: [f64; 3] = [95.0, 150.0, 225.0];
 const FOG_RANGE_M: f64 = 350.0;
 /// Side of the pixel tiles that share one candidate list.
 const TILE: usize = 16;
 
-fn sky_color(dir: DVec3) -> [f64; 3] {
+fn sky_color(dir: Vector3<f64>) -> [f64; 3] {
     let f = dir.z.clamp(0.0, 1.0).sqrt();
     [0, 1, 2].map(|i| SKY_HORIZON[i] + (SKY_ZENITH[i] - SKY_HORIZON[i]) * f)
 }
@@ -182,8 +183,8 @@ impl Span {
 
 /// What [`PixelRect::of`] needs of the camera.
 struct Projector {
-    origin: DVec3,
-    rotation: glam::DMat3,
+    origin: Vector3<f64>,
+    rotation: Matrix3<f64>,
     k: Intrinsics,
     /// Every point a pixel's ray reaches beyond [`NEAR_BOX_M`] lies at
     /// least this far (m) in front of the camera plane.
@@ -191,7 +192,7 @@ struct Projector {
 }
 
 impl Projector {
-    fn new(origin: DVec3, rotation: glam::DMat3, k: Intrinsics) -> Self {
+    fn new(origin: Vector3<f64>, rotation: Matrix3<f64>, k: Intrinsics) -> Self {
         // The ray of largest angle to the axis goes through an image
         // corner; a point at range r along a ray lies r·cos(angle) in front.
         let (w, h) = (f64::from(k.width), f64::from(k.height));
@@ -225,8 +226,9 @@ impl PixelRect {
         };
         let gap_m = camera
             .origin
-            .clamp(bounds.min, bounds.max)
-            .distance(camera.origin);
+            .sup(&bounds.min)
+            .inf(&bounds.max)
+            .metric_distance(&camera.origin);
         if gap_m.is_nan() || gap_m < NEAR_BOX_M {
             return everywhere;
         }
@@ -234,8 +236,8 @@ impl PixelRect {
         // in the optical frame (x right, y down, z forward; the matrix's
         // columns are those axes in the world).
         let r = camera.rotation;
-        let corners: [DVec3; 8] = std::array::from_fn(|i| {
-            let p = DVec3::new(
+        let corners: [Vector3<f64>; 8] = std::array::from_fn(|i| {
+            let p = Vector3::new(
                 if i & 1 == 0 {
                     bounds.min.x
                 } else {
@@ -252,7 +254,11 @@ impl PixelRect {
                     bounds.max.z
                 },
             ) - camera.origin;
-            DVec3::new(p.dot(r.x_axis), p.dot(r.y_axis), p.dot(r.z_axis))
+            Vector3::new(
+                p.dot(&r.column(0)),
+                p.dot(&r.column(1)),
+                p.dot(&r.column(2)),
+            )
         });
         if corners.iter().any(|c| !c.is_finite()) {
             return everywhere;
@@ -333,11 +339,14 @@ pub fn render(
     let height = k.height as usize;
     let world_from_camera = world_from_body.compose(&config.body_from_camera);
     let origin = world_from_camera.translation();
-    let rotation = glam::DMat3::from_quat(world_from_camera.rotation());
+    let rotation = world_from_camera
+        .rotation()
+        .to_rotation_matrix()
+        .into_inner();
     let sun = SUN.normalize();
     let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
     let ray_cam =
-        |u: f64, v: f64| DVec3::new((u - k.cx) * inv_fx, (v - k.cy) * inv_fy, 1.0).normalize();
+        |u: f64, v: f64| Vector3::new((u - k.cx) * inv_fx, (v - k.cy) * inv_fy, 1.0).normalize();
     // Pixel-centre ray slopes, once per column and row.
     let slope_u: Vec<f64> = (0..width)
         .map(|u| (u as f64 + 0.5 - k.cx) * inv_fx)
@@ -395,7 +404,7 @@ pub fn render(
                 // R·(su, sv, 1) = su·R₀ + (sv·R₁ + R₂), normalised; for the
                 // row's pixels of the tile at once, a loop the compiler can
                 // vectorise (the same operations, so the same bits).
-                let row_base = sv * rotation.y_axis + rotation.z_axis;
+                let row_base = sv * rotation.column(1) + rotation.column(2);
                 let columns = u1 - u0;
                 // The cosine between the ray and the optical axis: z-depth
                 // = range · cos_axis.
@@ -403,9 +412,9 @@ pub fn render(
                 for (c, su) in cos_axis.iter_mut().zip(&slope_u[u0..u1]) {
                     *c = 1.0 / (su * su + sv * sv + 1.0).sqrt();
                 }
-                let mut dirs = [DVec3::ZERO; TILE];
+                let mut dirs = [Vector3::zeros(); TILE];
                 for ((d, su), c) in dirs.iter_mut().zip(&slope_u[u0..u1]).zip(&cos_axis) {
-                    *d = (*su * rotation.x_axis + row_base) * *c;
+                    *d = (*su * rotation.column(0) + row_base) * *c;
                 }
                 for j in 0..columns {
                     let u = u0 + j;
@@ -424,7 +433,7 @@ pub fn render(
                         }
                         continue;
                     };
-                    let lambert = hit.normal.dot(sun).max(0.0);
+                    let lambert = hit.normal.dot(&sun).max(0.0);
                     let light = 0.45 + 0.55 * lambert;
                     // Fog x/(1+x) with x = range/350 m: the shape of
                     // 1 − e^(−x) without the exponential; it takes the
@@ -684,6 +693,7 @@ mod tests {
     use super::*;
     use crate::scene::{object_id, Class, Scene, SceneKind, SceneObject, GROUND_ID};
     use crate::trace::Tracer;
+    use nalgebra::UnitQuaternion;
 
     fn wall_scene(distance_m: f64) -> Scene {
         // A 20 m wide, 20 m tall wall whose near face is `distance_m` ahead
@@ -726,7 +736,7 @@ mod tests {
             ..CameraConfig::default()
         });
         // Body 9.95 m up, facing east; camera 10 m up: the wall fills the view.
-        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 9.95), 0.0).expect("pose");
+        let body = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 9.95), 0.0).expect("pose");
         let frame = render(&config, &tracer.at(0.0), &body, 0);
         let centre = 64 * 128 + 64;
         // z-depth is the same across a fronto-parallel wall.
@@ -764,15 +774,16 @@ mod tests {
         let scene = wall_scene(40.0);
         let tracer = Tracer::new(&scene);
         let config = small(CameraConfig::default());
-        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 10.0), 0.0).expect("pose");
+        let body = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 10.0), 0.0).expect("pose");
         let frame = render(&config, &tracer.at(0.0), &body, 0);
         let centre = 64 * 128 + 64;
         assert_eq!(frame.instance[centre], object_id(0));
         assert!(frame.depth_m[centre].is_nan());
         // Looking up: sky, invalid depth, sky id.
         let up = Pose::new(
-            DVec3::new(0.0, 0.0, 2.0),
-            glam::DQuat::from_rotation_z(std::f64::consts::PI) * glam::DQuat::from_rotation_y(-1.2),
+            Vector3::new(0.0, 0.0, 2.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+                * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -1.2),
         )
         .expect("pose");
         let frame = render(&config, &tracer.at(0.0), &up, 0);
@@ -789,7 +800,7 @@ mod tests {
             ..wall_scene(8.0)
         };
         let tracer = Tracer::new(&scene);
-        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 3.0), 0.0).expect("pose");
+        let body = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 3.0), 0.0).expect("pose");
         let frame = render(
             &small(CameraConfig {
                 depth_noise_k: 0.0,
@@ -812,7 +823,7 @@ mod tests {
     fn threads_do_not_change_the_frame() {
         let scene = crate::scene::generate::generate(SceneKind::Street, 2).expect("gen");
         let tracer = Tracer::new(&scene);
-        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 2.0), 0.3).expect("pose");
+        let body = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 2.0), 0.3).expect("pose");
         let one = render(&small(CameraConfig::default()), &tracer.at(1.0), &body, 5);
         let two = render(
             &small(CameraConfig {
@@ -852,11 +863,15 @@ mod tests {
         let (width, height) = (k.width as usize, k.height as usize);
         let world_from_camera = world_from_body.compose(&config.body_from_camera);
         let origin = world_from_camera.translation();
-        let rotation = glam::DMat3::from_quat(world_from_camera.rotation());
+        let rotation = world_from_camera
+            .rotation()
+            .to_rotation_matrix()
+            .into_inner();
         let sun = SUN.normalize();
         let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
-        let ray_cam =
-            |u: f64, v: f64| DVec3::new((u - k.cx) * inv_fx, (v - k.cy) * inv_fy, 1.0).normalize();
+        let ray_cam = |u: f64, v: f64| {
+            Vector3::new((u - k.cx) * inv_fx, (v - k.cy) * inv_fy, 1.0).normalize()
+        };
         let n = width * height;
         let mut rgb = vec![0u8; n * 3];
         let mut true_depth = vec![f32::INFINITY; n];
@@ -882,7 +897,8 @@ mod tests {
                         let su = (u as f64 + 0.5 - k.cx) * inv_fx;
                         let sv = (v as f64 + 0.5 - k.cy) * inv_fy;
                         let cos_axis = 1.0 / (su * su + sv * sv + 1.0).sqrt();
-                        let dir = (su * rotation.x_axis + (sv * rotation.y_axis + rotation.z_axis))
+                        let dir = (su * rotation.column(0)
+                            + (sv * rotation.column(1) + rotation.column(2)))
                             * cos_axis;
                         let i = v * width + u;
                         match snapshot.cast_among(&candidates, origin, dir, config.render_range_m) {
@@ -891,7 +907,7 @@ mod tests {
                                 rgb[3 * i..3 * i + 3].copy_from_slice(&sky);
                             }
                             Some(hit) => {
-                                let light = 0.45 + 0.55 * hit.normal.dot(sun).max(0.0);
+                                let light = 0.45 + 0.55 * hit.normal.dot(&sun).max(0.0);
                                 let x = hit.range_m / FOG_RANGE_M;
                                 let fog = x / (1.0 + x);
                                 for c in 0..3 {
@@ -988,7 +1004,6 @@ mod tests {
     /// that are not whole tiles.
     #[test]
     fn frames_equal_the_reference_renderer() {
-        use glam::DQuat;
         let mut rng = crate::rng::Rng::new(21);
         for (kind, seed) in [
             (SceneKind::Campus, 1),
@@ -1000,22 +1015,34 @@ mod tests {
             // Hand-picked: level at 3 m (the benchmark pose), at 0.4 m,
             // straight down from 25 m, up at the sky, then random ones.
             let mut poses = vec![
-                (DVec3::new(0.0, -5.0, 3.0), DQuat::from_rotation_z(1.57)),
-                (DVec3::new(1.0, 2.0, 0.4), DQuat::from_rotation_z(-0.6)),
-                (DVec3::new(3.0, -2.0, 25.0), DQuat::from_rotation_y(1.5)),
-                (DVec3::new(0.0, 0.0, 2.0), DQuat::from_rotation_y(-0.9)),
+                (
+                    Vector3::new(0.0, -5.0, 3.0),
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.57),
+                ),
+                (
+                    Vector3::new(1.0, 2.0, 0.4),
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -0.6),
+                ),
+                (
+                    Vector3::new(3.0, -2.0, 25.0),
+                    UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.5),
+                ),
+                (
+                    Vector3::new(0.0, 0.0, 2.0),
+                    UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -0.9),
+                ),
             ];
             for _ in 0..6 {
                 let [ex, ey] = scene.extent_m;
                 poses.push((
-                    DVec3::new(
+                    Vector3::new(
                         rng.range(-0.4 * ex, 0.4 * ex),
                         rng.range(-0.4 * ey, 0.4 * ey),
                         rng.range(0.4, 12.0),
                     ),
-                    DQuat::from_rotation_z(rng.range(-3.2, 3.2))
-                        * DQuat::from_rotation_y(rng.range(-0.6, 1.0))
-                        * DQuat::from_rotation_x(rng.range(-0.3, 0.3)),
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.range(-3.2, 3.2))
+                        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), rng.range(-0.6, 1.0))
+                        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), rng.range(-0.3, 0.3)),
                 ));
             }
             for (i, (position, rotation)) in poses.into_iter().enumerate() {
@@ -1055,7 +1082,7 @@ mod tests {
     fn full_size_frame_equals_the_reference_renderer() {
         let scene = crate::scene::generate::generate(SceneKind::Campus, 1).expect("gen");
         let tracer = Tracer::new(&scene);
-        let body = Pose::from_position_yaw(DVec3::new(0.0, -5.0, 3.0), 1.57).expect("pose");
+        let body = Pose::from_position_yaw(Vector3::new(0.0, -5.0, 3.0), 1.57).expect("pose");
         let config = CameraConfig::default();
         let fast = render(&config, &tracer.at(1.0), &body, 3);
         let reference = render_reference(&config, &tracer.at(1.0), &body, 3);

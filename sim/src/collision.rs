@@ -7,13 +7,12 @@
 //! Moving objects are placed at the query time. The ground plane z = 0 is
 //! analytic: touching it is ground contact, not a collision.
 //!
-//! glam (the workspace's math type) is converted to parry's nalgebra types
-//! here and nowhere else.
+//! parry speaks the workspace's math library, nalgebra: a position is a
+//! `Vector3` everywhere else and becomes parry's `Point3` only here.
 
 use std::f64::consts::FRAC_PI_2;
 
-use glam::DVec3;
-use parry3d_f64::math::{Isometry, Point, Real, Vector};
+use parry3d_f64::math::{Isometry, Point, Real};
 use parry3d_f64::na::{Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::query::{self, PointQuery, Ray, RayCast};
 use parry3d_f64::shape::{Ball, Compound, SharedShape};
@@ -38,12 +37,8 @@ impl Clearance {
     }
 }
 
-fn to_point(p: DVec3) -> Point<Real> {
-    Point::new(p.x, p.y, p.z)
-}
-
-fn to_vector(v: DVec3) -> Vector<Real> {
-    Vector::new(v.x, v.y, v.z)
+fn to_point(p: Vector3<f64>) -> Point<Real> {
+    Point::from(p)
 }
 
 /// The parry shape and pose of one primitive.
@@ -138,7 +133,7 @@ impl CollisionWorld {
 
     /// Clearance of a ball of `radius_m` centred at `center` at scene time
     /// `t_s`.
-    pub fn clearance(&self, center: DVec3, radius_m: f64, t_s: f64) -> Clearance {
+    pub fn clearance(&self, center: Vector3<f64>, radius_m: f64, t_s: f64) -> Clearance {
         let ball = Ball::new(radius_m);
         let at = Isometry::translation(center.x, center.y, center.z);
         let mut best = f64::INFINITY;
@@ -163,7 +158,7 @@ impl CollisionWorld {
 
     /// Whether a ball intersects an obstacle at `t_s` (parry's exact
     /// intersection test).
-    pub fn intersects(&self, center: DVec3, radius_m: f64, t_s: f64) -> bool {
+    pub fn intersects(&self, center: Vector3<f64>, radius_m: f64, t_s: f64) -> bool {
         let ball = Ball::new(radius_m);
         let at = Isometry::translation(center.x, center.y, center.z);
         let hit_static = self.obstacles.as_ref().is_some_and(|o| {
@@ -176,7 +171,7 @@ impl CollisionWorld {
     }
 
     /// Distance from a point to the nearest obstacle surface (0 inside).
-    pub fn distance_to_obstacle(&self, point: DVec3, t_s: f64) -> f64 {
+    pub fn distance_to_obstacle(&self, point: Vector3<f64>, t_s: f64) -> f64 {
         let p = to_point(point);
         let mut best = self.obstacles.as_ref().map_or(f64::INFINITY, |o| {
             o.distance_to_point(&Isometry::identity(), &p, true)
@@ -190,8 +185,14 @@ impl CollisionWorld {
     }
 
     /// Range of the first surface (objects or ground) along a unit ray.
-    pub fn cast_ray(&self, origin: DVec3, dir: DVec3, max_range_m: f64, t_s: f64) -> Option<f64> {
-        let ray = Ray::new(to_point(origin), to_vector(dir));
+    pub fn cast_ray(
+        &self,
+        origin: Vector3<f64>,
+        dir: Vector3<f64>,
+        max_range_m: f64,
+        t_s: f64,
+    ) -> Option<f64> {
+        let ray = Ray::new(to_point(origin), dir);
         let mut best: Option<f64> = None;
         let mut keep = |t: f64| {
             if best.is_none_or(|b| t < b) {
@@ -247,17 +248,17 @@ mod tests {
     fn clearance_to_a_known_box() {
         let world = CollisionWorld::new(&one_box_scene());
         // Box faces at x = 9 and 11; a 0.25 m ball at x = 7 is 1.75 m away.
-        let c = world.clearance(DVec3::new(7.0, 0.0, 3.0), 0.25, 0.0);
+        let c = world.clearance(Vector3::new(7.0, 0.0, 3.0), 0.25, 0.0);
         assert!((c.obstacle_m - 1.75).abs() < 1e-9, "{c:?}");
         assert!((c.ground_m - 2.75).abs() < 1e-12);
         assert!(!c.colliding());
         assert!(world
-            .clearance(DVec3::new(8.9, 0.0, 3.0), 0.25, 0.0)
+            .clearance(Vector3::new(8.9, 0.0, 3.0), 0.25, 0.0)
             .colliding());
-        assert!(world.intersects(DVec3::new(8.9, 0.0, 3.0), 0.25, 0.0));
-        assert!(!world.intersects(DVec3::new(8.0, 0.0, 3.0), 0.25, 0.0));
-        assert!((world.distance_to_obstacle(DVec3::new(7.0, 0.0, 3.0), 0.0) - 2.0).abs() < 1e-9);
-        let t = world.cast_ray(DVec3::new(0.0, 0.0, 3.0), DVec3::X, 50.0, 0.0);
+        assert!(world.intersects(Vector3::new(8.9, 0.0, 3.0), 0.25, 0.0));
+        assert!(!world.intersects(Vector3::new(8.0, 0.0, 3.0), 0.25, 0.0));
+        assert!((world.distance_to_obstacle(Vector3::new(7.0, 0.0, 3.0), 0.0) - 2.0).abs() < 1e-9);
+        let t = world.cast_ray(Vector3::new(0.0, 0.0, 3.0), Vector3::x(), 50.0, 0.0);
         assert!((t.expect("hit") - 9.0).abs() < 1e-9);
     }
 
@@ -271,7 +272,7 @@ mod tests {
             [20.0, 6.0, 0.02],
         )];
         let world = CollisionWorld::new(&scene);
-        let c = world.clearance(DVec3::new(0.0, 0.0, 0.2), 0.25, 0.0);
+        let c = world.clearance(Vector3::new(0.0, 0.0, 0.2), 0.25, 0.0);
         assert!(!c.colliding());
         assert!(c.ground_m < 0.0);
     }
@@ -288,12 +289,12 @@ mod tests {
             for i in 0..400 {
                 let t_s = (i % 7) as f64 * 1.5;
                 let snapshot = tracer.at(t_s);
-                let origin = DVec3::new(
+                let origin = Vector3::new(
                     rng.range(-30.0, 30.0),
                     rng.range(-15.0, 15.0),
                     rng.range(0.5, 12.0),
                 );
-                let dir = DVec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()).normalize();
+                let dir = Vector3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()).normalize();
                 let ours = snapshot.cast(origin, dir, 60.0).map(|h| h.range_m);
                 let theirs = world.cast_ray(origin, dir, 60.0, t_s);
                 match (ours, theirs) {

@@ -208,7 +208,7 @@ fn print_progress(flight: &Flight, t: f64) {
     let anchor = status.anchor_m.map_or_else(
         || "no anchor".to_owned(),
         |a| {
-            let d = glam::DVec3::from_array(a).distance(position);
+            let d = nalgebra::Vector3::from(a).metric_distance(&position);
             format!("anchor {d:5.1} m away")
         },
     );

@@ -7,9 +7,10 @@
 //! instruction has two clauses and two relations: "fly to the front of the
 //! red car, then hover above the bushes".
 
+use fly0_edge::geometry::Componentwise;
 use std::path::{Path, PathBuf};
 
-use glam::DVec3;
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::episode::truth::Truth;
@@ -64,7 +65,7 @@ pub fn demo_scene() -> Result<Scene, DemoError> {
 /// The demo as an episode, with ground truth by the paper's rule.
 pub fn demo_episode(scene: &Scene) -> Result<Episode, DemoError> {
     let truth = Truth::new(scene);
-    let start = DVec3::ZERO;
+    let start = Vector3::zeros();
     let north = std::f64::consts::FRAC_PI_2;
     let car = truth
         .endpoint(scene, Relation::Front, RED_CAR, None, start, north)
@@ -74,17 +75,18 @@ pub fn demo_episode(scene: &Scene) -> Result<Episode, DemoError> {
     let bush = truth
         .endpoint(scene, Relation::Above, MIDDLE_BUSH, None, car, yaw_at_car)
         .map_err(|e| DemoError::Truth(e.to_string()))?;
-    let clause = |text: &str, relation, referent, endpoint: DVec3, from: DVec3| ClauseTruth {
-        text: text.into(),
-        relation,
-        referent,
-        second_referent: None,
-        landmark: None,
-        endpoint_m: endpoint.to_array(),
-        viewpoint_m: Some(from.to_array()),
-        frame_yaw_deg: None,
-    };
-    let reference = start.distance(car) + car.distance(bush);
+    let clause =
+        |text: &str, relation, referent, endpoint: Vector3<f64>, from: Vector3<f64>| ClauseTruth {
+            text: text.into(),
+            relation,
+            referent,
+            second_referent: None,
+            landmark: None,
+            endpoint_m: endpoint.to_array(),
+            viewpoint_m: Some(from.to_array()),
+            frame_yaw_deg: None,
+        };
+    let reference = start.metric_distance(&car) + car.metric_distance(&bush);
     Ok(Episode {
         format: crate::episode::FORMAT,
         id: "demo".into(),
@@ -149,7 +151,7 @@ pub fn run_demo(
     })?;
     let spec = FlightSpec {
         scene: scene.clone(),
-        start_position_m: DVec3::from_array(episode.start.position_m),
+        start_position_m: Vector3::from(episode.start.position_m),
         start_yaw_rad: episode.start.yaw_deg.to_radians(),
         instruction: episode.instruction.clone(),
         time_budget_s: episode.time_budget_s,

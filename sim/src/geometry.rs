@@ -8,7 +8,8 @@
 //! range in metres. A ray that starts inside a primitive hits it at `t = 0`
 //! (solid primitives, as parry's `solid = true`).
 
-use glam::DVec3;
+use fly0_edge::geometry::Componentwise;
+use nalgebra::Vector3;
 
 /// Below this, a direction component is treated as parallel to a face.
 const PARALLEL_EPS: f64 = 1e-12;
@@ -17,38 +18,43 @@ const PARALLEL_EPS: f64 = 1e-12;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Aabb {
     /// Smallest corner.
-    pub min: DVec3,
+    pub min: Vector3<f64>,
     /// Largest corner.
-    pub max: DVec3,
+    pub max: Vector3<f64>,
 }
 
 impl Aabb {
     /// The empty box (union identity).
     pub const EMPTY: Aabb = Aabb {
-        min: DVec3::splat(f64::INFINITY),
-        max: DVec3::splat(f64::NEG_INFINITY),
+        min: Vector3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY),
+        max: Vector3::new(f64::NEG_INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY),
     };
 
     /// The smallest box holding both.
     pub fn union(&self, other: &Aabb) -> Aabb {
         Aabb {
-            min: self.min.min(other.min),
-            max: self.max.max(other.max),
+            min: self.min.inf(&other.min),
+            max: self.max.sup(&other.max),
         }
     }
 
     /// The centre.
-    pub fn center(&self) -> DVec3 {
+    pub fn center(&self) -> Vector3<f64> {
         (self.min + self.max) * 0.5
     }
 
     /// Entry and exit parameters of the ray `origin + t · dir` with the
     /// precomputed `inv_dir = 1 / dir`, clipped to `[0, t_max]`.
-    pub fn ray_interval(&self, origin: DVec3, inv_dir: DVec3, t_max: f64) -> Option<(f64, f64)> {
-        let t1 = (self.min - origin) * inv_dir;
-        let t2 = (self.max - origin) * inv_dir;
-        let lo = t1.min(t2);
-        let hi = t1.max(t2);
+    pub fn ray_interval(
+        &self,
+        origin: Vector3<f64>,
+        inv_dir: Vector3<f64>,
+        t_max: f64,
+    ) -> Option<(f64, f64)> {
+        let t1 = (self.min - origin).component_mul(&inv_dir);
+        let t2 = (self.max - origin).component_mul(&inv_dir);
+        let lo = t1.inf(&t2);
+        let hi = t1.sup(&t2);
         // NaN (0 · ∞ on a face) is dropped by max/min in the right direction.
         let enter = lo.x.max(lo.y).max(lo.z).max(0.0);
         let exit = hi.x.min(hi.y).min(hi.z).min(t_max);
@@ -62,7 +68,7 @@ pub struct RayHit {
     /// Range along the unit ray (m).
     pub t: f64,
     /// Unit outward surface normal at the hit (world frame).
-    pub normal: DVec3,
+    pub normal: Vector3<f64>,
 }
 
 /// One solid primitive in the world frame (ENU, metres).
@@ -71,16 +77,16 @@ pub enum Primitive {
     /// A box centred at `center`, turned by `yaw_rad` about world up.
     Box {
         /// Centre.
-        center: DVec3,
+        center: Vector3<f64>,
         /// Half sizes along the box's own x, y and z.
-        half_extents: DVec3,
+        half_extents: Vector3<f64>,
         /// Rotation about world z (counter-clockwise from east).
         yaw_rad: f64,
     },
     /// A vertical cylinder standing on `base` (centre of its bottom disc).
     Cylinder {
         /// Centre of the bottom disc.
-        base: DVec3,
+        base: Vector3<f64>,
         /// Radius.
         radius: f64,
         /// Height.
@@ -89,16 +95,16 @@ pub enum Primitive {
     /// A sphere.
     Sphere {
         /// Centre.
-        center: DVec3,
+        center: Vector3<f64>,
         /// Radius.
         radius: f64,
     },
 }
 
 /// Rotates `v` about world z by `angle_rad`.
-pub fn rotate_z(v: DVec3, angle_rad: f64) -> DVec3 {
+pub fn rotate_z(v: Vector3<f64>, angle_rad: f64) -> Vector3<f64> {
     let (s, c) = angle_rad.sin_cos();
-    DVec3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
+    Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
 }
 
 impl Primitive {
@@ -113,7 +119,7 @@ impl Primitive {
                 let (s, c) = yaw_rad.sin_cos();
                 let ex = (c * half_extents.x).abs() + (s * half_extents.y).abs();
                 let ey = (s * half_extents.x).abs() + (c * half_extents.y).abs();
-                let e = DVec3::new(ex, ey, half_extents.z);
+                let e = Vector3::new(ex, ey, half_extents.z);
                 Aabb {
                     min: center - e,
                     max: center + e,
@@ -124,20 +130,20 @@ impl Primitive {
                 radius,
                 height,
             } => Aabb {
-                min: base - DVec3::new(radius, radius, 0.0),
-                max: base + DVec3::new(radius, radius, height),
+                min: base - Vector3::new(radius, radius, 0.0),
+                max: base + Vector3::new(radius, radius, height),
             },
             Primitive::Sphere { center, radius } => Aabb {
-                min: center - DVec3::splat(radius),
-                max: center + DVec3::splat(radius),
+                min: center - Vector3::repeat(radius),
+                max: center + Vector3::repeat(radius),
             },
         }
     }
 
     /// The same primitive moved by `offset` and turned by `yaw_rad` about
     /// the vertical through `pivot`.
-    pub fn placed(&self, pivot: DVec3, yaw_rad: f64, offset: DVec3) -> Primitive {
-        let place = |p: DVec3| pivot + rotate_z(p - pivot, yaw_rad) + offset;
+    pub fn placed(&self, pivot: Vector3<f64>, yaw_rad: f64, offset: Vector3<f64>) -> Primitive {
+        let place = |p: Vector3<f64>| pivot + rotate_z(p - pivot, yaw_rad) + offset;
         match *self {
             Primitive::Box {
                 center,
@@ -166,7 +172,7 @@ impl Primitive {
 
     /// The first intersection of the unit ray with this solid within
     /// `t_max`, or `None`.
-    pub fn ray_hit(&self, origin: DVec3, dir: DVec3, t_max: f64) -> Option<RayHit> {
+    pub fn ray_hit(&self, origin: Vector3<f64>, dir: Vector3<f64>, t_max: f64) -> Option<RayHit> {
         match *self {
             Primitive::Box {
                 center,
@@ -184,11 +190,11 @@ impl Primitive {
 }
 
 fn ray_box(
-    origin: DVec3,
-    dir: DVec3,
+    origin: Vector3<f64>,
+    dir: Vector3<f64>,
     t_max: f64,
-    center: DVec3,
-    half: DVec3,
+    center: Vector3<f64>,
+    half: Vector3<f64>,
     yaw_rad: f64,
 ) -> Option<RayHit> {
     let (sin, cos) = yaw_rad.sin_cos();
@@ -198,11 +204,11 @@ fn ray_box(
 /// [`Primitive::Box`] intersection with the yaw given as its cosine and
 /// sine (precomputed by the tracer).
 pub fn ray_box_turned(
-    origin: DVec3,
-    dir: DVec3,
+    origin: Vector3<f64>,
+    dir: Vector3<f64>,
     t_max: f64,
-    center: DVec3,
-    half: DVec3,
+    center: Vector3<f64>,
+    half: Vector3<f64>,
     cos: f64,
     sin: f64,
 ) -> Option<RayHit> {
@@ -245,15 +251,15 @@ pub fn ray_box_turned(
     let mut n = [0.0; 3];
     n[axis] = -d[axis].signum();
     // Back to the world: rotate by +yaw.
-    let normal = DVec3::new(cos * n[0] - sin * n[1], sin * n[0] + cos * n[1], n[2]);
+    let normal = Vector3::new(cos * n[0] - sin * n[1], sin * n[0] + cos * n[1], n[2]);
     Some(RayHit { t: enter, normal })
 }
 
 fn ray_cylinder(
-    origin: DVec3,
-    dir: DVec3,
+    origin: Vector3<f64>,
+    dir: Vector3<f64>,
     t_max: f64,
-    base: DVec3,
+    base: Vector3<f64>,
     radius: f64,
     height: f64,
 ) -> Option<RayHit> {
@@ -300,17 +306,25 @@ fn ray_cylinder(
     }
     let normal = if side_in >= cap_in {
         let p = origin + dir * enter;
-        DVec3::new(p.x - base.x, p.y - base.y, 0.0).normalize_or(DVec3::X)
+        Vector3::new(p.x - base.x, p.y - base.y, 0.0)
+            .try_normalize(0.0)
+            .unwrap_or(Vector3::x())
     } else {
-        DVec3::new(0.0, 0.0, -dir.z.signum())
+        Vector3::new(0.0, 0.0, -dir.z.signum())
     };
     Some(RayHit { t: enter, normal })
 }
 
-fn ray_sphere(origin: DVec3, dir: DVec3, t_max: f64, center: DVec3, radius: f64) -> Option<RayHit> {
+fn ray_sphere(
+    origin: Vector3<f64>,
+    dir: Vector3<f64>,
+    t_max: f64,
+    center: Vector3<f64>,
+    radius: f64,
+) -> Option<RayHit> {
     let oc = origin - center;
-    let b = oc.dot(dir);
-    let c = oc.length_squared() - radius * radius;
+    let b = oc.dot(&dir);
+    let c = oc.norm_squared() - radius * radius;
     let disc = b * b - c;
     if disc < 0.0 {
         return None;
@@ -341,19 +355,19 @@ mod tests {
     #[test]
     fn box_face_distance_and_normal() {
         let b = Primitive::Box {
-            center: DVec3::new(10.0, 0.0, 1.0),
-            half_extents: DVec3::new(1.0, 2.0, 1.0),
+            center: Vector3::new(10.0, 0.0, 1.0),
+            half_extents: Vector3::new(1.0, 2.0, 1.0),
             yaw_rad: 0.0,
         };
-        let hit = b.ray_hit(DVec3::new(0.0, 0.0, 1.0), DVec3::X, 100.0);
+        let hit = b.ray_hit(Vector3::new(0.0, 0.0, 1.0), Vector3::x(), 100.0);
         let hit = hit.expect("hit");
         assert!((hit.t - 9.0).abs() < 1e-12);
-        assert!((hit.normal - -DVec3::X).length() < 1e-12);
+        assert!((hit.normal - -Vector3::x()).norm() < 1e-12);
         assert!(b
-            .ray_hit(DVec3::new(0.0, 0.0, 1.0), DVec3::X, 8.0)
+            .ray_hit(Vector3::new(0.0, 0.0, 1.0), Vector3::x(), 8.0)
             .is_none());
         assert!(b
-            .ray_hit(DVec3::new(0.0, 3.0, 1.0), DVec3::X, 100.0)
+            .ray_hit(Vector3::new(0.0, 3.0, 1.0), Vector3::x(), 100.0)
             .is_none());
     }
 
@@ -361,11 +375,13 @@ mod tests {
     fn turned_box_uses_its_own_axes() {
         // A 2 × 2 box turned 45°: its corner points at the origin.
         let b = Primitive::Box {
-            center: DVec3::new(10.0, 0.0, 0.0),
-            half_extents: DVec3::new(1.0, 1.0, 1.0),
+            center: Vector3::new(10.0, 0.0, 0.0),
+            half_extents: Vector3::new(1.0, 1.0, 1.0),
             yaw_rad: std::f64::consts::FRAC_PI_4,
         };
-        let hit = b.ray_hit(DVec3::ZERO, DVec3::X, 100.0).expect("hit");
+        let hit = b
+            .ray_hit(Vector3::zeros(), Vector3::x(), 100.0)
+            .expect("hit");
         assert!((hit.t - (10.0 - 2f64.sqrt())).abs() < 1e-9);
         let aabb = b.aabb();
         assert!((aabb.max.x - (10.0 + 2f64.sqrt())).abs() < 1e-9);
@@ -374,35 +390,37 @@ mod tests {
     #[test]
     fn cylinder_side_and_cap() {
         let c = Primitive::Cylinder {
-            base: DVec3::new(5.0, 0.0, 0.0),
+            base: Vector3::new(5.0, 0.0, 0.0),
             radius: 0.5,
             height: 3.0,
         };
         let side = c
-            .ray_hit(DVec3::new(0.0, 0.0, 1.0), DVec3::X, 50.0)
+            .ray_hit(Vector3::new(0.0, 0.0, 1.0), Vector3::x(), 50.0)
             .expect("side");
         assert!((side.t - 4.5).abs() < 1e-12);
-        assert!((side.normal - -DVec3::X).length() < 1e-9);
+        assert!((side.normal - -Vector3::x()).norm() < 1e-9);
         let cap = c
-            .ray_hit(DVec3::new(5.0, 0.0, 10.0), -DVec3::Z, 50.0)
+            .ray_hit(Vector3::new(5.0, 0.0, 10.0), -Vector3::z(), 50.0)
             .expect("cap");
         assert!((cap.t - 7.0).abs() < 1e-12);
-        assert!((cap.normal - DVec3::Z).length() < 1e-12);
+        assert!((cap.normal - Vector3::z()).norm() < 1e-12);
         assert!(c
-            .ray_hit(DVec3::new(0.0, 0.0, 3.5), DVec3::X, 50.0)
+            .ray_hit(Vector3::new(0.0, 0.0, 3.5), Vector3::x(), 50.0)
             .is_none());
     }
 
     #[test]
     fn sphere_and_inside_start() {
         let s = Primitive::Sphere {
-            center: DVec3::new(0.0, 6.0, 0.0),
+            center: Vector3::new(0.0, 6.0, 0.0),
             radius: 1.0,
         };
-        let hit = s.ray_hit(DVec3::ZERO, DVec3::Y, 50.0).expect("hit");
+        let hit = s
+            .ray_hit(Vector3::zeros(), Vector3::y(), 50.0)
+            .expect("hit");
         assert!((hit.t - 5.0).abs() < 1e-12);
         let inside = s
-            .ray_hit(DVec3::new(0.0, 6.0, 0.0), DVec3::X, 50.0)
+            .ray_hit(Vector3::new(0.0, 6.0, 0.0), Vector3::x(), 50.0)
             .expect("inside");
         assert_eq!(inside.t, 0.0);
     }
@@ -410,12 +428,12 @@ mod tests {
     #[test]
     fn aabb_interval() {
         let b = Aabb {
-            min: DVec3::new(1.0, -1.0, -1.0),
-            max: DVec3::new(2.0, 1.0, 1.0),
+            min: Vector3::new(1.0, -1.0, -1.0),
+            max: Vector3::new(2.0, 1.0, 1.0),
         };
-        let inv = DVec3::ONE / DVec3::X;
-        let (a, z) = b.ray_interval(DVec3::ZERO, inv, 10.0).expect("hit");
+        let inv = Vector3::x().map(|c: f64| 1.0 / c);
+        let (a, z) = b.ray_interval(Vector3::zeros(), inv, 10.0).expect("hit");
         assert!((a - 1.0).abs() < 1e-12 && (z - 2.0).abs() < 1e-12);
-        assert!(b.ray_interval(DVec3::ZERO, inv, 0.5).is_none());
+        assert!(b.ray_interval(Vector3::zeros(), inv, 0.5).is_none());
     }
 }

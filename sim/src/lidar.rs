@@ -18,7 +18,7 @@
 
 use fly0_edge::geometry::Pose;
 use fly0_edge::time::Nanos;
-use glam::{DVec3, Vec3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::rng::hash_gaussian_fast;
 use crate::trace::{cone_half_angle, Snapshot};
@@ -50,7 +50,7 @@ pub struct LidarConfig {
 impl Default for LidarConfig {
     fn default() -> Self {
         LidarConfig {
-            body_from_lidar: Pose::new(DVec3::new(0.0, 0.0, 0.10), glam::DQuat::IDENTITY)
+            body_from_lidar: Pose::new(Vector3::new(0.0, 0.0, 0.10), UnitQuaternion::identity())
                 .expect("a constant unit quaternion is a valid pose"),
             points_per_scan: 20_000,
             elevation_min_deg: -7.0,
@@ -69,7 +69,7 @@ pub struct LidarScan {
     /// Scan time.
     pub stamp: Nanos,
     /// Returns in the LiDAR frame (m).
-    pub points_in_lidar: Vec<Vec3>,
+    pub points_in_lidar: Vec<Vector3<f32>>,
     /// Instance id of each return (metrics only).
     pub instance: Vec<u32>,
     /// The LiDAR pose used (ground truth).
@@ -77,7 +77,7 @@ pub struct LidarScan {
 }
 
 /// Unit beam direction (LiDAR frame) of the sensor's `n`-th beam.
-pub fn beam_direction(config: &LidarConfig, n: u64) -> DVec3 {
+pub fn beam_direction(config: &LidarConfig, n: u64) -> Vector3<f64> {
     let a1 = 1.0 / PLASTIC;
     let a2 = 1.0 / (PLASTIC * PLASTIC);
     let f1 = (0.5 + a1 * n as f64).fract();
@@ -87,18 +87,18 @@ pub fn beam_direction(config: &LidarConfig, n: u64) -> DVec3 {
     let s_hi = config.elevation_max_deg.to_radians().sin();
     let s = s_lo + (s_hi - s_lo) * f2;
     let c = (1.0 - s * s).max(0.0).sqrt();
-    DVec3::new(c * azimuth.cos(), c * azimuth.sin(), s)
+    Vector3::new(c * azimuth.cos(), c * azimuth.sin(), s)
 }
 
 /// Beams `first .. first + count` of the pattern, computed incrementally
 /// (the same directions as [`beam_direction`] to rounding).
-pub fn beam_directions(config: &LidarConfig, first: u64, count: usize) -> Vec<DVec3> {
+pub fn beam_directions(config: &LidarConfig, first: u64, count: usize) -> Vec<Vector3<f64>> {
     beam_pattern(config, first, count).0
 }
 
 /// The beams and the culling cell of each (azimuth cell × elevation cell,
 /// from the pattern's own fractions).
-fn beam_pattern(config: &LidarConfig, first: u64, count: usize) -> (Vec<DVec3>, Vec<u16>) {
+fn beam_pattern(config: &LidarConfig, first: u64, count: usize) -> (Vec<Vector3<f64>>, Vec<u16>) {
     let a1 = 1.0 / PLASTIC;
     let a2 = 1.0 / (PLASTIC * PLASTIC);
     let s_lo = config.elevation_min_deg.to_radians().sin();
@@ -118,7 +118,7 @@ fn beam_pattern(config: &LidarConfig, first: u64, count: usize) -> (Vec<DVec3>, 
         }
         let s = s_lo + (s_hi - s_lo) * f2;
         let c = (1.0 - s * s).max(0.0).sqrt();
-        out.push(DVec3::new(c * cos_az, c * sin_az, s));
+        out.push(Vector3::new(c * cos_az, c * sin_az, s));
         let a = ((f1 * AZIMUTH_CELLS as f64) as usize).min(AZIMUTH_CELLS - 1);
         let e = ((f2 * ELEVATION_CELLS as f64) as usize).min(ELEVATION_CELLS - 1);
         cells.push((a * ELEVATION_CELLS + e) as u16);
@@ -168,14 +168,14 @@ pub fn scan(
     }
     // Range and instance of each beam's return (NaN range: none).
     let mut hits: Vec<(f32, u32)> = vec![(f32::NAN, 0); n];
-    let rotation = glam::DMat3::from_quat(rotation);
+    let rotation = rotation.to_rotation_matrix().into_inner();
     let mut candidates = Vec::new();
     for cell in &cells {
         if cell.is_empty() {
             continue;
         }
-        let sum: DVec3 = cell.iter().map(|&i| beams[i as usize]).sum();
-        let axis = sum.normalize_or(DVec3::X);
+        let sum: Vector3<f64> = cell.iter().map(|&i| beams[i as usize]).sum();
+        let axis = sum.try_normalize(0.0).unwrap_or(Vector3::x());
         let half = cone_half_angle(axis, cell.iter().map(|&i| beams[i as usize])) + 1e-9;
         let axis_world = rotation * axis;
         snapshot.cone_candidates(
@@ -202,7 +202,7 @@ pub fn scan(
         let noise =
             config.range_noise_m * hash_gaussian_fast(config.seed, stamp as u64, i as u64, 0x11DA);
         let range = (range_m + noise).max(config.range_min_m);
-        points_in_lidar.push((*beam * range).as_vec3());
+        points_in_lidar.push((*beam * range).map(|c| c as f32));
         instance.push(*id);
     }
     LidarScan {
@@ -247,7 +247,7 @@ mod tests {
         let mut quadrants = [0usize; 4];
         for n in 0..20_000u64 {
             let d = beam_direction(&config, n);
-            assert!((d.length() - 1.0).abs() < 1e-12);
+            assert!((d.norm() - 1.0).abs() < 1e-12);
             let el = d.z.asin().to_degrees();
             min_el = min_el.min(el);
             max_el = max_el.max(el);
@@ -262,10 +262,10 @@ mod tests {
         }
         let fast = beam_directions(&config, 40_000, 20_000);
         for (i, d) in fast.iter().enumerate() {
-            assert!((*d - beam_direction(&config, 40_000 + i as u64)).length() < 1e-9);
+            assert!((*d - beam_direction(&config, 40_000 + i as u64)).norm() < 1e-9);
         }
         // Consecutive scans do not repeat the pattern.
-        assert!((beam_direction(&config, 5) - beam_direction(&config, 20_005)).length() > 1e-3);
+        assert!((beam_direction(&config, 5) - beam_direction(&config, 20_005)).norm() > 1e-3);
     }
 
     #[test]
@@ -276,12 +276,12 @@ mod tests {
             range_noise_m: 0.0,
             ..LidarConfig::default()
         };
-        let body = Pose::from_position_yaw(DVec3::new(0.5, -0.5, 1.9), 0.4).expect("pose");
+        let body = Pose::from_position_yaw(Vector3::new(0.5, -0.5, 1.9), 0.4).expect("pose");
         let s = scan(&config, &tracer.at(0.0), &body, 0, 3);
         // In a closed room every beam returns.
         assert_eq!(s.points_in_lidar.len(), 20_000);
         for (p, id) in s.points_in_lidar.iter().zip(&s.instance) {
-            let w = s.world_from_lidar.transform_point(p.as_dvec3());
+            let w = s.world_from_lidar.transform_point(p.map(f64::from));
             let expected = match *id {
                 i if i == object_id(0) => (w.x - 10.0).abs(),
                 i if i == object_id(1) => (w.x + 10.0).abs(),
@@ -299,7 +299,7 @@ mod tests {
         let noisy = scan(&LidarConfig::default(), &tracer.at(0.0), &body, 0, 3);
         let mut sum2 = 0.0;
         for (a, b) in noisy.points_in_lidar.iter().zip(&s.points_in_lidar) {
-            sum2 += f64::from((a.length() - b.length()).powi(2));
+            sum2 += f64::from((a.norm() - b.norm()).powi(2));
         }
         let sd = (sum2 / s.points_in_lidar.len() as f64).sqrt();
         assert!((sd - 0.02).abs() < 0.002, "sd {sd}");
@@ -314,7 +314,7 @@ mod tests {
             range_noise_m: 0.0,
             ..LidarConfig::default()
         };
-        let body = Pose::from_position_yaw(DVec3::new(-20.0, 1.0, 1.5), 0.3).expect("pose");
+        let body = Pose::from_position_yaw(Vector3::new(-20.0, 1.0, 1.5), 0.3).expect("pose");
         let s = scan(&config, &snapshot, &body, 0, 7);
         let mut expected = Vec::new();
         for beam in beam_directions(&config, 7 * 20_000, 20_000) {
@@ -323,7 +323,7 @@ mod tests {
                 snapshot.cast(s.world_from_lidar.translation(), dir, config.range_max_m)
             {
                 if hit.range_m >= config.range_min_m {
-                    expected.push(((beam * hit.range_m).as_vec3(), hit.instance));
+                    expected.push(((beam * hit.range_m).map(|c| c as f32), hit.instance));
                 }
             }
         }
@@ -333,7 +333,7 @@ mod tests {
             .zip(s.points_in_lidar.iter().zip(&s.instance))
         {
             assert_eq!(id, jd);
-            assert!((*p - *q).length() < 1e-5);
+            assert!((*p - *q).norm() < 1e-5);
         }
     }
 
@@ -341,10 +341,10 @@ mod tests {
     fn open_sky_returns_fewer_points() {
         let scene = crate::scene::generate::generate(SceneKind::Park, 1).expect("gen");
         let tracer = Tracer::new(&scene);
-        let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 3.0), 0.0).expect("pose");
+        let body = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 3.0), 0.0).expect("pose");
         let s = scan(&LidarConfig::default(), &tracer.at(0.0), &body, 0, 0);
         assert!(!s.points_in_lidar.is_empty());
         assert!(s.points_in_lidar.len() < 20_000);
-        assert!(s.points_in_lidar.iter().all(|p| p.length() <= 40.1));
+        assert!(s.points_in_lidar.iter().all(|p| p.norm() <= 40.1));
     }
 }

@@ -33,7 +33,7 @@ use fly0_sim::scene::generate::generate;
 use fly0_sim::scene::{Scene, SceneKind};
 use fly0_sim::trace::Tracer;
 use fly0_sim::world::{World, WorldConfig};
-use glam::DVec3;
+use nalgebra::Vector3;
 
 #[derive(Parser)]
 #[command(
@@ -329,7 +329,7 @@ fn main() -> Result<()> {
                 threads,
                 ..CameraConfig::default()
             };
-            let body = Pose::from_position_yaw(DVec3::new(x, y, z), yaw_deg.to_radians())?;
+            let body = Pose::from_position_yaw(Vector3::new(x, y, z), yaw_deg.to_radians())?;
             let started = std::time::Instant::now();
             let frame = render(
                 &config,
@@ -390,7 +390,7 @@ fn main() -> Result<()> {
             let scene = scene.load()?;
             let name = scene.name.clone();
             let start_position_m = match start[..] {
-                [x, y, z] if [x, y, z].iter().all(|c| c.is_finite()) => DVec3::new(x, y, z),
+                [x, y, z] if [x, y, z].iter().all(|c| c.is_finite()) => Vector3::new(x, y, z),
                 _ => anyhow::bail!("--start needs three finite numbers X,Y,Z, not {start:?}"),
             };
             if !start_yaw_deg.is_finite() {

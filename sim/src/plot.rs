@@ -8,9 +8,10 @@
 //! endpoints as green crosses inside a 5 m success circle; the start as a
 //! black square.
 
+use fly0_edge::geometry::FloatComponentwise;
 use std::path::Path;
 
-use glam::{DVec2, DVec3};
+use nalgebra::{Vector2, Vector3};
 use plotters::prelude::*;
 use thiserror::Error;
 
@@ -35,15 +36,15 @@ pub struct TopDown<'a> {
     /// The world (footprints).
     pub scene: Option<&'a Scene>,
     /// True path (ENU, m).
-    pub path: Vec<DVec3>,
+    pub path: Vec<Vector3<f64>>,
     /// Anchor positions in the order they were held (true frame).
-    pub anchors: Vec<DVec3>,
+    pub anchors: Vec<Vector3<f64>>,
     /// Ground-truth endpoints.
-    pub goals: Vec<DVec3>,
+    pub goals: Vec<Vector3<f64>>,
     /// Success radius around each goal (m).
     pub success_radius_m: f64,
     /// Take-off point.
-    pub start: DVec3,
+    pub start: Vector3<f64>,
 }
 
 /// Side of the picture (px).
@@ -64,45 +65,48 @@ impl<'a> TopDown<'a> {
             path: record
                 .samples
                 .iter()
-                .map(|s| DVec3::from_array(s.position_m))
+                .map(|s| Vector3::from(s.position_m))
                 .collect(),
             anchors: record
                 .anchors
                 .iter()
-                .filter_map(|a| a.anchor_m.map(DVec3::from_array))
+                .filter_map(|a| a.anchor_m.map(Vector3::from))
                 .collect(),
             goals: episode
                 .clauses
                 .iter()
-                .map(|c| DVec3::from_array(c.endpoint_m))
+                .map(|c| Vector3::from(c.endpoint_m))
                 .collect(),
             success_radius_m: episode.success_radius_m,
-            start: DVec3::from_array(episode.start.position_m),
+            start: Vector3::from(episode.start.position_m),
         }
     }
 
     /// The square region to show: the path, anchors, goals and start with a
     /// margin (the scene may be much larger than the flight).
-    fn bounds(&self) -> (DVec2, DVec2) {
+    fn bounds(&self) -> (Vector2<f64>, Vector2<f64>) {
         let points = self
             .path
             .iter()
             .chain(&self.anchors)
             .chain(&self.goals)
             .chain(std::iter::once(&self.start))
-            .map(|p| p.truncate());
-        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+            .map(|p| p.xy());
+        let (mut lo, mut hi) = (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        );
         for p in points.filter(|p| p.is_finite()) {
-            lo = lo.min(p);
-            hi = hi.max(p);
+            lo = lo.inf(&p);
+            hi = hi.sup(&p);
         }
         if !lo.is_finite() {
-            lo = DVec2::splat(-10.0);
-            hi = DVec2::splat(10.0);
+            lo = Vector2::repeat(-10.0);
+            hi = Vector2::repeat(10.0);
         }
         let center = (lo + hi) / 2.0;
-        let half = ((hi - lo).max_element() / 2.0 + MARGIN_M).max(10.0);
-        (center - half, center + half)
+        let half = ((hi - lo).max() / 2.0 + MARGIN_M).max(10.0);
+        (center.add_scalar(-half), center.add_scalar(half))
     }
 
     /// Draws into an RGB buffer of `SIDE × SIDE`.
@@ -182,11 +186,11 @@ impl<'a> TopDown<'a> {
 fn footprint(o: &crate::scene::SceneObject) -> Vec<(f64, f64)> {
     let [sx, sy, _] = o.size_m;
     let yaw = o.yaw_deg.to_radians();
-    let center = DVec3::from_array(o.position_m);
+    let center = Vector3::from(o.position_m);
     [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
         .iter()
         .map(|&(a, b)| {
-            let local = DVec3::new(a * sx / 2.0, b * sy / 2.0, 0.0);
+            let local = Vector3::new(a * sx / 2.0, b * sy / 2.0, 0.0);
             let p = center + rotate_z(local, yaw);
             (p.x, p.y)
         })
@@ -218,11 +222,14 @@ mod tests {
         };
         let plot = TopDown {
             scene: Some(&scene),
-            path: vec![DVec3::new(-10.0, -10.0, 2.0), DVec3::new(10.0, 10.0, 2.0)],
+            path: vec![
+                Vector3::new(-10.0, -10.0, 2.0),
+                Vector3::new(10.0, 10.0, 2.0),
+            ],
             anchors: vec![],
             goals: vec![],
             success_radius_m: 5.0,
-            start: DVec3::new(-10.0, -10.0, 0.0),
+            start: Vector3::new(-10.0, -10.0, 0.0),
         };
         let rgb = plot.render().unwrap();
         // Bounds: centre (0, 0), half-side 10 + 8 = 18 m → 800 px / 36 m.

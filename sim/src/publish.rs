@@ -20,6 +20,7 @@
 
 use fly0_cloud::config::ZenohConfig;
 use fly0_edge::camera::Intrinsics;
+use fly0_edge::geometry::Componentwise;
 use fly0_edge::geometry::Pose;
 use fly0_edge::time::Nanos;
 use fly0_proto::keys::{self, KeyId, Sensor};
@@ -74,7 +75,7 @@ pub fn body_pose(pose: &Pose) -> BodyPose {
     let q = pose.rotation();
     BodyPose {
         translation_m: pose.translation().to_array(),
-        rotation_wxyz: [q.w, q.x, q.y, q.z],
+        rotation_wxyz: [q.w, q.i, q.j, q.k],
     }
 }
 
@@ -264,7 +265,7 @@ impl SensorSink for SensorPublisher {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::{DVec3, Vec3};
+    use nalgebra::Vector3;
 
     #[test]
     fn metres_become_millimetres_and_invalid_becomes_zero() {
@@ -284,7 +285,7 @@ mod tests {
 
     #[test]
     fn messages_carry_the_given_pose_and_the_data() {
-        let pose = Pose::from_position_yaw(DVec3::new(1.0, 2.0, 3.0), 0.5).unwrap();
+        let pose = Pose::from_position_yaw(Vector3::new(1.0, 2.0, 3.0), 0.5).unwrap();
         let frame = RgbdFrame {
             width: 2,
             height: 1,
@@ -310,11 +311,11 @@ mod tests {
         let header = m.world_from_body.unwrap();
         assert_eq!(header.translation_m, [1.0, 2.0, 3.0]);
         let q = pose.rotation();
-        assert_eq!(header.rotation_wxyz, [q.w, q.x, q.y, q.z]);
+        assert_eq!(header.rotation_wxyz, [q.w, q.i, q.j, q.k]);
 
         let scan = LidarScan {
             stamp: 5,
-            points_in_lidar: vec![Vec3::new(1.0, -2.0, 0.5)],
+            points_in_lidar: vec![Vector3::<f32>::new(1.0, -2.0, 0.5)],
             instance: vec![3],
             world_from_lidar: Pose::IDENTITY,
         };

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::mpsc;
 
-use glam::DVec3;
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::episode::Episode;
@@ -103,7 +103,7 @@ pub fn fly_episode(
         })?;
     let spec = FlightSpec {
         scene,
-        start_position_m: DVec3::from_array(episode.start.position_m),
+        start_position_m: Vector3::from(episode.start.position_m),
         start_yaw_rad: episode.start.yaw_deg.to_radians(),
         instruction: episode.instruction.clone(),
         time_budget_s: episode.time_budget_s,

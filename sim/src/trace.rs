@@ -8,7 +8,8 @@
 //! three primitive types is several times faster. The tests check both
 //! against each other on random rays.
 
-use glam::DVec3;
+use fly0_edge::geometry::Componentwise;
+use nalgebra::Vector3;
 
 use crate::geometry::{ray_box_turned, Aabb, Primitive};
 use crate::scene::{object_id, Scene, GROUND_ID};
@@ -24,7 +25,7 @@ const BINS: usize = 12;
 const TRAVERSAL_COST: f64 = 1.0;
 
 fn half_area(b: &Aabb) -> f64 {
-    let e = (b.max - b.min).max(DVec3::ZERO);
+    let e = (b.max - b.min).sup(&Vector3::zeros());
     e.x * e.y + e.y * e.z + e.z * e.x
 }
 
@@ -49,7 +50,7 @@ fn split_long_box(primitive: Primitive) -> Vec<Primitive> {
     if nx == 1 && ny == 1 {
         return vec![primitive];
     }
-    let half = DVec3::new(
+    let half = Vector3::new(
         half_extents.x / nx as f64,
         half_extents.y / ny as f64,
         half_extents.z,
@@ -57,7 +58,7 @@ fn split_long_box(primitive: Primitive) -> Vec<Primitive> {
     let mut out = Vec::with_capacity(nx * ny);
     for ix in 0..nx {
         for iy in 0..ny {
-            let local = DVec3::new(
+            let local = Vector3::new(
                 -half_extents.x + half.x * (2 * ix + 1) as f64,
                 -half_extents.y + half.y * (2 * iy + 1) as f64,
                 0.0,
@@ -78,7 +79,7 @@ pub struct SurfaceHit {
     /// Range along the unit ray (m).
     pub range_m: f64,
     /// Outward unit normal at the hit.
-    pub normal: DVec3,
+    pub normal: Vector3<f64>,
     /// Instance id ([`GROUND_ID`] for the ground, `object_id(i)` for object `i`).
     pub instance: u32,
     /// Surface colour (sRGB).
@@ -102,7 +103,7 @@ struct Item {
     frame: BoxFrame,
     bounds: Aabb,
     /// Bounding sphere: centre and radius.
-    sphere: (DVec3, f64),
+    sphere: (Vector3<f64>, f64),
     color: [u8; 3],
     instance: u32,
 }
@@ -156,7 +157,7 @@ impl Item {
             primitive,
             frame,
             bounds,
-            sphere: (bounds.center(), 0.5 * (bounds.max - bounds.min).length()),
+            sphere: (bounds.center(), 0.5 * (bounds.max - bounds.min).norm()),
             color,
             instance,
         }
@@ -165,9 +166,9 @@ impl Item {
     #[inline]
     fn hit(
         &self,
-        origin: DVec3,
-        dir: DVec3,
-        inv: DVec3,
+        origin: Vector3<f64>,
+        dir: Vector3<f64>,
+        inv: Vector3<f64>,
         t_max: f64,
     ) -> Option<crate::geometry::RayHit> {
         let Primitive::Box {
@@ -197,8 +198,8 @@ impl Item {
         let mut n = [0.0; 3];
         n[axis] = -inv_l[axis].signum();
         let normal = match self.frame {
-            BoxFrame::Swapped(s) => DVec3::new(-s * n[1], s * n[0], n[2]),
-            BoxFrame::Aligned(s) | BoxFrame::Turned(s, _) => DVec3::new(s * n[0], s * n[1], n[2]),
+            BoxFrame::Swapped(s) => Vector3::new(-s * n[1], s * n[0], n[2]),
+            BoxFrame::Aligned(s) | BoxFrame::Turned(s, _) => Vector3::new(s * n[0], s * n[1], n[2]),
         };
         Some(crate::geometry::RayHit { t: enter, normal })
     }
@@ -390,10 +391,14 @@ struct Nearest {
 impl Nearest {
     /// Starts a cast with the ground plane; `Err` with the hit when the
     /// origin is at or below the ground.
-    fn ground(origin: DVec3, dir: DVec3, max_range_m: f64) -> Result<Self, SurfaceHit> {
+    fn ground(
+        origin: Vector3<f64>,
+        dir: Vector3<f64>,
+        max_range_m: f64,
+    ) -> Result<Self, SurfaceHit> {
         let ground = |range_m| SurfaceHit {
             range_m,
-            normal: DVec3::Z,
+            normal: Vector3::z(),
             instance: GROUND_ID,
             color: GROUND_COLOR,
         };
@@ -416,7 +421,7 @@ impl Nearest {
 
     /// Keeps `item`'s hit if it is the nearest so far.
     #[inline]
-    fn offer(&mut self, item: &Item, origin: DVec3, dir: DVec3, inv: DVec3) {
+    fn offer(&mut self, item: &Item, origin: Vector3<f64>, dir: Vector3<f64>, inv: Vector3<f64>) {
         if let Some(hit) = item.hit(origin, dir, inv, self.limit) {
             if hit.t <= self.limit {
                 self.limit = hit.t;
@@ -434,12 +439,17 @@ impl Nearest {
 impl Snapshot<'_> {
     /// The first surface along the unit ray within `max_range_m`: objects
     /// and the ground plane. `None` is sky (or nothing within range).
-    pub fn cast(&self, origin: DVec3, dir: DVec3, max_range_m: f64) -> Option<SurfaceHit> {
+    pub fn cast(
+        &self,
+        origin: Vector3<f64>,
+        dir: Vector3<f64>,
+        max_range_m: f64,
+    ) -> Option<SurfaceHit> {
         let mut nearest = match Nearest::ground(origin, dir, max_range_m) {
             Ok(nearest) => nearest,
             Err(underground) => return Some(underground),
         };
-        let inv = DVec3::ONE / dir;
+        let inv = dir.map(|c| 1.0 / c);
         let tracer = self.tracer;
         if let Some(root) = tracer.nodes.first() {
             // Stack of (node, entry distance); a node is skipped when the
@@ -505,8 +515,8 @@ impl Snapshot<'_> {
     /// [`Snapshot::cast_among`] with this list as from [`Snapshot::cast`].
     pub fn cone_candidates(
         &self,
-        origin: DVec3,
-        axis: DVec3,
+        origin: Vector3<f64>,
+        axis: Vector3<f64>,
         half_angle_rad: f64,
         max_range_m: f64,
         out: &mut Vec<Candidate>,
@@ -516,9 +526,9 @@ impl Snapshot<'_> {
         // (cos(half + β) = cos h·cos β − sin h·sin β) to avoid acos.
         let half = half_angle_rad + 1e-9;
         let (sin_h, cos_h) = half.min(std::f64::consts::PI).sin_cos();
-        let touches = |center: DVec3, radius: f64| -> Option<f64> {
+        let touches = |center: Vector3<f64>, radius: f64| -> Option<f64> {
             let v = center - origin;
-            let d = v.length();
+            let d = v.norm();
             if d <= radius {
                 return Some(0.0);
             }
@@ -532,9 +542,9 @@ impl Snapshot<'_> {
                 return Some(d - radius);
             }
             let cos_limit = cos_h * cos_b - sin_h * sin_b;
-            (v.dot(axis) >= cos_limit * d).then_some(d - radius)
+            (v.dot(&axis) >= cos_limit * d).then_some(d - radius)
         };
-        let sphere_of = |b: &Aabb| (b.center(), 0.5 * (b.max - b.min).length());
+        let sphere_of = |b: &Aabb| (b.center(), 0.5 * (b.max - b.min).norm());
         let tracer = self.tracer;
         if !tracer.nodes.is_empty() {
             let mut stack: Vec<u32> = Vec::with_capacity(64);
@@ -582,8 +592,8 @@ impl Snapshot<'_> {
     pub fn cast_among(
         &self,
         candidates: &[Candidate],
-        origin: DVec3,
-        dir: DVec3,
+        origin: Vector3<f64>,
+        dir: Vector3<f64>,
         max_range_m: f64,
     ) -> Option<SurfaceHit> {
         self.cast_among_where(candidates, origin, dir, max_range_m, |_| true)
@@ -600,8 +610,8 @@ impl Snapshot<'_> {
     pub fn cast_among_where(
         &self,
         candidates: &[Candidate],
-        origin: DVec3,
-        dir: DVec3,
+        origin: Vector3<f64>,
+        dir: Vector3<f64>,
         max_range_m: f64,
         may_hit: impl Fn(usize) -> bool,
     ) -> Option<SurfaceHit> {
@@ -624,7 +634,7 @@ impl Snapshot<'_> {
             } else {
                 &self.tracer.items[c.index as usize]
             };
-            let inv = *inv.get_or_insert_with(|| DVec3::ONE / dir);
+            let inv = *inv.get_or_insert_with(|| dir.map(|c| 1.0 / c));
             nearest.offer(item, origin, dir, inv);
         }
         nearest.best
@@ -657,8 +667,8 @@ pub struct Candidate {
 
 /// The smallest half-angle (rad) of a cone around `axis` holding every
 /// unit direction in `dirs`.
-pub fn cone_half_angle(axis: DVec3, dirs: impl IntoIterator<Item = DVec3>) -> f64 {
-    let min_cos = dirs.into_iter().map(|d| d.dot(axis)).fold(1.0, f64::min);
+pub fn cone_half_angle(axis: Vector3<f64>, dirs: impl IntoIterator<Item = Vector3<f64>>) -> f64 {
+    let min_cos = dirs.into_iter().map(|d| d.dot(&axis)).fold(1.0, f64::min);
     min_cos.clamp(-1.0, 1.0).acos()
 }
 
@@ -680,16 +690,16 @@ mod tests {
             let mut candidates = Vec::new();
             for cone in 0..60 {
                 let snapshot = tracer.at(cone as f64 * 0.7);
-                let origin = DVec3::new(
+                let origin = Vector3::new(
                     rng.range(-20.0, 20.0),
                     rng.range(-15.0, 15.0),
                     rng.range(0.5, 8.0),
                 );
                 let axis =
-                    DVec3::new(rng.gaussian(), rng.gaussian(), 0.5 * rng.gaussian()).normalize();
-                let dirs: Vec<DVec3> = (0..40)
+                    Vector3::new(rng.gaussian(), rng.gaussian(), 0.5 * rng.gaussian()).normalize();
+                let dirs: Vec<Vector3<f64>> = (0..40)
                     .map(|_| {
-                        (axis + 0.08 * DVec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()))
+                        (axis + 0.08 * Vector3::new(rng.gaussian(), rng.gaussian(), rng.gaussian()))
                             .normalize()
                     })
                     .collect();

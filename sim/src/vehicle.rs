@@ -20,8 +20,9 @@
 //! The controller runs on the *estimated* state (what PX4's EKF believes,
 //! see [`crate::vio`]), the dynamics on the true one.
 
+use fly0_edge::geometry::Componentwise;
 use fly0_edge::geometry::Pose;
-use glam::{DQuat, DVec3};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use fly0_edge::px4::frames::wrap_pi;
 
@@ -32,11 +33,11 @@ pub const GRAVITY: f64 = 9.806_65;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PositionTarget {
     /// Position (m, ENU), NaN per axis when not controlled.
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// Velocity feed-forward or setpoint (m/s), NaN per axis when unset.
-    pub velocity: DVec3,
+    pub velocity: Vector3<f64>,
     /// Acceleration feed-forward (m/s²), NaN per axis when unset.
-    pub acceleration: DVec3,
+    pub acceleration: Vector3<f64>,
     /// Heading (rad, ENU), `None` to keep the current one.
     pub yaw_rad: Option<f64>,
     /// Yaw rate (rad/s), used when `yaw_rad` is `None`.
@@ -51,11 +52,11 @@ pub struct PositionTarget {
 
 impl PositionTarget {
     /// Hold at a position and heading with the vehicle's own limits.
-    pub fn hold(position: DVec3, yaw_rad: f64) -> Self {
+    pub fn hold(position: Vector3<f64>, yaw_rad: f64) -> Self {
         PositionTarget {
             position,
-            velocity: DVec3::NAN,
-            acceleration: DVec3::NAN,
+            velocity: Vector3::repeat(f64::NAN),
+            acceleration: Vector3::repeat(f64::NAN),
             yaw_rad: Some(yaw_rad),
             yaw_rate_rad_s: None,
             max_speed_xy_mps: f64::INFINITY,
@@ -126,13 +127,13 @@ impl Default for VehicleConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleState {
     /// Position (m, ENU).
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// Velocity (m/s, ENU).
-    pub velocity: DVec3,
+    pub velocity: Vector3<f64>,
     /// `world_from_body` rotation.
-    pub attitude: DQuat,
+    pub attitude: UnitQuaternion<f64>,
     /// Body angular rate (rad/s, FLU), from the attitude change.
-    pub angular_rate: DVec3,
+    pub angular_rate: Vector3<f64>,
     /// Collective specific thrust (m/s²).
     pub thrust: f64,
     /// Resting on the ground.
@@ -141,12 +142,12 @@ pub struct VehicleState {
 
 impl VehicleState {
     /// At rest on the ground at `position` facing `yaw_rad`.
-    pub fn at_rest(position: DVec3, yaw_rad: f64) -> Self {
+    pub fn at_rest(position: Vector3<f64>, yaw_rad: f64) -> Self {
         VehicleState {
-            position: DVec3::new(position.x, position.y, position.z.max(0.0)),
-            velocity: DVec3::ZERO,
-            attitude: DQuat::from_rotation_z(yaw_rad),
-            angular_rate: DVec3::ZERO,
+            position: Vector3::new(position.x, position.y, position.z.max(0.0)),
+            velocity: Vector3::zeros(),
+            attitude: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw_rad),
+            angular_rate: Vector3::zeros(),
             thrust: 0.0,
             landed: position.z <= 0.0,
         }
@@ -159,7 +160,7 @@ impl VehicleState {
 
     /// Heading (rad, ENU).
     pub fn yaw_rad(&self) -> f64 {
-        let f = self.attitude * DVec3::X;
+        let f = self.attitude * Vector3::x();
         f.y.atan2(f.x)
     }
 }
@@ -169,7 +170,7 @@ impl VehicleState {
 pub struct Vehicle {
     config: VehicleConfig,
     state: VehicleState,
-    vel_integral: DVec3,
+    vel_integral: Vector3<f64>,
     yaw_command: f64,
 }
 
@@ -188,7 +189,7 @@ impl Vehicle {
         Vehicle {
             config,
             state,
-            vel_integral: DVec3::ZERO,
+            vel_integral: Vector3::zeros(),
             yaw_command: yaw,
         }
     }
@@ -205,9 +206,15 @@ impl Vehicle {
 
     /// The acceleration the controller asks for, from the estimated
     /// position and velocity.
-    fn control(&mut self, dt: f64, target: &PositionTarget, est_p: DVec3, est_v: DVec3) -> DVec3 {
+    fn control(
+        &mut self,
+        dt: f64,
+        target: &PositionTarget,
+        est_p: Vector3<f64>,
+        est_v: Vector3<f64>,
+    ) -> Vector3<f64> {
         let c = self.config;
-        let mut vel_sp = DVec3::NAN;
+        let mut vel_sp = Vector3::repeat(f64::NAN);
         let p = target.position.to_array();
         let v_ff = target.velocity.to_array();
         let ep = est_p.to_array();
@@ -227,8 +234,8 @@ impl Vehicle {
         // Speed limits (PX4 limits the horizontal norm and z separately).
         let max_xy = c.max_speed[0].min(target.max_speed_xy_mps);
         if vel_sp.x.is_finite() && vel_sp.y.is_finite() {
-            let h = vel_sp.truncate();
-            let n = h.length();
+            let h = vel_sp.xy();
+            let n = h.norm();
             if n > max_xy {
                 let s = max_xy / n;
                 vel_sp.x *= s;
@@ -261,14 +268,14 @@ impl Vehicle {
                 acc[i] = ff;
             }
         }
-        self.vel_integral = DVec3::from_array(integral);
-        let mut acc = DVec3::from_array(acc);
+        self.vel_integral = Vector3::from(integral);
+        let mut acc = Vector3::from(acc);
         // Tilt limit: horizontal acceleration at most g·tan(tilt) (at hover
         // thrust), and the total thrust within the motors' range.
         let max_h = GRAVITY * c.max_tilt_rad.tan();
-        let h = acc.truncate();
-        if h.length() > max_h {
-            let s = max_h / h.length();
+        let h = acc.xy();
+        if h.norm() > max_h {
+            let s = max_h / h.norm();
             acc.x *= s;
             acc.y *= s;
         }
@@ -281,7 +288,12 @@ impl Vehicle {
     /// Advances the vehicle by `dt_s` under `demand`; `estimate` is what
     /// the autopilot believes (position, velocity, yaw), in the estimator's
     /// world frame.
-    pub fn step(&mut self, dt_s: f64, demand: &Demand, estimate: (DVec3, DVec3, f64)) {
+    pub fn step(
+        &mut self,
+        dt_s: f64,
+        demand: &Demand,
+        estimate: (Vector3<f64>, Vector3<f64>, f64),
+    ) {
         let c = self.config;
         let dt = dt_s.clamp(0.0, 0.1);
         if dt == 0.0 {
@@ -291,8 +303,8 @@ impl Vehicle {
         // Commanded thrust vector and yaw.
         let (thrust_dir_cmd, thrust_cmd) = match demand {
             Demand::Idle => {
-                self.vel_integral = DVec3::ZERO;
-                (DVec3::Z, 0.0)
+                self.vel_integral = Vector3::zeros();
+                (Vector3::z(), 0.0)
             }
             Demand::Track(target) => {
                 let acc = self.control(dt, target, est_p, est_v);
@@ -301,7 +313,7 @@ impl Vehicle {
                 // the turn (small) by using the heading difference.
                 let yaw_offset = wrap_pi(est_yaw - self.state.yaw_rad());
                 let acc_world = crate::geometry::rotate_z(acc, -yaw_offset);
-                let f = acc_world + DVec3::Z * GRAVITY;
+                let f = acc_world + Vector3::z() * GRAVITY;
                 let yaw_goal = match (target.yaw_rad, target.yaw_rate_rad_s) {
                     (Some(y), _) if y.is_finite() => y - yaw_offset,
                     (_, Some(rate)) if rate.is_finite() => self.yaw_command + rate * dt,
@@ -310,7 +322,7 @@ impl Vehicle {
                 let err = wrap_pi(yaw_goal - self.yaw_command);
                 let rate = (c.yaw_p * err).clamp(-c.max_yaw_rate_rad_s, c.max_yaw_rate_rad_s);
                 self.yaw_command = wrap_pi(self.yaw_command + rate * dt);
-                (f.normalize_or(DVec3::Z), f.length())
+                (f.try_normalize(0.0).unwrap_or(Vector3::z()), f.norm())
             }
         };
         if matches!(demand, Demand::Idle) {
@@ -318,27 +330,32 @@ impl Vehicle {
         }
         // First-order attitude and thrust response.
         let s = &mut self.state;
-        let body_z = s.attitude * DVec3::Z;
+        let body_z = s.attitude * Vector3::z();
         let alpha = (dt / c.attitude_tau_s).min(1.0);
-        let new_z = (body_z + (thrust_dir_cmd - body_z) * alpha).normalize_or(DVec3::Z);
+        let new_z = (body_z + (thrust_dir_cmd - body_z) * alpha)
+            .try_normalize(0.0)
+            .unwrap_or(Vector3::z());
         let beta = (dt / c.thrust_tau_s).min(1.0);
         s.thrust += (thrust_cmd.min(c.thrust_to_weight * GRAVITY) - s.thrust) * beta;
         // Attitude from the body z axis and the yaw command.
-        let heading = DVec3::new(self.yaw_command.cos(), self.yaw_command.sin(), 0.0);
-        let y_axis = new_z.cross(heading).normalize_or(DVec3::Y);
-        let x_axis = y_axis.cross(new_z);
-        let new_attitude =
-            DQuat::from_mat3(&glam::DMat3::from_cols(x_axis, y_axis, new_z)).normalize();
+        let heading = Vector3::new(self.yaw_command.cos(), self.yaw_command.sin(), 0.0);
+        let y_axis = new_z
+            .cross(&heading)
+            .try_normalize(0.0)
+            .unwrap_or(Vector3::y());
+        let x_axis = y_axis.cross(&new_z);
+        let new_attitude = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+            Matrix3::from_columns(&[x_axis, y_axis, new_z]),
+        ));
         let delta = s.attitude.conjugate() * new_attitude;
-        let (axis, angle) = delta.to_axis_angle();
-        s.angular_rate = if angle.is_finite() {
-            axis * (angle / dt)
-        } else {
-            DVec3::ZERO
+        // No axis when the attitude did not change: the rate is zero then.
+        s.angular_rate = match delta.axis_angle() {
+            Some((axis, angle)) if angle.is_finite() => axis.into_inner() * (angle / dt),
+            _ => Vector3::zeros(),
         };
         s.attitude = new_attitude;
         // Translation.
-        let acc = new_z * s.thrust - DVec3::Z * GRAVITY - s.velocity * c.drag_per_s;
+        let acc = new_z * s.thrust - Vector3::z() * GRAVITY - s.velocity * c.drag_per_s;
         s.velocity += acc * dt;
         s.position += s.velocity * dt;
         // Ground contact.
@@ -348,10 +365,10 @@ impl Vehicle {
                 s.velocity.z = 0.0;
             }
             if s.thrust < GRAVITY {
-                s.velocity = DVec3::ZERO;
+                s.velocity = Vector3::zeros();
                 s.landed = true;
                 // Resting on the ground levels the airframe.
-                s.attitude = DQuat::from_rotation_z(self.yaw_command);
+                s.attitude = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw_command);
             }
         } else if s.position.z > 0.05 {
             s.landed = false;
@@ -367,7 +384,7 @@ impl Vehicle {
 mod tests {
     use super::*;
 
-    fn truth(v: &Vehicle) -> (DVec3, DVec3, f64) {
+    fn truth(v: &Vehicle) -> (Vector3<f64>, Vector3<f64>, f64) {
         let s = v.state();
         (s.position, s.velocity, s.yaw_rad())
     }
@@ -384,14 +401,14 @@ mod tests {
     fn takes_off_and_holds_a_position() {
         let mut v = Vehicle::new(
             VehicleConfig::default(),
-            VehicleState::at_rest(DVec3::ZERO, 0.0),
+            VehicleState::at_rest(Vector3::zeros(), 0.0),
         );
         assert!(v.state().landed);
-        let goal = DVec3::new(5.0, -3.0, 4.0);
+        let goal = Vector3::new(5.0, -3.0, 4.0);
         fly(&mut v, PositionTarget::hold(goal, 1.0), 15.0);
         let s = v.state();
-        assert!((s.position - goal).length() < 0.05, "{:?}", s.position);
-        assert!(s.velocity.length() < 0.05);
+        assert!((s.position - goal).norm() < 0.05, "{:?}", s.position);
+        assert!(s.velocity.norm() < 0.05);
         assert!(!s.landed);
         assert!((wrap_pi(s.yaw_rad() - 1.0)).abs() < 0.01);
     }
@@ -400,20 +417,20 @@ mod tests {
     fn speed_limits_and_lag_are_respected() {
         let mut v = Vehicle::new(
             VehicleConfig::default(),
-            VehicleState::at_rest(DVec3::new(0.0, 0.0, 5.0), 0.0),
+            VehicleState::at_rest(Vector3::new(0.0, 0.0, 5.0), 0.0),
         );
         v.state.landed = false;
         v.state.thrust = GRAVITY;
         let dt = 1.0 / 250.0;
         let mut max_up: f64 = 0.0;
         let mut max_xy: f64 = 0.0;
-        let mut target = PositionTarget::hold(DVec3::new(100.0, 0.0, 30.0), 0.0);
+        let mut target = PositionTarget::hold(Vector3::new(100.0, 0.0, 30.0), 0.0);
         target.max_speed_xy_mps = 4.0;
         for i in 0..2500 {
             let est = truth(&v);
             v.step(dt, &Demand::Track(target), est);
             max_up = max_up.max(v.state().velocity.z);
-            max_xy = max_xy.max(v.state().velocity.truncate().length());
+            max_xy = max_xy.max(v.state().velocity.xy().norm());
             if i == 25 {
                 // 0.1 s in: still far from the commanded speed (lag).
                 assert!(v.state().velocity.x < 1.0);
@@ -428,12 +445,12 @@ mod tests {
     fn velocity_only_target_and_idle_falls() {
         let mut v = Vehicle::new(
             VehicleConfig::default(),
-            VehicleState::at_rest(DVec3::new(0.0, 0.0, 3.0), 0.0),
+            VehicleState::at_rest(Vector3::new(0.0, 0.0, 3.0), 0.0),
         );
         v.state.thrust = GRAVITY;
-        let mut target = PositionTarget::hold(DVec3::NAN, 0.0);
-        target.velocity = DVec3::new(1.0, 0.0, 0.0);
-        target.position = DVec3::new(f64::NAN, f64::NAN, 3.0);
+        let mut target = PositionTarget::hold(Vector3::repeat(f64::NAN), 0.0);
+        target.velocity = Vector3::new(1.0, 0.0, 0.0);
+        target.position = Vector3::new(f64::NAN, f64::NAN, 3.0);
         fly(&mut v, target, 8.0);
         assert!((v.state().velocity.x - 1.0).abs() < 0.05);
         assert!((v.state().position.z - 3.0).abs() < 0.1);
@@ -444,6 +461,6 @@ mod tests {
         }
         assert!(v.state().landed);
         assert_eq!(v.state().position.z, 0.0);
-        assert_eq!(v.state().velocity, DVec3::ZERO);
+        assert_eq!(v.state().velocity, Vector3::zeros());
     }
 }

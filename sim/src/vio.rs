@@ -12,7 +12,7 @@
 
 use fly0_edge::geometry::Pose;
 use fly0_edge::time::Nanos;
-use glam::{DQuat, DVec3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::geometry::rotate_z;
 use crate::rng::{hash_gaussian, Rng};
@@ -74,9 +74,9 @@ impl VioConfig {
 pub struct Vio {
     config: VioConfig,
     rng: Rng,
-    drift_position: DVec3,
+    drift_position: Vector3<f64>,
     drift_yaw: f64,
-    last_true: Option<DVec3>,
+    last_true: Option<Vector3<f64>>,
 }
 
 impl Vio {
@@ -85,25 +85,25 @@ impl Vio {
         Vio {
             rng: Rng::stream(config.seed, 0x0000_0000_0000_0710),
             config,
-            drift_position: DVec3::ZERO,
+            drift_position: Vector3::zeros(),
             drift_yaw: 0.0,
             last_true: None,
         }
     }
 
     /// Advances the drift by `dt_s` with the vehicle now at `true_position`.
-    pub fn advance(&mut self, dt_s: f64, true_position: DVec3) {
+    pub fn advance(&mut self, dt_s: f64, true_position: Vector3<f64>) {
         let c = self.config;
-        let moved = self.last_true.map_or(0.0, |p| (true_position - p).length());
+        let moved = self.last_true.map_or(0.0, |p| (true_position - p).norm());
         self.last_true = Some(true_position);
         let dt = dt_s.max(0.0);
         let sq = dt.sqrt();
-        let walk = DVec3::new(
+        let walk = Vector3::new(
             c.walk_xy_m_per_sqrt_s * sq * self.rng.gaussian(),
             c.walk_xy_m_per_sqrt_s * sq * self.rng.gaussian(),
             c.walk_z_m_per_sqrt_s * sq * self.rng.gaussian(),
         );
-        let distance = DVec3::new(
+        let distance = Vector3::new(
             self.rng.gaussian(),
             self.rng.gaussian(),
             0.5 * self.rng.gaussian(),
@@ -114,30 +114,31 @@ impl Vio {
     }
 
     /// The current drift: position offset (m) and yaw offset (rad).
-    pub fn drift(&self) -> (DVec3, f64) {
+    pub fn drift(&self) -> (Vector3<f64>, f64) {
         (self.drift_position, self.drift_yaw)
     }
 
     /// A world point as the estimator sees it (no white noise).
-    pub fn estimate_point(&self, p_world: DVec3) -> DVec3 {
+    pub fn estimate_point(&self, p_world: Vector3<f64>) -> Vector3<f64> {
         rotate_z(p_world, self.drift_yaw) + self.drift_position
     }
 
     /// The true world point the estimator calls `p_estimated` (the inverse
     /// of [`Vio::estimate_point`]): how a metric evaluator brings the
     /// edge's anchors back into the ground-truth frame.
-    pub fn true_point(&self, p_estimated: DVec3) -> DVec3 {
+    pub fn true_point(&self, p_estimated: Vector3<f64>) -> Vector3<f64> {
         rotate_z(p_estimated - self.drift_position, -self.drift_yaw)
     }
 
     /// A world vector (velocity) as the estimator sees it.
-    pub fn estimate_vector(&self, v_world: DVec3) -> DVec3 {
+    pub fn estimate_vector(&self, v_world: Vector3<f64>) -> Vector3<f64> {
         rotate_z(v_world, self.drift_yaw)
     }
 
     /// The drifted pose without white noise (what the controller uses).
     pub fn estimate(&self, world_from_body: &Pose) -> Pose {
-        let rotation = DQuat::from_rotation_z(self.drift_yaw) * world_from_body.rotation();
+        let rotation = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.drift_yaw)
+            * world_from_body.rotation();
         Pose::new(self.estimate_point(world_from_body.translation()), rotation)
             .unwrap_or(*world_from_body)
     }
@@ -148,7 +149,7 @@ impl Vio {
         let base = self.estimate(world_from_body);
         let s = self.config.seed;
         let k = stamp as u64;
-        let n = DVec3::new(
+        let n = Vector3::new(
             hash_gaussian(s, k, 1, 0x7610),
             hash_gaussian(s, k, 2, 0x7610),
             hash_gaussian(s, k, 3, 0x7610),
@@ -156,7 +157,7 @@ impl Vio {
         let yaw = self.config.yaw_noise_rad * hash_gaussian(s, k, 4, 0x7610);
         Pose::new(
             base.translation() + n,
-            DQuat::from_rotation_z(yaw) * base.rotation(),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * base.rotation(),
         )
         .unwrap_or(base)
     }
@@ -175,23 +176,20 @@ mod tests {
         });
         for i in 0..=10_000 {
             let t = f64::from(i) * 0.01;
-            still.advance(0.01, DVec3::new(0.0, 0.0, 2.0));
-            flying.advance(0.01, DVec3::new(t * 2.0, 0.0, 2.0));
+            still.advance(0.01, Vector3::new(0.0, 0.0, 2.0));
+            flying.advance(0.01, Vector3::new(t * 2.0, 0.0, 2.0));
         }
         // 100 s; the flyer covered 200 m.
         let (p_still, _) = still.drift();
         let (p_fly, yaw_fly) = flying.drift();
-        assert!(
-            p_still.length() > 0.01 && p_still.length() < 0.5,
-            "{p_still}"
-        );
-        assert!(p_fly.length() > 0.05 && p_fly.length() < 3.0, "{p_fly}");
+        assert!(p_still.norm() > 0.01 && p_still.norm() < 0.5, "{p_still}");
+        assert!(p_fly.norm() > 0.05 && p_fly.norm() < 3.0, "{p_fly}");
         assert!(yaw_fly.abs() < 0.3);
-        let truth = Pose::from_position_yaw(DVec3::new(200.0, 0.0, 2.0), 0.0).expect("pose");
+        let truth = Pose::from_position_yaw(Vector3::new(200.0, 0.0, 2.0), 0.0).expect("pose");
         let est = flying.estimate(&truth);
-        assert!((est.translation() - truth.translation()).length() > 0.01);
+        assert!((est.translation() - truth.translation()).norm() > 0.01);
         let back = flying.true_point(est.translation());
-        assert!((back - truth.translation()).length() < 1e-9, "{back}");
+        assert!((back - truth.translation()).norm() < 1e-9, "{back}");
         let m1 = flying.measure(&truth, 5);
         assert_eq!(m1, flying.measure(&truth, 5));
         assert_ne!(m1, flying.measure(&truth, 6));
@@ -200,9 +198,9 @@ mod tests {
     #[test]
     fn perfect_vio_is_the_truth() {
         let mut vio = Vio::new(VioConfig::perfect());
-        vio.advance(1.0, DVec3::ZERO);
-        vio.advance(1.0, DVec3::new(5.0, 0.0, 0.0));
-        let truth = Pose::from_position_yaw(DVec3::new(5.0, 1.0, 2.0), 0.7).expect("pose");
+        vio.advance(1.0, Vector3::zeros());
+        vio.advance(1.0, Vector3::new(5.0, 0.0, 0.0));
+        let truth = Pose::from_position_yaw(Vector3::new(5.0, 1.0, 2.0), 0.7).expect("pose");
         assert_eq!(vio.measure(&truth, 9), truth);
     }
 }

@@ -16,7 +16,7 @@
 
 use fly0_edge::geometry::Pose;
 use fly0_edge::time::{secs, Nanos};
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use crate::autopilot::{Autopilot, AutopilotConfig, VehicleView};
 use crate::camera::{render, CameraConfig, RgbdFrame};
@@ -49,7 +49,7 @@ pub struct WorldConfig {
     /// Autopilot.
     pub autopilot: AutopilotConfig,
     /// Where the vehicle starts, on the ground (m, ENU).
-    pub start_position_m: DVec3,
+    pub start_position_m: Vector3<f64>,
     /// Its heading at the start (rad, ENU).
     pub start_yaw_rad: f64,
     /// Seed for every noise source (overrides the sensors' own seeds).
@@ -68,7 +68,7 @@ impl Default for WorldConfig {
             vio: VioConfig::default(),
             vehicle: VehicleConfig::default(),
             autopilot: AutopilotConfig::default(),
-            start_position_m: DVec3::ZERO,
+            start_position_m: Vector3::zeros(),
             start_yaw_rad: std::f64::consts::FRAC_PI_2,
             seed: 0,
         }
@@ -283,14 +283,14 @@ impl World {
             dt_s,
             &demand,
             (view.position, view.velocity, {
-                let f = view.attitude * DVec3::X;
+                let f = view.attitude * Vector3::x();
                 f.y.atan2(f.x)
             }),
         );
         self.now += self.dt;
         let state = *self.vehicle.state();
         self.vio.advance(dt_s, state.position);
-        self.metrics.path_length_m += (state.position - before).length();
+        self.metrics.path_length_m += (state.position - before).norm();
         let clearance = self.collision.clearance(
             state.position,
             self.config.vehicle.body_radius_m,

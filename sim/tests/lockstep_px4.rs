@@ -13,7 +13,7 @@ use fly0_edge::time::{secs, Nanos};
 use fly0_sim::scene::{Class, Scene, SceneKind, SceneObject};
 use fly0_sim::vio::VioConfig;
 use fly0_sim::world::{World, WorldConfig};
-use glam::DVec3;
+use nalgebra::Vector3;
 
 /// A yard with a building east, a tree north and a walker: obstacles near
 /// the flight, none on its path.
@@ -123,10 +123,11 @@ fn fly(vio: VioConfig) -> Harness {
         FlightMode::Position(fly0_edge::px4::PositionSubMode::Position)
     );
     assert!(!state.armed);
-    assert!(state.position_enu.length() < 0.1);
+    assert!(state.position_enu.norm() < 0.1);
     // Hover 3 m above the start, then start offboard (stream ≥ 1.1 s, OFFBOARD, arm).
     let now = h.now();
-    let hover = Setpoint::hold(DVec3::new(0.0, 0.0, 3.0), std::f64::consts::FRAC_PI_2).expect("sp");
+    let hover =
+        Setpoint::hold(Vector3::new(0.0, 0.0, 3.0), std::f64::consts::FRAC_PI_2).expect("sp");
     h.session.set_setpoint(now, hover);
     let start = Sequence::StartOffboard(StartOrder::OffboardThenArm);
     h.session.start_sequence(now, start).expect("start");
@@ -140,7 +141,7 @@ fn fly(vio: VioConfig) -> Harness {
         fly0_sim::autopilot::Mode::Offboard
     );
     // Fly to a point 8 m east, 4 m north, 4 m up, streaming at 50 Hz.
-    let goal = DVec3::new(8.0, 4.0, 4.0);
+    let goal = Vector3::new(8.0, 4.0, 4.0);
     let end = h.now() + secs(12.0);
     while h.now() < end {
         let now = h.now();
@@ -152,7 +153,7 @@ fn fly(vio: VioConfig) -> Harness {
     }
     let reported = h.session.vehicle_state().expect("state");
     assert!(
-        (reported.position_enu - goal).length() < 0.15,
+        (reported.position_enu - goal).norm() < 0.15,
         "reported {}",
         reported.position_enu
     );
@@ -191,7 +192,7 @@ fn edge_session_flies_the_vehicle_offboard_and_lands() {
     let h = fly(VioConfig::perfect());
     let truth = h.world.vehicle().position;
     assert!(
-        (truth.truncate() - DVec3::new(8.0, 4.0, 0.0).truncate()).length() < 0.3,
+        (truth.xy() - Vector3::new(8.0, 4.0, 0.0).xy()).norm() < 0.3,
         "{truth}"
     );
     let m = h.world.metrics();
@@ -218,7 +219,7 @@ fn with_vio_drift_truth_and_belief_differ_and_runs_are_deterministic() {
     assert_eq!(a.wire_log, b.wire_log, "same seed, same bytes");
     assert_eq!(a.world.vehicle(), b.world.vehicle());
     let (drift, _) = a.world.vio().drift();
-    assert!(drift.length() > 1e-3, "{drift}");
+    assert!(drift.norm() > 1e-3, "{drift}");
 }
 
 #[test]
@@ -240,13 +241,13 @@ fn auto_takeoff_then_offboard_then_rtl() {
     });
     assert!((h.world.vehicle().position.z - 2.5).abs() < 0.3);
     let now = h.now();
-    let sp = Setpoint::hold(DVec3::new(-3.0, 2.0, 3.0), 1.0).expect("sp");
+    let sp = Setpoint::hold(Vector3::new(-3.0, 2.0, 3.0), 1.0).expect("sp");
     h.session.set_setpoint(now, sp);
     let start = Sequence::StartOffboard(StartOrder::ArmThenOffboard);
     h.session.start_sequence(now, start).expect("offboard");
     h.run_until(5.0, "offboard", |h| h.sequence_ok(start));
     h.run_for(6.0);
-    assert!((h.world.vehicle().position - DVec3::new(-3.0, 2.0, 3.0)).length() < 0.2);
+    assert!((h.world.vehicle().position - Vector3::new(-3.0, 2.0, 3.0)).norm() < 0.2);
     // Stop streaming: PX4 holds after 1 s (offboard loss).
     h.session.stop_setpoints();
     h.run_for(1.5);
@@ -256,7 +257,7 @@ fn auto_takeoff_then_offboard_then_rtl() {
     h.session.send_command(now, Command::ReturnToLaunch);
     h.run_until(40.0, "home and disarmed", |h| !h.world.autopilot().armed());
     let p = h.world.vehicle().position;
-    assert!(p.truncate().length() < 0.6, "{p}");
+    assert!(p.xy().norm() < 0.6, "{p}");
     assert!(h.world.metrics().min_clearance_m > 0.3);
 }
 
@@ -268,7 +269,7 @@ fn flying_into_the_building_is_detected_as_a_collision() {
     });
     let now = h.now();
     // The building's west face is at x = 13 m, 2 m high setpoint behind it.
-    let through = Setpoint::hold(DVec3::new(20.0, 4.0, 3.0), 0.0).expect("sp");
+    let through = Setpoint::hold(Vector3::new(20.0, 4.0, 3.0), 0.0).expect("sp");
     h.session.set_setpoint(now, through);
     let start = Sequence::StartOffboard(StartOrder::OffboardThenArm);
     h.session.start_sequence(now, start).expect("start");

@@ -28,6 +28,7 @@ use fly0_sim::realtime::{run_with_sink, RealtimeOptions, SensorSink};
 use fly0_sim::scene::generate::generate;
 use fly0_sim::scene::SceneKind;
 use fly0_sim::world::{StepOutput, World, WorldConfig};
+use nalgebra::Vector3;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
@@ -75,11 +76,7 @@ fn take(sub: &Sub, n: usize, deadline: Instant) -> Vec<Vec<u8>> {
 
 fn pose_of(b: &BodyPose) -> Pose {
     let [w, x, y, z] = b.rotation_wxyz;
-    Pose::new(
-        glam::DVec3::from_array(b.translation_m),
-        glam::DQuat::from_xyzw(x, y, z, w),
-    )
-    .unwrap()
+    Pose::from_xyzw(Vector3::from(b.translation_m), [x, y, z, w]).unwrap()
 }
 
 /// What the world held at each published step: the estimate the header
@@ -228,9 +225,9 @@ fn realtime_loop_publishes_frames_scans_and_vio_with_the_estimated_pose() {
         }
         assert!(valid > 0, "a street frame has valid depth");
         let header = pose_of(&m.world_from_body.unwrap());
-        assert!((header.translation() - believed.translation()).length() < 1e-9);
-        assert!(header.rotation().angle_between(believed.rotation()) < 1e-9);
-        if (header.translation() - truth.translation()).length() > 0.01 {
+        assert!((header.translation() - believed.translation()).norm() < 1e-9);
+        assert!(header.rotation().angle_to(&believed.rotation()) < 1e-9);
+        if (header.translation() - truth.translation()).norm() > 0.01 {
             drifted += 1;
         }
     }
@@ -243,7 +240,7 @@ fn realtime_loop_publishes_frames_scans_and_vio_with_the_estimated_pose() {
         assert_eq!(m.stamp_nanos, *stamp);
         assert_eq!(m.points.len(), *n);
         let header = pose_of(&m.world_from_body.unwrap());
-        assert!((header.translation() - believed.translation()).length() < 1e-9);
+        assert!((header.translation() - believed.translation()).norm() < 1e-9);
     }
     // VIO poses are sent with the drop policy; on loopback they arrive.
     // They were sent between the frames and scans already received: a short

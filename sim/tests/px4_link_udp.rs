@@ -16,7 +16,7 @@ use fly0_sim::realtime::{run, RealtimeOptions};
 use fly0_sim::scene::{Scene, SceneKind};
 use fly0_sim::vio::VioConfig;
 use fly0_sim::world::{World, WorldConfig};
-use glam::DVec3;
+use nalgebra::Vector3;
 
 fn wait_for(link: &Px4Link, timeout: Duration, what: &str, mut pred: impl FnMut(&Event) -> bool) {
     let deadline = Instant::now() + timeout;
@@ -100,7 +100,7 @@ fn px4_link_takes_off_flies_offboard_and_lands_over_udp() {
     wait_state(&link, Duration::from_secs(15), "hold at 2.5 m", |s| {
         s.mode == FlightMode::Auto(AutoSubMode::Loiter) && s.position_enu.z > 2.2
     });
-    let goal = DVec3::new(3.0, -2.0, 3.5);
+    let goal = Vector3::new(3.0, -2.0, 3.5);
     link.set_setpoint(Setpoint::hold(goal, 0.0).expect("setpoint"));
     let start = Sequence::StartOffboard(StartOrder::ArmThenOffboard);
     link.start_sequence(start).expect("offboard");
@@ -108,7 +108,7 @@ fn px4_link_takes_off_flies_offboard_and_lands_over_udp() {
         matches!(e, Event::SequenceFinished { result: Ok(()), .. })
     });
     wait_state(&link, Duration::from_secs(15), "at the goal", |s| {
-        s.mode == FlightMode::Offboard && (s.position_enu - goal).length() < 0.2
+        s.mode == FlightMode::Offboard && (s.position_enu - goal).norm() < 0.2
     });
     // Telemetry rate: LOCAL_POSITION_NED refreshes the stamp at ≥ 30 Hz.
     let mut stamps = Vec::new();

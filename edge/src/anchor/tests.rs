@@ -15,12 +15,12 @@ fn bbox() -> PixelBox {
 fn candidate(x: f64, weight: f64, confidence: f64, stamp: Nanos) -> Candidate {
     // The object 2 m beyond its goal, as for `front`.
     Candidate {
-        position: DVec3::new(x, 0.0, 2.0),
-        object: DVec3::new(x, 2.0, 2.0),
+        position: Vector3::new(x, 0.0, 2.0),
+        object: Vector3::new(x, 2.0, 2.0),
         weight,
         confidence,
         bbox: bbox(),
-        viewpoint: DVec3::new(0.0, -10.0, 2.0),
+        viewpoint: Vector3::new(0.0, -10.0, 2.0),
         stamp,
     }
 }
@@ -47,7 +47,10 @@ fn anchor_x(memory: &AnchorMemory) -> f64 {
 #[test]
 fn first_candidate_becomes_the_anchor() {
     let memory = memory_at(5.0);
-    assert_eq!(memory.anchor().unwrap().position, DVec3::new(5.0, 0.0, 2.0));
+    assert_eq!(
+        memory.anchor().unwrap().position,
+        Vector3::new(5.0, 0.0, 2.0)
+    );
     assert_eq!(memory.anchor().unwrap().refreshed_at, 0);
 }
 
@@ -165,7 +168,7 @@ fn a_second_viewpoint_confirms_after_the_chain_is_broken() {
     memory.note_rejected_update();
     // From 1.2 m away (≥ 1 m baseline) it confirms.
     let mut moved = candidate(8.5, 0.5, 0.55, 3 * SEC);
-    moved.viewpoint += DVec3::new(1.2, 0.0, 0.0);
+    moved.viewpoint += Vector3::new(1.2, 0.0, 0.0);
     assert_eq!(
         memory.update(moved),
         AnchorDecision::Confirmed {
@@ -181,7 +184,7 @@ fn a_short_motion_is_not_a_second_viewpoint() {
     memory.update(candidate(8.0, 0.5, 0.55, SEC));
     memory.note_rejected_update();
     let mut moved = candidate(8.5, 0.5, 0.55, 2 * SEC);
-    moved.viewpoint += DVec3::new(0.9, 0.0, 0.0);
+    moved.viewpoint += Vector3::new(0.9, 0.0, 0.0);
     assert!(matches!(
         memory.update(moved),
         AnchorDecision::Tentative { .. }
@@ -194,7 +197,7 @@ fn unconfirmed_tentatives_expire() {
     memory.update(candidate(8.0, 0.5, 0.55, SEC));
     memory.note_rejected_update();
     let mut moved = candidate(8.2, 0.5, 0.55, 12 * SEC);
-    moved.viewpoint += DVec3::new(2.0, 0.0, 0.0);
+    moved.viewpoint += Vector3::new(2.0, 0.0, 0.0);
     assert!(
         matches!(memory.update(moved), AnchorDecision::Tentative { .. }),
         "expired after 10 s"
@@ -326,13 +329,13 @@ fn the_repeated_test_compares_objects_not_goals() {
     // same object: not repeated.
     let mut memory = memory_at(0.0);
     let mut moved = candidate(3.0, 0.9, 0.9, SEC);
-    moved.object = DVec3::new(0.0, 2.0, 2.0);
+    moved.object = Vector3::new(0.0, 2.0, 2.0);
     memory.update(moved);
     assert!(!memory.repeated());
     // Goals together but objects 2 m apart: repeated.
     let mut memory = memory_at(0.0);
     let mut other = candidate(0.0, 0.9, 0.9, SEC);
-    other.object = DVec3::new(2.0, 2.0, 2.0);
+    other.object = Vector3::new(2.0, 2.0, 2.0);
     memory.update(other);
     assert!(memory.repeated());
 }
@@ -347,14 +350,14 @@ proptest! {
     ) {
         let mut memory = AnchorMemory::new(AnchorConfig::default());
         let mut first = candidate(0.0, 0.9, 0.9, 0);
-        first.position = DVec3::from_array(start);
+        first.position = Vector3::from(start);
         memory.update(first);
         let mut next = candidate(0.0, weight, confidence, SEC);
-        next.position = DVec3::from_array(target);
+        next.position = Vector3::from(target);
         let before = memory.anchor().unwrap().position;
-        let residual = (next.position - before).length();
+        let residual = (next.position - before).norm();
         let decision = memory.update(next);
-        let moved = (memory.anchor().unwrap().position - before).length();
+        let moved = (memory.anchor().unwrap().position - before).norm();
         match decision {
             AnchorDecision::Fused { alpha, .. } => {
                 prop_assert!((0.2..=0.8).contains(&alpha));

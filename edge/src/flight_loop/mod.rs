@@ -49,7 +49,7 @@ use fly0_proto::cloud_to_edge::{GroundingReply, Outcome};
 use fly0_proto::edge_to_cloud::GroundingQuery;
 use fly0_proto::keys::KeyId;
 use fly0_proto::sensors::{CameraMessage, LidarMessage, PoseMessage};
-use glam::DVec3;
+use nalgebra::Vector3;
 use serde::Deserialize;
 
 use crate::mission::Mode;
@@ -860,7 +860,7 @@ impl FlightLoop {
                 self.last_planned_at = Some(trajectory.planned_at());
                 // Sampled every 0.1 s: enough for a line in Foxglove.
                 let (start, end) = (trajectory.start(), trajectory.end());
-                let points: Vec<DVec3> = (0..2000)
+                let points: Vec<Vector3<f64>> = (0..2000)
                     .map(|i| start + i * 100_000_000)
                     .take_while(|t| *t <= end)
                     .map(|t| trajectory.sample(t).position)

@@ -6,7 +6,7 @@
 use std::io::{Seek, Write};
 
 use fly0_proto::Grounding;
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use crate::geometry::Pose;
 use crate::interface::UpdateReport;
@@ -65,14 +65,14 @@ pub enum Record {
         /// Edge clock (ns).
         stamp: Nanos,
         /// Sampled positions.
-        points: Vec<DVec3>,
+        points: Vec<Vector3<f64>>,
     },
     /// The occupied voxels' centres (world ENU, m).
     Map {
         /// Edge clock (ns).
         stamp: Nanos,
         /// Voxel centres.
-        points: Vec<DVec3>,
+        points: Vec<Vector3<f64>>,
     },
     /// The body pose PX4 reports.
     Pose {

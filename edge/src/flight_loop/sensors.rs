@@ -10,8 +10,9 @@
 //! * Depth arrives in millimetres with 0 as invalid and leaves as metres
 //!   with NaN as invalid.
 
+use crate::geometry::Componentwise;
 use fly0_proto::sensors::{BodyPose, CameraMessage, LidarMessage};
-use glam::{DQuat, DVec3, Vec3};
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::camera::Intrinsics;
@@ -41,19 +42,16 @@ pub enum SensorInputError {
 /// geometry type checks again with its own tolerance).
 pub fn pose_of(body: &BodyPose) -> Result<Pose, SensorInputError> {
     let [w, x, y, z] = body.rotation_wxyz;
-    Pose::new(
-        DVec3::from_array(body.translation_m),
-        DQuat::from_xyzw(x, y, z, w),
-    )
-    .map_err(|e| SensorInputError::Pose(e.to_string()))
+    Pose::from_xyzw(Vector3::from(body.translation_m), [x, y, z, w])
+        .map_err(|e| SensorInputError::Pose(e.to_string()))
 }
 
 /// [`Pose`] → header pose.
 pub fn body_pose(pose: &Pose) -> BodyPose {
-    let q = pose.rotation();
+    let [x, y, z, w] = pose.rotation_xyzw();
     BodyPose {
         translation_m: pose.translation().to_array(),
-        rotation_wxyz: [q.w, q.x, q.y, q.z],
+        rotation_wxyz: [w, x, y, z],
     }
 }
 
@@ -139,7 +137,7 @@ pub fn camera_frame(
 #[derive(Debug, Clone, PartialEq)]
 pub struct LidarInput {
     /// Returns in the LiDAR frame (m).
-    pub points_in_lidar: Vec<Vec3>,
+    pub points_in_lidar: Vec<Vector3<f32>>,
     /// The body pose at the scan.
     pub world_from_body: Pose,
     /// Receive time (edge clock).
@@ -158,7 +156,7 @@ pub fn lidar_input(
         points_in_lidar: message
             .points
             .iter()
-            .map(|p| Vec3::from_array(*p))
+            .map(|p| Vector3::<f32>::from(*p))
             .collect(),
         world_from_body,
         stamp: received,
@@ -188,7 +186,7 @@ mod tests {
     }
 
     fn yawed(x: f64, yaw: f64) -> Pose {
-        Pose::from_position_yaw(DVec3::new(x, 2.0, 3.0), yaw).unwrap()
+        Pose::from_position_yaw(Vector3::new(x, 2.0, 3.0), yaw).unwrap()
     }
 
     #[test]
@@ -217,7 +215,7 @@ mod tests {
         assert_eq!((k.width, k.height), (3, 2));
         // The header's pose wins over the fallback estimate.
         let p = frame.world_from_body;
-        assert!((p.translation() - header.translation()).length() < 1e-12);
+        assert!((p.translation() - header.translation()).norm() < 1e-12);
         assert!((p.yaw_rad() - 0.7).abs() < 1e-12);
     }
 
@@ -252,8 +250,8 @@ mod tests {
     fn pose_round_trips_through_the_header() {
         let p = yawed(-3.0, 2.5);
         let back = pose_of(&body_pose(&p)).unwrap();
-        assert!((back.translation() - p.translation()).length() < 1e-12);
-        assert!(back.rotation().angle_between(p.rotation()) < 1e-9);
+        assert!((back.translation() - p.translation()).norm() < 1e-12);
+        assert!(back.rotation().angle_to(&p.rotation()) < 1e-9);
     }
 
     #[test]
@@ -280,9 +278,12 @@ mod tests {
         assert_eq!(input.stamp, 9);
         assert_eq!(
             input.points_in_lidar,
-            vec![Vec3::new(1.0, 2.0, 3.0), Vec3::new(-0.5, 0.0, 10.0)]
+            vec![
+                Vector3::<f32>::new(1.0, 2.0, 3.0),
+                Vector3::<f32>::new(-0.5, 0.0, 10.0)
+            ]
         );
-        assert!((input.world_from_body.translation() - header.translation()).length() < 1e-12);
+        assert!((input.world_from_body.translation() - header.translation()).norm() < 1e-12);
         let no_pose = LidarMessage {
             world_from_body: None,
             ..scan

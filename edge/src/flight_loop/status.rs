@@ -14,6 +14,7 @@
 //! `pilot` is the pilot's own [`PilotStatus`] (null before the first
 //! mission); `vehicle` is null before PX4's first complete telemetry.
 
+use crate::geometry::Componentwise;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use serde::{Deserialize, Serialize};

@@ -6,21 +6,21 @@ use crate::geometry::Pose;
 use crate::lift::DepthFrame;
 use crate::occupancy::{OccupancyConfig, OccupancyMap, VoxelState};
 use fly0_proto::ImageSize;
-use glam::{DQuat, Vec3};
+use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
 
 const W: u32 = 896;
-const UAV: DVec3 = DVec3::new(0.0, 0.0, 2.0);
+const UAV: Vector3<f64> = Vector3::new(0.0, 0.0, 2.0);
 
 /// An axis-aligned box obstacle.
 #[derive(Debug, Clone, Copy)]
 struct Block {
-    min: DVec3,
-    max: DVec3,
+    min: Vector3<f64>,
+    max: Vector3<f64>,
 }
 
 /// Distance along a unit ray to a block, if hit (slab test).
-fn hit(block: &Block, origin: DVec3, dir: DVec3) -> Option<f64> {
+fn hit(block: &Block, origin: Vector3<f64>, dir: Vector3<f64>) -> Option<f64> {
     let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
     for axis in 0..3 {
         let (o, d) = (origin[axis], dir[axis]);
@@ -40,12 +40,12 @@ fn hit(block: &Block, origin: DVec3, dir: DVec3) -> Option<f64> {
 
 /// A LiDAR sweep from `origin` over a ground plane and blocks (1° steps,
 /// −30° to +60° elevation), points in a world-aligned sensor frame.
-fn sweep(blocks: &[Block], origin: DVec3) -> Vec<Vec3> {
+fn sweep(blocks: &[Block], origin: Vector3<f64>) -> Vec<Vector3<f32>> {
     let mut points = Vec::new();
     for el in -30..=60 {
         for az in 0..360 {
             let (el, az) = (f64::from(el).to_radians(), f64::from(az).to_radians());
-            let dir = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
             let ground = (dir.z < 0.0).then(|| -origin.z / dir.z);
             let nearest = blocks
                 .iter()
@@ -53,7 +53,7 @@ fn sweep(blocks: &[Block], origin: DVec3) -> Vec<Vec3> {
                 .chain(ground)
                 .fold(f64::INFINITY, f64::min);
             if nearest < 30.0 {
-                points.push((dir * nearest).as_vec3());
+                points.push((dir * nearest).map(|c| c as f32));
             }
         }
     }
@@ -62,7 +62,7 @@ fn sweep(blocks: &[Block], origin: DVec3) -> Vec<Vec3> {
 
 fn mapped(blocks: &[Block]) -> OccupancyMap {
     let mut map = OccupancyMap::new(OccupancyConfig::default()).unwrap();
-    let lidar = Pose::new(UAV, DQuat::IDENTITY).unwrap();
+    let lidar = Pose::new(UAV, UnitQuaternion::identity()).unwrap();
     map.insert_scan(&sweep(blocks, UAV), &lidar, 0).unwrap();
     map
 }
@@ -70,8 +70,8 @@ fn mapped(blocks: &[Block]) -> OccupancyMap {
 /// A block 9–11 m east of the UAV, 2 m wide, 3 m tall.
 fn car() -> Block {
     Block {
-        min: DVec3::new(9.0, -1.0, 0.0),
-        max: DVec3::new(11.0, 1.0, 3.0),
+        min: Vector3::new(9.0, -1.0, 0.0),
+        max: Vector3::new(11.0, 1.0, 3.0),
     }
 }
 
@@ -88,7 +88,7 @@ fn intrinsics() -> Intrinsics {
 
 /// Forward-looking camera at the body origin.
 fn body_from_camera() -> Pose {
-    forward_camera_mount(DVec3::ZERO).unwrap()
+    forward_camera_mount(Vector3::zeros()).unwrap()
 }
 
 fn plane(depth_m: f32) -> DepthFrame {
@@ -150,15 +150,15 @@ fn front_of_an_object_is_accepted_at_the_hand_computed_goal() {
     assert_eq!(report.outcome.kind(), "accepted", "{report:?}");
     // g_obj = camera + 9 m forward = (9, 0, 2); front = +2 e_vis = (7, 0, 2).
     let lifted = report.lifted[0];
-    assert!((lifted.object_world - DVec3::new(9.0, 0.0, 2.0)).length() < 2e-3);
+    assert!((lifted.object_world - Vector3::new(9.0, 0.0, 2.0)).norm() < 2e-3);
     let raw = report.raw_target.unwrap();
-    assert!((raw - DVec3::new(7.0, 0.0, 2.0)).length() < 2e-3);
+    assert!((raw - Vector3::new(7.0, 0.0, 2.0)).norm() < 2e-3);
     // The 120 px box at 9 m with f = 448 px: 60 · 9 / 448 m to each side.
     assert!((lifted.half_width_m - 60.0 * 9.0 / 448.0).abs() < 2e-3);
     let Some(Projected::Free(goal)) = report.goal else {
         panic!("{report:?}");
     };
-    assert!((goal - raw).length() < 0.3, "{goal:?}");
+    assert!((goal - raw).norm() < 0.3, "{goal:?}");
     assert!(map.is_navigable(goal));
     assert_eq!(report.anchor.unwrap().position, goal);
     assert!(!report.regrounding_requested);
@@ -172,8 +172,8 @@ fn left_of_an_object_is_two_metres_beyond_its_grounded_side() {
     // g_obj (9, 0, 2); the box reaches 60 · 9 / 448 ≈ 1.21 m to the left
     // (north, facing east); 2 m beyond that.
     let raw = report.raw_target.unwrap();
-    let want = DVec3::new(9.0, 60.0 * 9.0 / 448.0 + 2.0, 2.0);
-    assert!((raw - want).length() < 2e-3, "{raw:?}");
+    let want = Vector3::new(9.0, 60.0 * 9.0 / 448.0 + 2.0, 2.0);
+    assert!((raw - want).norm() < 2e-3, "{raw:?}");
     assert_eq!(report.outcome.kind(), "accepted", "{report:?}");
 }
 
@@ -182,14 +182,14 @@ fn behind_an_obstacle_is_projected_into_seen_free_space() {
     let map = mapped(&[car()]);
     let report = first_update(Relation::Behind, &map);
     // The raw target (11, 0, 2) is the unseen back of the block.
-    assert_eq!(map.state(DVec3::new(11.0, 0.0, 2.0)), VoxelState::Unknown);
+    assert_eq!(map.state(Vector3::new(11.0, 0.0, 2.0)), VoxelState::Unknown);
     match report.outcome {
         UpdateOutcome::Anchor(AnchorDecision::Accepted) => {
             let Some(Projected::Free(goal)) = report.goal else {
                 panic!("{report:?}");
             };
             assert!(map.is_navigable(goal));
-            assert!((goal - report.raw_target.unwrap()).length() <= 6.0);
+            assert!((goal - report.raw_target.unwrap()).norm() <= 6.0);
         }
         UpdateOutcome::Rejected(RejectReason::Goal(GoalRejection::NoFreeGoal { .. })) => {}
         other => panic!("{other:?}"),
@@ -211,7 +211,7 @@ fn an_object_beyond_the_map_window_is_flown_towards_and_projected_once_seen() {
     assert_eq!(report.outcome.kind(), "accepted", "{report:?}");
     let raw = report.raw_target.unwrap();
     assert!(
-        (raw - DVec3::new(23.0, 0.0, 2.0)).length() < 1e-2,
+        (raw - Vector3::new(23.0, 0.0, 2.0)).norm() < 1e-2,
         "{raw:?}"
     );
     assert!(!map.contains(raw));
@@ -219,10 +219,10 @@ fn an_object_beyond_the_map_window_is_flown_towards_and_projected_once_seen() {
     assert_eq!(report.anchor.unwrap().position, raw);
     // The same view from 12 m closer, with the map around it seen: the
     // goal is projected into free space and fused into the anchor.
-    let closer = DVec3::new(12.0, 0.0, UAV.z);
+    let closer = Vector3::new(12.0, 0.0, UAV.z);
     let mut seen = OccupancyMap::new(OccupancyConfig::default()).unwrap();
     seen.recenter(closer).unwrap();
-    let lidar = Pose::new(closer, DQuat::IDENTITY).unwrap();
+    let lidar = Pose::new(closer, UnitQuaternion::identity()).unwrap();
     seen.insert_scan(&sweep(&[], closer), &lidar, 0).unwrap();
     let depth = plane(13.0);
     let mut near = capture(&depth, 1);
@@ -349,7 +349,7 @@ fn between_needs_both_referents_and_flies_to_their_midpoint() {
     assert_eq!(report.outcome.kind(), "accepted", "{report:?}");
     // Referents at y = ±200/448·8 m; midpoint straight ahead at 8 m.
     let raw = report.raw_target.unwrap();
-    assert!((raw - DVec3::new(8.0, 0.0, 2.0)).length() < 2e-3, "{raw:?}");
+    assert!((raw - Vector3::new(8.0, 0.0, 2.0)).norm() < 2e-3, "{raw:?}");
 }
 
 #[test]
@@ -406,8 +406,8 @@ fn any_block() -> impl Strategy<Value = Block> {
         0.5f64..6.0,
     )
         .prop_map(|(x, y, sx, sy, h)| Block {
-            min: DVec3::new(x, y, 0.0),
-            max: DVec3::new(x + sx, y + sy, h),
+            min: Vector3::new(x, y, 0.0),
+            max: Vector3::new(x + sx, y + sy, h),
         })
 }
 

@@ -23,7 +23,7 @@ fn intrinsics() -> Intrinsics {
 /// Camera looking along body +x: optical z = body x, optical x = body −y,
 /// optical y = body −z; mounted 0.1 m ahead of the body origin.
 fn body_from_camera() -> Pose {
-    forward_camera_mount(DVec3::new(0.1, 0.0, 0.0)).unwrap()
+    forward_camera_mount(Vector3::new(0.1, 0.0, 0.0)).unwrap()
 }
 
 fn plane(depth_m: f32) -> DepthFrame {
@@ -73,7 +73,7 @@ fn hand_worked_plane_and_pose_give_the_known_point() {
     // Body: (10 + 0.1, −3.392857, 3.303571). UAV at (5, 2, 3) facing north
     // (yaw 90°): world = (5 + 3.392857, 2 + 10.1, 3 + 3.303571).
     let depth = plane(10.0);
-    let pose = Pose::from_position_yaw(DVec3::new(5.0, 2.0, 3.0), FRAC_PI_2).unwrap();
+    let pose = Pose::from_position_yaw(Vector3::new(5.0, 2.0, 3.0), FRAC_PI_2).unwrap();
     let g = grounding([600.0, 300.0], [560.0, 260.0, 640.0, 340.0], 0.9);
     let lifted = lift(
         &g,
@@ -82,9 +82,9 @@ fn hand_worked_plane_and_pose_give_the_known_point() {
         &mut RoiScratch::new(),
     )
     .unwrap();
-    let expected = DVec3::new(5.0 + 152.0 / 44.8, 2.0 + 10.1, 3.0 + 148.0 / 44.8);
+    let expected = Vector3::new(5.0 + 152.0 / 44.8, 2.0 + 10.1, 3.0 + 148.0 / 44.8);
     assert!(
-        (lifted.object_world - expected).length() < DEPTH_BIN_TOLERANCE_M,
+        (lifted.object_world - expected).norm() < DEPTH_BIN_TOLERANCE_M,
         "{:?}",
         lifted.object_world
     );
@@ -99,8 +99,8 @@ fn hand_worked_plane_and_pose_give_the_known_point() {
 fn the_pose_of_capture_time_is_what_moves_the_point() {
     let depth = plane(8.0);
     let g = grounding([448.0, 448.0], [400.0, 400.0, 496.0, 496.0], 0.9);
-    let at_capture = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 2.0), 0.0).unwrap();
-    let later = Pose::from_position_yaw(DVec3::new(3.0, 0.0, 2.0), 0.5).unwrap();
+    let at_capture = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 2.0), 0.0).unwrap();
+    let later = Pose::from_position_yaw(Vector3::new(3.0, 0.0, 2.0), 0.5).unwrap();
     let config = LiftConfig::default();
     let a = lift(
         &g,
@@ -110,8 +110,8 @@ fn the_pose_of_capture_time_is_what_moves_the_point() {
     )
     .unwrap();
     let b = lift(&g, &capture(&depth, later), &config, &mut RoiScratch::new()).unwrap();
-    assert!((a.object_world - DVec3::new(8.1, 0.0, 2.0)).length() < DEPTH_BIN_TOLERANCE_M);
-    assert!((a.object_world - b.object_world).length() > 1.0);
+    assert!((a.object_world - Vector3::new(8.1, 0.0, 2.0)).norm() < DEPTH_BIN_TOLERANCE_M);
+    assert!((a.object_world - b.object_world).norm() > 1.0);
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! The transition rules of [`Mission`]; see the module documentation of
 //! [`super`] for what they implement.
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use super::{
     AnchorInput, FailsafeAction, Mission, Mode, ReplyOutcome, SemanticEvent, StepInput,
@@ -85,7 +85,7 @@ impl Mission {
     }
 
     /// Sets the mode for the (new) active clause.
-    fn enter_clause(&mut self, now: Nanos, position: DVec3) {
+    fn enter_clause(&mut self, now: Nanos, position: Vector3<f64>) {
         self.state.hover_at = position;
         self.state.failsafe_since = None;
         self.state.refresh_pending = None;
@@ -117,7 +117,7 @@ impl Mission {
     fn complete_clause(
         &mut self,
         now: Nanos,
-        position: DVec3,
+        position: Vector3<f64>,
         reason: TransitionReason,
     ) -> Option<TransitionReason> {
         self.state.clause_started_at = Some(now);
@@ -161,7 +161,7 @@ impl Mission {
             }
             ClauseKind::ReturnHome => {
                 let offset = input.position - self.state.home;
-                if offset.truncate().length() <= self.config.clause.completion_radius_m {
+                if offset.xy().norm() <= self.config.clause.completion_radius_m {
                     self.tracker.advance();
                     return self.complete_clause(
                         now,
@@ -231,7 +231,7 @@ impl Mission {
             }
         }
         if let Some(a) = anchor {
-            let distance_m = input.position.distance(a.goal);
+            let distance_m = input.position.metric_distance(&a.goal);
             if let Some(ClauseAdvance::Reached { index, distance_m }) =
                 self.tracker.on_distance(distance_m)
             {

@@ -65,7 +65,8 @@ pub use types::{
     TransitionReason, UpdateMiss,
 };
 
-use glam::DVec3;
+use crate::geometry::FloatComponentwise;
+use nalgebra::Vector3;
 
 use crate::clause::{ClauseTracker, Instruction};
 use crate::time::{secs, to_secs, Nanos};
@@ -76,8 +77,8 @@ use crate::time::{secs, to_secs, Nanos};
 struct State {
     mode: Mode,
     last_now: Option<Nanos>,
-    home: DVec3,
-    hover_at: DVec3,
+    home: Vector3<f64>,
+    hover_at: Vector3<f64>,
     /// Anchors stamped at or before this belong to an earlier clause.
     clause_started_at: Option<Nanos>,
     newest_anchor_stamp: Option<Nanos>,
@@ -118,8 +119,8 @@ impl Mission {
             state: State {
                 mode: Mode::Idle,
                 last_now: None,
-                home: DVec3::ZERO,
-                hover_at: DVec3::ZERO,
+                home: Vector3::zeros(),
+                hover_at: Vector3::zeros(),
                 clause_started_at: None,
                 newest_anchor_stamp: None,
                 last_reply_at: None,
@@ -165,7 +166,7 @@ impl Mission {
     }
 
     /// The take-off point (world ENU), latched when the vehicle became ready.
-    pub fn home(&self) -> DVec3 {
+    pub fn home(&self) -> Vector3<f64> {
         self.state.home
     }
 

@@ -1,6 +1,6 @@
 #![allow(clippy::unwrap_used)]
 
-use glam::DVec3;
+use nalgebra::Vector3;
 use proptest::prelude::*;
 
 use super::*;
@@ -8,9 +8,9 @@ use crate::clause::Instruction;
 use crate::time::secs;
 
 /// Cruise position after take-off, far (> completion radius) from `GOAL`.
-const AIR: DVec3 = DVec3::new(0.0, 0.0, 2.5);
+const AIR: Vector3<f64> = Vector3::new(0.0, 0.0, 2.5);
 /// An anchor 30 m away.
-const GOAL: DVec3 = DVec3::new(30.0, 0.0, 2.5);
+const GOAL: Vector3<f64> = Vector3::new(30.0, 0.0, 2.5);
 
 fn mission_with(text: &str, config: MissionConfig) -> Mission {
     Mission::new(Instruction::parse(text).unwrap(), config).unwrap()
@@ -31,7 +31,7 @@ fn s(seconds: f64) -> Nanos {
 /// Takes off at t = 0 (ground) and reaches altitude at `t`; returns the
 /// take-off output.
 fn take_off(m: &mut Mission, t: Nanos) -> StepOutput {
-    let out = m.step(&StepInput::new(0, DVec3::ZERO)).unwrap();
+    let out = m.step(&StepInput::new(0, Vector3::zeros())).unwrap();
     assert_eq!(out.mode, Mode::TakingOff);
     m.step(&at(t)).unwrap()
 }
@@ -112,7 +112,7 @@ fn config_reads_partial_files_and_refuses_unknown_fields() {
 #[test]
 fn idle_waits_for_the_vehicle_then_takes_off_to_altitude() {
     let mut m = mission("fly to the tree");
-    let mut ground = StepInput::new(0, DVec3::ZERO);
+    let mut ground = StepInput::new(0, Vector3::zeros());
     ground.vehicle_ready = false;
     let out = m.step(&ground).unwrap();
     assert_eq!(
@@ -127,11 +127,11 @@ fn idle_waits_for_the_vehicle_then_takes_off_to_altitude() {
     assert_eq!(out.request, TrajectoryRequest::TakeOff { altitude_m: 2.5 });
     // 2.29 m is below altitude - tolerance (2.3 m).
     let out = m
-        .step(&StepInput::new(s(1.0), DVec3::new(0.0, 0.0, 2.29)))
+        .step(&StepInput::new(s(1.0), Vector3::new(0.0, 0.0, 2.29)))
         .unwrap();
     assert_eq!(out.mode, Mode::TakingOff);
     let out = m
-        .step(&StepInput::new(s(2.0), DVec3::new(0.0, 0.0, 2.3)))
+        .step(&StepInput::new(s(2.0), Vector3::new(0.0, 0.0, 2.3)))
         .unwrap();
     assert_eq!(out.mode, Mode::Hovering, "no anchor yet");
     assert!(matches!(
@@ -139,7 +139,7 @@ fn idle_waits_for_the_vehicle_then_takes_off_to_altitude() {
         Some(TransitionReason::TookOff { .. })
     ));
     assert!(out.refresh_requested && out.grounding_wanted);
-    assert_eq!(m.home(), DVec3::ZERO);
+    assert_eq!(m.home(), Vector3::zeros());
 }
 
 #[test]
@@ -199,7 +199,7 @@ fn a_failed_update_holds_the_cached_anchor_and_requests_a_refresh() {
         assert_eq!(reason(&out), Some(TransitionReason::UpdateMissed { miss }));
         assert!(out.refresh_requested);
         // A refreshed anchor goes back to tracking.
-        let goal = GOAL + DVec3::X;
+        let goal = GOAL + Vector3::x();
         let out = m.step(&at(s(5.0)).with_anchor(goal, s(4.5))).unwrap();
         assert_eq!(out.mode, Mode::Tracking);
         assert_eq!(out.request, TrajectoryRequest::Track { goal });
@@ -283,13 +283,17 @@ fn hand_worked_fallback_timeline() {
             10.02,
             anchored(10.02),
             ReturningHome,
-            TrajectoryRequest::ReturnHome { home: DVec3::ZERO },
+            TrajectoryRequest::ReturnHome {
+                home: Vector3::zeros(),
+            },
         ),
         (
             12.0,
             anchored(12.0).with_event(SemanticEvent::DeadlineMissed),
             ReturningHome,
-            TrajectoryRequest::ReturnHome { home: DVec3::ZERO },
+            TrajectoryRequest::ReturnHome {
+                home: Vector3::zeros(),
+            },
         ),
         (
             14.0,
@@ -471,10 +475,10 @@ fn recovery_needs_a_reply_after_the_failsafe_and_a_fresh_anchor() {
 fn entering_the_completion_radius_completes_the_clause() {
     let mut m = mission("fly to the tree, then fly to the bench");
     take_off(&mut m, 0);
-    let goal = AIR + DVec3::new(1.51, 0.0, 0.0);
+    let goal = AIR + Vector3::new(1.51, 0.0, 0.0);
     let out = m.step(&at(s(1.0)).with_anchor(goal, s(1.0))).unwrap();
     assert_eq!((out.mode, out.clause_index), (Mode::Tracking, 0));
-    let goal_in = AIR + DVec3::new(1.5, 0.0, 0.0);
+    let goal_in = AIR + Vector3::new(1.5, 0.0, 0.0);
     let out = m.step(&at(s(2.0)).with_anchor(goal_in, s(2.0))).unwrap();
     assert_eq!(out.clause_index, 1);
     assert_eq!(out.mode, Mode::Hovering, "new clause, no anchor yet");
@@ -540,7 +544,7 @@ fn the_last_clause_completes_the_mission_and_it_stays_complete() {
     assert_eq!(out.mode, Mode::MissionComplete);
     assert_eq!(out.request, TrajectoryRequest::Hover { at: AIR });
     assert!(!out.grounding_wanted && !out.refresh_requested);
-    let later = StepInput::new(s(30.0), AIR + DVec3::X);
+    let later = StepInput::new(s(30.0), AIR + Vector3::x());
     let out = m.step(&later).unwrap();
     assert_eq!(out.mode, Mode::MissionComplete);
     assert_eq!(out.request, TrajectoryRequest::Hover { at: AIR });
@@ -596,7 +600,7 @@ fn a_land_clause_lands_then_the_mission_takes_off_again_or_completes() {
     assert_eq!(out.request, TrajectoryRequest::Idle);
 
     fn down_at(t: Nanos) -> StepInput {
-        let mut i = StepInput::new(t, DVec3::ZERO);
+        let mut i = StepInput::new(t, Vector3::zeros());
         i.landed = true;
         i
     }
@@ -609,7 +613,7 @@ fn a_return_home_clause_ends_within_the_radius_of_home() {
     // Take-off straight up: already above home.
     assert_eq!(out.mode, Mode::ReturningHome);
     let out = m
-        .step(&StepInput::new(s(2.0), DVec3::new(1.0, 1.0, 2.5)))
+        .step(&StepInput::new(s(2.0), Vector3::new(1.0, 1.0, 2.5)))
         .unwrap();
     assert_eq!(out.mode, Mode::MissionComplete);
     assert_eq!(
@@ -619,21 +623,23 @@ fn a_return_home_clause_ends_within_the_radius_of_home() {
 
     let mut m = mission("fly to the tree, then return home");
     take_off(&mut m, s(1.0));
-    let far = DVec3::new(20.0, 0.0, 2.5);
+    let far = Vector3::new(20.0, 0.0, 2.5);
     let out = m
         .step(&StepInput::new(s(2.0), far).with_anchor(far, s(2.0)))
         .unwrap();
     assert_eq!(out.mode, Mode::ReturningHome);
     assert_eq!(
         out.request,
-        TrajectoryRequest::ReturnHome { home: DVec3::ZERO }
+        TrajectoryRequest::ReturnHome {
+            home: Vector3::zeros()
+        }
     );
     let out = m
-        .step(&StepInput::new(s(3.0), DVec3::new(1.6, 0.0, 2.5)))
+        .step(&StepInput::new(s(3.0), Vector3::new(1.6, 0.0, 2.5)))
         .unwrap();
     assert_eq!(out.mode, Mode::ReturningHome);
     let out = m
-        .step(&StepInput::new(s(4.0), DVec3::new(1.5, 0.0, 2.5)))
+        .step(&StepInput::new(s(4.0), Vector3::new(1.5, 0.0, 2.5)))
         .unwrap();
     assert_eq!(out.mode, Mode::MissionComplete);
 }
@@ -669,7 +675,7 @@ fn losing_the_vehicle_link_aborts() {
     assert_eq!(out.mode, Mode::Aborted);
     // In Idle a missing link just keeps the mission on the ground.
     let mut m = mission("fly to the tree");
-    let mut idle = StepInput::new(0, DVec3::ZERO);
+    let mut idle = StepInput::new(0, Vector3::zeros());
     idle.vehicle_link_ok = false;
     assert_eq!(m.step(&idle).unwrap().mode, Mode::Idle);
 }
@@ -681,7 +687,7 @@ fn bad_input_is_refused_counted_and_changes_nothing() {
     m.step(&at(s(5.0)).with_anchor(GOAL, s(4.0)).with_event(accepted()))
         .unwrap();
     let before = m.clone();
-    let nan = DVec3::new(f64::NAN, 0.0, 0.0);
+    let nan = Vector3::new(f64::NAN, 0.0, 0.0);
     let cases = [
         (
             at(s(4.0)),
@@ -727,7 +733,8 @@ fn bad_input_is_refused_counted_and_changes_nothing() {
 #[test]
 fn extreme_timestamps_do_not_overflow() {
     let mut m = mission("fly to the tree");
-    m.step(&StepInput::new(Nanos::MIN, DVec3::ZERO)).unwrap();
+    m.step(&StepInput::new(Nanos::MIN, Vector3::zeros()))
+        .unwrap();
     m.step(&StepInput::new(Nanos::MIN, AIR)).unwrap();
     let out = m
         .step(&at(Nanos::MAX).with_anchor(GOAL, Nanos::MIN))
@@ -803,7 +810,7 @@ proptest! {
         let hold = secs(m.config().hold_s);
         let mut now = start_ms * 1_000_000;
         let mut anchor: Option<AnchorInput> = None;
-        let mut position = DVec3::ZERO;
+        let mut position = Vector3::zeros();
         let mut prev_mode = m.mode();
         let mut prev_index = m.clauses().index();
         for o in ops {
@@ -812,7 +819,7 @@ proptest! {
             match o.anchor {
                 // Usually monotonic stamps, sometimes a regression (refused).
                 0..=2 => anchor = Some(AnchorInput {
-                    goal: DVec3::new(f64::from(o.event) * 3.0, 5.0, 2.5),
+                    goal: Vector3::new(f64::from(o.event) * 3.0, 5.0, 2.5),
                     stamp: if o.anchor == 2 {
                         captured
                     } else {
@@ -824,13 +831,13 @@ proptest! {
                 _ => {}
             }
             position = if prev_mode == Mode::Idle {
-                DVec3::ZERO
+                Vector3::zeros()
             } else if o.near {
                 anchor.map_or(position, |a| a.goal)
             } else if prev_mode == Mode::TakingOff {
-                DVec3::new(position.x, position.y, 2.5)
+                Vector3::new(position.x, position.y, 2.5)
             } else {
-                position + DVec3::new(0.3, -0.2, 0.0)
+                position + Vector3::new(0.3, -0.2, 0.0)
             };
             let event = match o.event {
                 0 => Some(SemanticEvent::Reply(ReplyOutcome::Accepted)),
@@ -902,9 +909,9 @@ proptest! {
             let mut outs = Vec::new();
             for o in &ops {
                 now += o.dt_ms.max(0) * 1_000_000;
-                let mut input = StepInput::new(now, DVec3::new(0.0, 0.0, 2.5));
+                let mut input = StepInput::new(now, Vector3::new(0.0, 0.0, 2.5));
                 if o.anchor < 2 {
-                    input = input.with_anchor(DVec3::new(8.0, 0.0, 2.5), now);
+                    input = input.with_anchor(Vector3::new(8.0, 0.0, 2.5), now);
                 }
                 if o.event == 0 {
                     input = input.with_event(SemanticEvent::Reply(ReplyOutcome::Accepted));

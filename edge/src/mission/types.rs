@@ -1,7 +1,7 @@
 //! Configuration, inputs, outputs, reasons and errors of the mission state
 //! machine.
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use crate::clause::{ClauseTrackerConfig, TrackerConfigError};
 use crate::time::Nanos;
@@ -165,17 +165,17 @@ pub enum TrajectoryRequest {
     /// anchor no older than `hold_s`.
     Track {
         /// The anchor.
-        goal: DVec3,
+        goal: Vector3<f64>,
     },
     /// Hold this world-frame position (ENU, m).
     Hover {
         /// Position latched when the hover began.
-        at: DVec3,
+        at: Vector3<f64>,
     },
     /// Fly back to the take-off point.
     ReturnHome {
         /// The take-off point (world ENU, m).
-        home: DVec3,
+        home: Vector3<f64>,
     },
     /// Land where the UAV is.
     Land,
@@ -185,7 +185,7 @@ pub enum TrajectoryRequest {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct AnchorInput {
     /// The navigable goal, world ENU (m).
-    pub goal: DVec3,
+    pub goal: Vector3<f64>,
     /// Capture stamp `t_s` of the semantic update that last refreshed the
     /// anchor (edge clock). Age is `now - stamp`: measured from what the
     /// world looked like, so reply latency counts against the hold horizon.
@@ -227,7 +227,7 @@ pub struct StepInput {
     /// Edge monotonic time (ns).
     pub now: Nanos,
     /// UAV position, world ENU (m).
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// The current anchor, `None` when the anchor memory holds none.
     pub anchor: Option<AnchorInput>,
     /// The semantic event since the previous step, if any.
@@ -242,7 +242,7 @@ pub struct StepInput {
 
 impl StepInput {
     /// A step with a healthy, ready vehicle, no anchor and no event.
-    pub fn new(now: Nanos, position: DVec3) -> Self {
+    pub fn new(now: Nanos, position: Vector3<f64>) -> Self {
         StepInput {
             now,
             position,
@@ -255,7 +255,7 @@ impl StepInput {
     }
 
     /// With this anchor.
-    pub fn with_anchor(mut self, goal: DVec3, stamp: Nanos) -> Self {
+    pub fn with_anchor(mut self, goal: Vector3<f64>, stamp: Nanos) -> Self {
         self.anchor = Some(AnchorInput { goal, stamp });
         self
     }

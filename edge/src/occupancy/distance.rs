@@ -10,14 +10,15 @@
 //! (≈ 150 voxels for 0.5 m, ≈ 700 for 1 m at 0.2 m voxels), all of them in
 //! a few cache lines around `p`.
 
-use glam::IVec3;
+use crate::geometry::Componentwise;
+use nalgebra::Vector3;
 
 use super::inflation::centre_to_box_sq;
 
 /// One offset of the search table.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Offset {
-    pub(crate) d: IVec3,
+    pub(crate) d: Vector3<i32>,
     /// Lower bound on the squared distance, voxel units².
     pub(crate) bound_sq: f64,
 }
@@ -38,7 +39,7 @@ impl OffsetTable {
         for z in -extent..=extent {
             for y in -extent..=extent {
                 for x in -extent..=extent {
-                    let d = IVec3::new(x, y, z);
+                    let d = Vector3::<i32>::new(x, y, z);
                     let bound_sq = centre_to_box_sq(d);
                     if bound_sq <= r2 {
                         offsets.push(Offset { d, bound_sq });
@@ -76,12 +77,18 @@ mod tests {
     #[test]
     fn table_is_sorted_and_complete() {
         let t = OffsetTable::new(3.0);
-        assert_eq!(t.offsets()[0].d, IVec3::ZERO);
+        assert_eq!(t.offsets()[0].d, Vector3::<i32>::zeros());
         assert!(t
             .offsets()
             .windows(2)
             .all(|w| w[0].bound_sq <= w[1].bound_sq));
-        assert!(t.offsets().iter().any(|o| o.d == IVec3::new(3, 0, 0)));
-        assert!(!t.offsets().iter().any(|o| o.d == IVec3::new(4, 0, 0)));
+        assert!(t
+            .offsets()
+            .iter()
+            .any(|o| o.d == Vector3::<i32>::new(3, 0, 0)));
+        assert!(!t
+            .offsets()
+            .iter()
+            .any(|o| o.d == Vector3::<i32>::new(4, 0, 0)));
     }
 }

@@ -30,7 +30,7 @@
 //! occupied and not occupied (scan update, scroll-out, scroll-in), by ±1 over
 //! the kernel, so `is_inflated_occupied` is a single load and compare.
 
-use glam::IVec3;
+use nalgebra::Vector3;
 
 use super::ring::{RingAddress, VoxelBox};
 
@@ -63,7 +63,7 @@ fn axis_gap_sq(d: i32) -> f64 {
 
 /// Squared distance (voxel units²) from a voxel centre to the box of the voxel
 /// at offset `d`. Also the lower bound used by the distance search.
-pub(crate) fn centre_to_box_sq(d: IVec3) -> f64 {
+pub(crate) fn centre_to_box_sq(d: Vector3<i32>) -> f64 {
     axis_gap_sq(d.x) + axis_gap_sq(d.y) + axis_gap_sq(d.z)
 }
 
@@ -106,7 +106,7 @@ impl Kernel {
 
     /// Whether offset `d` is in the kernel (reference definition, for tests).
     #[cfg(test)]
-    pub(crate) fn contains(&self, d: IVec3) -> bool {
+    pub(crate) fn contains(&self, d: Vector3<i32>) -> bool {
         centre_to_box_sq(d) <= self.radius_vox * self.radius_vox + BOUNDARY_SLACK
     }
 
@@ -117,7 +117,7 @@ impl Kernel {
         &self,
         counts: &mut [u16],
         ring: &RingAddress,
-        centre: IVec3,
+        centre: Vector3<i32>,
         region: &VoxelBox,
         delta: u16,
     ) {
@@ -157,15 +157,21 @@ mod tests {
         let k = Kernel::new(0.45 / 0.2);
         assert_eq!(k.extent(), 2);
         assert_eq!(k.len(), 117);
-        assert!(k.contains(IVec3::new(2, 0, 0)), "centre 0.4 m away");
-        assert!(!k.contains(IVec3::new(3, 0, 0)), "centre 0.6 m away");
-        assert!(k.contains(IVec3::new(2, 2, 1)));
-        assert!(!k.contains(IVec3::new(2, 2, 2)));
+        assert!(
+            k.contains(Vector3::<i32>::new(2, 0, 0)),
+            "centre 0.4 m away"
+        );
+        assert!(
+            !k.contains(Vector3::<i32>::new(3, 0, 0)),
+            "centre 0.6 m away"
+        );
+        assert!(k.contains(Vector3::<i32>::new(2, 2, 1)));
+        assert!(!k.contains(Vector3::<i32>::new(2, 2, 2)));
         let mut counted = 0;
         for z in -3..=3 {
             for y in -3..=3 {
                 for x in -3..=3 {
-                    counted += usize::from(k.contains(IVec3::new(x, y, z)));
+                    counted += usize::from(k.contains(Vector3::<i32>::new(x, y, z)));
                 }
             }
         }

@@ -75,7 +75,7 @@
 //!
 //! # Frames and time
 //!
-//! All positions are world ENU metres (`DVec3`); scans come in the LiDAR frame
+//! All positions are world ENU metres (`Vector3<f64>`); scans come in the LiDAR frame
 //! as `f32` points with `world_from_lidar` (the caller composes
 //! `world_from_body ∘ body_from_lidar`). Time is an input: scans carry their
 //! stamp and the map refuses a stamp older than the last one it accepted.
@@ -85,15 +85,15 @@
 //! ```
 //! use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
 //! use fly0_edge::geometry::Pose;
-//! use glam::{DVec3, Vec3};
+//! use nalgebra::Vector3;
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let mut map = OccupancyMap::new(OccupancyConfig::default())?;
-//! let world_from_lidar = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 2.0), 0.0)?;
+//! let world_from_lidar = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 2.0), 0.0)?;
 //! map.recenter(world_from_lidar.translation())?;
-//! let report = map.insert_scan(&[Vec3::new(5.0, 0.0, 0.0)], &world_from_lidar, 1_000)?;
+//! let report = map.insert_scan(&[Vector3::<f32>::new(5.0, 0.0, 0.0)], &world_from_lidar, 1_000)?;
 //! assert_eq!(report.inserted, 1);
-//! assert!(map.is_navigable(DVec3::new(2.0, 0.0, 2.0)));
-//! assert!(!map.is_navigable(DVec3::new(5.0, 0.0, 2.0)));
+//! assert!(map.is_navigable(Vector3::new(2.0, 0.0, 2.0)));
+//! assert!(!map.is_navigable(Vector3::new(5.0, 0.0, 2.0)));
 //! # Ok(()) }
 //! ```
 
@@ -103,7 +103,8 @@ mod raycast;
 mod ring;
 pub mod synthetic;
 
-use glam::{DMat3, DVec2, DVec3, IVec3, Vec3};
+use crate::geometry::{Componentwise, FloatComponentwise};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use thiserror::Error;
 
 use crate::geometry::Pose;
@@ -148,7 +149,7 @@ pub struct OccupancyConfig {
     pub voxel_size_m: f64,
     /// Window extent along world x, y, z, metres (paper: 30 × 30 × 8). Each is
     /// rounded up to a whole number of voxels.
-    pub window_size_m: DVec3,
+    pub window_size_m: Vector3<f64>,
     /// Lowest world z the window's bottom may reach, metres; `None` keeps the
     /// window vertically centred on the UAV at every altitude. Rounded to the
     /// nearest voxel boundary. Default −0.4 (see the module docs).
@@ -187,7 +188,7 @@ impl Default for OccupancyConfig {
     fn default() -> Self {
         OccupancyConfig {
             voxel_size_m: 0.2,
-            window_size_m: DVec3::new(30.0, 30.0, 8.0),
+            window_size_m: Vector3::new(30.0, 30.0, 8.0),
             window_floor_z_m: Some(-0.4),
             inflation_radius_m: 0.45,
             max_range_m: 30.0,
@@ -245,13 +246,13 @@ pub enum ConfigError {
     #[error("window of {dims} voxels is larger than the supported {MAX_WINDOW_VOXELS} voxels or {MAX_WINDOW_AXIS_VOXELS} per axis")]
     WindowTooLarge {
         /// Voxels per axis.
-        dims: IVec3,
+        dims: Vector3<i32>,
     },
     /// The window has fewer than two voxels along an axis.
     #[error("window of {dims} voxels: every axis needs at least 2 voxels")]
     WindowTooSmall {
         /// Voxels per axis.
-        dims: IVec3,
+        dims: Vector3<i32>,
     },
     /// The inflation or distance-search radius spans too many voxels.
     #[error("{field} = {value} m spans more than {max_voxels} voxels")]
@@ -292,7 +293,7 @@ pub enum RecenterError {
     #[error("window centre {center} is not finite or too far from the origin")]
     CenterOutOfRange {
         /// The centre received.
-        center: DVec3,
+        center: Vector3<f64>,
     },
 }
 
@@ -350,7 +351,7 @@ pub struct ScanReport {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct RecenterReport {
     /// How far the window's minimum corner moved, voxels.
-    pub shift_voxels: IVec3,
+    pub shift_voxels: Vector3<i32>,
     /// Voxels reset to unknown because they scrolled out.
     pub voxels_cleared: usize,
 }
@@ -370,7 +371,7 @@ pub struct MapSlice {
     /// World voxel z index of the layer.
     pub z_voxel: i32,
     /// World x, y of the layer's minimum corner, metres.
-    pub min_corner_m: DVec2,
+    pub min_corner_m: Vector2<f64>,
     /// Voxel edge, metres.
     pub voxel_size_m: f64,
     /// Cells along x.
@@ -391,8 +392,8 @@ impl MapSlice {
     }
 
     /// World x, y of the centre of cell `(ix, iy)`, metres.
-    pub fn cell_center_m(&self, ix: usize, iy: usize) -> DVec2 {
-        self.min_corner_m + (DVec2::new(ix as f64, iy as f64) + 0.5) * self.voxel_size_m
+    pub fn cell_center_m(&self, ix: usize, iy: usize) -> Vector2<f64> {
+        self.min_corner_m + Vector2::new(ix as f64, iy as f64).add_scalar(0.5) * self.voxel_size_m
     }
 }
 
@@ -475,18 +476,22 @@ impl OccupancyConfig {
         }
         let s = self.voxel_size_m;
         let per_axis = self.window_size_m / s;
-        if per_axis.max_element() > MAX_WINDOW_VOXELS as f64 {
+        if per_axis.max() > MAX_WINDOW_VOXELS as f64 {
             return Err(ConfigError::WindowTooLarge {
-                dims: per_axis.ceil().as_ivec3(),
+                dims: per_axis.ceil().map(|c| c as i32),
             });
         }
         // Round up, tolerating float noise such as 30 / 0.2 = 150.000…03.
-        let dims = (per_axis - 1e-6).ceil().max(DVec3::ONE).as_ivec3();
+        let dims = per_axis
+            .add_scalar(-1e-6)
+            .ceil()
+            .sup(&Vector3::repeat(1.0))
+            .map(|c| c as i32);
         let voxels = dims.x as u64 * dims.y as u64 * dims.z as u64;
-        if dims.min_element() < 2 {
+        if dims.min() < 2 {
             return Err(ConfigError::WindowTooSmall { dims });
         }
-        if voxels > MAX_WINDOW_VOXELS || dims.max_element() > MAX_WINDOW_AXIS_VOXELS {
+        if voxels > MAX_WINDOW_VOXELS || dims.max() > MAX_WINDOW_AXIS_VOXELS {
             return Err(ConfigError::WindowTooLarge { dims });
         }
         let floor_vox = match self.window_floor_z_m {
@@ -580,7 +585,7 @@ impl OccupancyConfig {
 
 /// Quantities computed once from a validated config.
 struct Derived {
-    dims: IVec3,
+    dims: Vector3<i32>,
     floor_vox: Option<i32>,
     model: LogOddsModel,
     inflation_vox: f64,
@@ -593,13 +598,13 @@ pub struct OccupancyMap {
     config: OccupancyConfig,
     voxel_m: f64,
     inv_voxel: f64,
-    dims: IVec3,
-    dims_f: DVec3,
+    dims: Vector3<i32>,
+    dims_f: Vector3<f64>,
     floor_vox: Option<i32>,
     /// Window in world voxel coordinates.
     window: VoxelBox,
-    window_min_f: DVec3,
-    center: DVec3,
+    window_min_f: Vector3<f64>,
+    center: Vector3<f64>,
     ring: RingAddress,
     model: LogOddsModel,
     kernel: Kernel,
@@ -632,12 +637,12 @@ impl OccupancyMap {
             voxel_m,
             inv_voxel: 1.0 / voxel_m,
             dims,
-            dims_f: dims.as_dvec3(),
+            dims_f: dims.map(f64::from),
             floor_vox: derived.floor_vox,
-            window: VoxelBox::new(IVec3::ZERO, dims),
-            window_min_f: DVec3::ZERO,
-            center: DVec3::ZERO,
-            ring: RingAddress::new(dims, IVec3::ZERO),
+            window: VoxelBox::new(Vector3::<i32>::zeros(), dims),
+            window_min_f: Vector3::zeros(),
+            center: Vector3::zeros(),
+            ring: RingAddress::new(dims, Vector3::<i32>::zeros()),
             model: derived.model,
             kernel: Kernel::new(derived.inflation_vox),
             offsets: OffsetTable::new(derived.distance_vox),
@@ -652,7 +657,9 @@ impl OccupancyMap {
             last_stamp: None,
             config,
         };
-        let min = map.window_min_for(DVec3::ZERO).unwrap_or(IVec3::ZERO);
+        let min = map
+            .window_min_for(Vector3::zeros())
+            .unwrap_or(Vector3::<i32>::zeros());
         map.set_window(VoxelBox::new(min, min + dims));
         Ok(map)
     }
@@ -668,49 +675,49 @@ impl OccupancyMap {
     }
 
     /// Voxels per axis of the window.
-    pub fn dims(&self) -> IVec3 {
+    pub fn dims(&self) -> Vector3<i32> {
         self.dims
     }
 
     /// Window extent per axis, metres (`dims * voxel_size_m`).
-    pub fn window_size_m(&self) -> DVec3 {
+    pub fn window_size_m(&self) -> Vector3<f64> {
         self.dims_f * self.voxel_m
     }
 
     /// The centre last requested by [`OccupancyMap::recenter`] (the origin
     /// before the first call). The window itself is placed around it as the
     /// module docs describe; see [`OccupancyMap::window_bounds_m`].
-    pub fn center(&self) -> DVec3 {
+    pub fn center(&self) -> Vector3<f64> {
         self.center
     }
 
     /// World-frame corners of the window, `(min, max)`, metres; a point `p`
     /// is inside when `min <= p < max` on every axis.
-    pub fn window_bounds_m(&self) -> (DVec3, DVec3) {
+    pub fn window_bounds_m(&self) -> (Vector3<f64>, Vector3<f64>) {
         (
-            self.window.min.as_dvec3() * self.voxel_m,
-            self.window.max.as_dvec3() * self.voxel_m,
+            self.window.min.map(f64::from) * self.voxel_m,
+            self.window.max.map(f64::from) * self.voxel_m,
         )
     }
 
     /// World voxel coordinates of the window, `(min inclusive, max exclusive)`.
-    pub fn window_voxels(&self) -> (IVec3, IVec3) {
+    pub fn window_voxels(&self) -> (Vector3<i32>, Vector3<i32>) {
         (self.window.min, self.window.max)
     }
 
     /// Whether `p_world` lies inside the window (false for non-finite points).
-    pub fn contains(&self, p_world: DVec3) -> bool {
+    pub fn contains(&self, p_world: Vector3<f64>) -> bool {
         self.local_of_point(p_world).is_some()
     }
 
     /// World voxel coordinates of the voxel holding `p_world`, when inside the window.
-    pub fn voxel_of(&self, p_world: DVec3) -> Option<IVec3> {
+    pub fn voxel_of(&self, p_world: Vector3<f64>) -> Option<Vector3<i32>> {
         self.local_of_point(p_world).map(|l| l + self.window.min)
     }
 
     /// World position of the centre of world voxel `voxel`, metres.
-    pub fn voxel_center(&self, voxel: IVec3) -> DVec3 {
-        (voxel.as_dvec3() + 0.5) * self.voxel_m
+    pub fn voxel_center(&self, voxel: Vector3<i32>) -> Vector3<f64> {
+        voxel.map(f64::from).add_scalar(0.5) * self.voxel_m
     }
 
     /// Stamp of the last inserted scan.
@@ -729,7 +736,7 @@ impl OccupancyMap {
     }
 
     /// State of the voxel holding `p_world`; `Unknown` outside the window.
-    pub fn state(&self, p_world: DVec3) -> VoxelState {
+    pub fn state(&self, p_world: Vector3<f64>) -> VoxelState {
         match self.slot_of_point(p_world) {
             Some(slot) => self.stored_state(slot),
             None => VoxelState::Unknown,
@@ -737,7 +744,7 @@ impl OccupancyMap {
     }
 
     /// State of world voxel `voxel`; `Unknown` outside the window.
-    pub fn voxel_state(&self, voxel: IVec3) -> VoxelState {
+    pub fn voxel_state(&self, voxel: Vector3<i32>) -> VoxelState {
         match self.slot_of_voxel(voxel) {
             Some(slot) => self.stored_state(slot),
             None => VoxelState::Unknown,
@@ -746,7 +753,7 @@ impl OccupancyMap {
 
     /// Occupancy probability of the voxel holding `p_world`; `None` when
     /// unknown or outside the window.
-    pub fn occupancy_probability(&self, p_world: DVec3) -> Option<f64> {
+    pub fn occupancy_probability(&self, p_world: Vector3<f64>) -> Option<f64> {
         let stored = *self.log_odds.get(self.slot_of_point(p_world)?)?;
         if stored == UNKNOWN {
             return None;
@@ -756,7 +763,7 @@ impl OccupancyMap {
     }
 
     /// Whether the voxel holding `p_world` is occupied (false outside the window).
-    pub fn is_occupied(&self, p_world: DVec3) -> bool {
+    pub fn is_occupied(&self, p_world: Vector3<f64>) -> bool {
         self.state(p_world) == VoxelState::Occupied
     }
 
@@ -764,7 +771,7 @@ impl OccupancyMap {
     /// (true for every point within `inflation_radius_m` of an occupied
     /// voxel's centre; `inflation.rs` has the exact rule). False outside
     /// the window, where nothing is known. O(1).
-    pub fn is_inflated_occupied(&self, p_world: DVec3) -> bool {
+    pub fn is_inflated_occupied(&self, p_world: Vector3<f64>) -> bool {
         self.slot_of_point(p_world)
             .and_then(|slot| self.inflation.get(slot))
             .is_some_and(|&count| count > 0)
@@ -772,7 +779,7 @@ impl OccupancyMap {
 
     /// Whether `p_world` may be used as a goal: its voxel is known free and
     /// not inflated. False for unknown voxels and outside the window. O(1).
-    pub fn is_navigable(&self, p_world: DVec3) -> bool {
+    pub fn is_navigable(&self, p_world: Vector3<f64>) -> bool {
         let Some(slot) = self.slot_of_point(p_world) else {
             return false;
         };
@@ -786,13 +793,17 @@ impl OccupancyMap {
     /// centre and the distance to it, if one lies within
     /// `min(max_m, distance_search_radius_m)`. Unknown voxels are not
     /// obstacles here.
-    pub fn nearest_obstacle(&self, p_world: DVec3, max_m: f64) -> Option<(DVec3, f64)> {
+    pub fn nearest_obstacle(
+        &self,
+        p_world: Vector3<f64>,
+        max_m: f64,
+    ) -> Option<(Vector3<f64>, f64)> {
         let cap_m = self.distance_cap_m(max_m)?;
         let far = self.offsets.radius_vox() + 1.0;
         let pl = (p_world * self.inv_voxel) - self.window_min_f;
         if !pl.is_finite()
-            || pl.cmplt(DVec3::splat(-far)).any()
-            || pl.cmpgt(self.dims_f + far).any()
+            || pl.any_lt(&Vector3::repeat(-far))
+            || pl.any_gt(&self.dims_f.add_scalar(far))
         {
             return None;
         }
@@ -813,7 +824,7 @@ impl OccupancyMap {
     /// `min(max_m, distance_search_radius_m)`, metres. Unknown voxels (and
     /// space outside the window) do not count as obstacles. Returns 0 for a
     /// non-finite point or a cap that is NaN or not positive.
-    pub fn distance_to_obstacle(&self, p_world: DVec3, max_m: f64) -> f64 {
+    pub fn distance_to_obstacle(&self, p_world: Vector3<f64>, max_m: f64) -> f64 {
         let Some(cap_m) = self.distance_cap_m(max_m) else {
             return 0.0;
         };
@@ -828,7 +839,7 @@ impl OccupancyMap {
     /// space outside the window count as obstacles too: the distance to the
     /// nearest voxel centre that is not known free. 0 when `p_world` is
     /// outside the window.
-    pub fn distance_to_non_free(&self, p_world: DVec3, max_m: f64) -> f64 {
+    pub fn distance_to_non_free(&self, p_world: Vector3<f64>, max_m: f64) -> f64 {
         let Some(cap_m) = self.distance_cap_m(max_m) else {
             return 0.0;
         };
@@ -847,11 +858,11 @@ impl OccupancyMap {
     /// World voxel coordinates of every occupied voxel in the window (a full
     /// sweep of the window: for drawing, logging and tests, not for the 50 Hz
     /// loop).
-    pub fn occupied_voxels(&self) -> impl Iterator<Item = IVec3> + '_ {
+    pub fn occupied_voxels(&self) -> impl Iterator<Item = Vector3<i32>> + '_ {
         let d = self.dims;
         (0..d.z)
             .flat_map(move |z| {
-                (0..d.y).flat_map(move |y| (0..d.x).map(move |x| IVec3::new(x, y, z)))
+                (0..d.y).flat_map(move |y| (0..d.x).map(move |x| Vector3::<i32>::new(x, y, z)))
             })
             .filter(move |&l| {
                 self.ring
@@ -877,7 +888,7 @@ impl OccupancyMap {
         let mut cells = Vec::with_capacity(nx * ny);
         for ly in 0..self.dims.y {
             for lx in 0..self.dims.x {
-                let slot = self.ring.slot(IVec3::new(lx, ly, lz));
+                let slot = self.ring.slot(Vector3::<i32>::new(lx, ly, lz));
                 cells.push(SliceCell {
                     state: slot.map_or(VoxelState::Unknown, |s| self.stored_state(s)),
                     inflated: slot
@@ -888,7 +899,7 @@ impl OccupancyMap {
         }
         Some(MapSlice {
             z_voxel: self.window.min.z + lz,
-            min_corner_m: DVec2::new(self.window_min_f.x, self.window_min_f.y) * self.voxel_m,
+            min_corner_m: Vector2::new(self.window_min_f.x, self.window_min_f.y) * self.voxel_m,
             voxel_size_m: self.voxel_m,
             nx,
             ny,
@@ -913,12 +924,15 @@ impl OccupancyMap {
     /// scroll out are reset to unknown and the voxels that scroll in start
     /// unknown (with the inflation of occupied voxels next to them). A move of
     /// less than a voxel changes nothing. On error the map is unchanged.
-    pub fn recenter(&mut self, center_world: DVec3) -> Result<RecenterReport, RecenterError> {
+    pub fn recenter(
+        &mut self,
+        center_world: Vector3<f64>,
+    ) -> Result<RecenterReport, RecenterError> {
         let new_min = self.window_min_for(center_world)?;
         self.center = center_world;
         let old = self.window;
         let shift = new_min - old.min;
-        if shift == IVec3::ZERO {
+        if shift == Vector3::<i32>::zeros() {
             return Ok(RecenterReport::default());
         }
         let new = VoxelBox::new(new_min, new_min + self.dims);
@@ -1024,7 +1038,7 @@ impl OccupancyMap {
     /// refused with the map unchanged; an equal stamp is accepted.
     pub fn insert_scan(
         &mut self,
-        points_in_lidar: &[Vec3],
+        points_in_lidar: &[Vector3<f32>],
         world_from_lidar: &Pose,
         stamp: Nanos,
     ) -> Result<ScanReport, ScanError> {
@@ -1071,21 +1085,21 @@ impl OccupancyMap {
     /// the window. Returns the squared distance in voxel units.
     fn search(
         &self,
-        pl: DVec3,
+        pl: Vector3<f64>,
         cap_m: f64,
         is_obstacle: impl Fn(Option<usize>) -> bool,
-    ) -> (f64, Option<IVec3>) {
+    ) -> (f64, Option<Vector3<i32>>) {
         let cap = cap_m * self.inv_voxel;
         let mut best_sq = cap * cap;
         let mut best = None;
-        let v = pl.floor().as_ivec3();
+        let v = pl.floor().map(|c| c as i32);
         for o in self.offsets.offsets() {
             if o.bound_sq >= best_sq {
                 break;
             }
             let t = v + o.d;
             if is_obstacle(self.ring.slot(t)) {
-                let d_sq = (pl - (t.as_dvec3() + 0.5)).length_squared();
+                let d_sq = (pl - t.map(f64::from).add_scalar(0.5)).norm_squared();
                 if d_sq < best_sq {
                     best_sq = d_sq;
                     best = Some(t);
@@ -1095,14 +1109,17 @@ impl OccupancyMap {
         (best_sq, best)
     }
 
-    fn window_min_for(&self, center: DVec3) -> Result<IVec3, RecenterError> {
+    fn window_min_for(&self, center: Vector3<f64>) -> Result<Vector3<i32>, RecenterError> {
         let c = center * self.inv_voxel;
-        if !c.is_finite() || c.abs().max_element() >= MAX_ABS_VOXEL_COORD {
+        if !c.is_finite() || c.abs().max() >= MAX_ABS_VOXEL_COORD {
             return Err(RecenterError::CenterOutOfRange { center });
         }
         // Even dims: window centre on the voxel boundary nearest the UAV; odd
         // dims: the UAV's voxel is the middle one.
-        let mut min = (c - self.dims_f * 0.5 + 0.5).floor().as_ivec3();
+        let mut min = (c - self.dims_f * 0.5)
+            .add_scalar(0.5)
+            .floor()
+            .map(|c| c as i32);
         if let Some(floor) = self.floor_vox {
             min.z = min.z.max(floor);
         }
@@ -1111,28 +1128,28 @@ impl OccupancyMap {
 
     fn set_window(&mut self, window: VoxelBox) {
         self.window = window;
-        self.window_min_f = window.min.as_dvec3();
+        self.window_min_f = window.min.map(f64::from);
         self.ring.set_window_min(window.min);
     }
 
     #[inline]
-    fn local_of_point(&self, p: DVec3) -> Option<IVec3> {
+    fn local_of_point(&self, p: Vector3<f64>) -> Option<Vector3<i32>> {
         if !p.is_finite() {
             return None;
         }
         let l = (p * self.inv_voxel).floor() - self.window_min_f;
-        if l.cmplt(DVec3::ZERO).any() || l.cmpge(self.dims_f).any() {
+        if l.any_lt(&Vector3::zeros()) || l.any_ge(&self.dims_f) {
             return None;
         }
-        Some(l.as_ivec3())
+        Some(l.map(|c| c as i32))
     }
 
     #[inline]
-    fn slot_of_point(&self, p: DVec3) -> Option<usize> {
+    fn slot_of_point(&self, p: Vector3<f64>) -> Option<usize> {
         self.ring.slot(self.local_of_point(p)?)
     }
 
-    fn slot_of_voxel(&self, voxel: IVec3) -> Option<usize> {
+    fn slot_of_voxel(&self, voxel: Vector3<i32>) -> Option<usize> {
         if !self.window.contains(voxel) {
             return None;
         }
@@ -1151,16 +1168,21 @@ impl OccupancyMap {
     /// Returns the number of tracers used.
     fn trace_scan(
         &mut self,
-        points: &[Vec3],
+        points: &[Vector3<f32>],
         world_from_lidar: &Pose,
         report: &mut ScanReport,
     ) -> usize {
         let inv = self.inv_voxel;
         let frame = ScanFrame {
             // LiDAR frame (metres) → window-local voxel units, in f32.
-            rot: (DMat3::from_quat(world_from_lidar.rotation()) * inv).as_mat3(),
-            origin: (world_from_lidar.translation() * inv - self.window_min_f).as_vec3(),
-            dims: self.dims.as_vec3(),
+            rot: (world_from_lidar
+                .rotation()
+                .to_rotation_matrix()
+                .into_inner()
+                * inv)
+                .map(|c| c as f32),
+            origin: (world_from_lidar.translation() * inv - self.window_min_f).map(|c| c as f32),
+            dims: self.dims.map(|c| c as f32),
             max_range_m: self.config.max_range_m,
             min_range_m: self.config.min_range_m,
         };
@@ -1223,7 +1245,7 @@ impl OccupancyMap {
     /// contiguous runs, each updated by a branch-free loop the compiler
     /// vectorises; the rare transitions are then handled voxel by voxel.
     fn apply_marks(&mut self, report: &mut ScanReport, extra_tracers: usize) {
-        let full = VoxelBox::new(IVec3::ZERO, self.dims);
+        let full = VoxelBox::new(Vector3::<i32>::zeros(), self.dims);
         let (nx, ny, nz) = (
             self.dims.x as usize,
             self.dims.y as usize,
@@ -1336,7 +1358,7 @@ struct PlaneJob<'a> {
 struct PlaneResult {
     updated: usize,
     /// Window-local voxel and whether it is now occupied.
-    transitions: Vec<(IVec3, bool)>,
+    transitions: Vec<(Vector3<i32>, bool)>,
 }
 
 /// The update pass over a set of z planes: OR in the other tracers' marks,
@@ -1390,9 +1412,10 @@ fn update_planes(
                 }
                 let ring_x = if lx < split { lx + ox } else { lx - split };
                 let now_occupied = stored.get(ring_x).is_some_and(|&v| model.is_occupied(v));
-                result
-                    .transitions
-                    .push((IVec3::new(lx as i32, ly as i32, job.lz), now_occupied));
+                result.transitions.push((
+                    Vector3::<i32>::new(lx as i32, ly as i32, job.lz),
+                    now_occupied,
+                ));
             }
         }
     }
@@ -1402,11 +1425,11 @@ fn update_planes(
 /// What the tracer needs to know about a scan's frame.
 struct ScanFrame {
     /// `world_from_lidar` rotation scaled to voxel units.
-    rot: glam::Mat3,
+    rot: Matrix3<f32>,
     /// Sensor origin, window-local voxel units.
-    origin: Vec3,
+    origin: Vector3<f32>,
     /// Window size, voxels.
-    dims: Vec3,
+    dims: Vector3<f32>,
     max_range_m: f64,
     min_range_m: f64,
 }
@@ -1414,7 +1437,7 @@ struct ScanFrame {
 /// Transforms, classifies and casts `points` with `tracer`, counting them in
 /// `report` (all fields but the voxel counts).
 fn trace_points(
-    points: &[Vec3],
+    points: &[Vector3<f32>],
     frame: &ScanFrame,
     mut tracer: RayTracer<'_>,
     report: &mut ScanReport,
@@ -1426,7 +1449,7 @@ fn trace_points(
         max_range_m,
         min_range_m,
     } = *frame;
-    let inside = |p: Vec3| p.cmpge(Vec3::ZERO).all() && p.cmplt(dims).all();
+    let inside = |p: Vector3<f32>| p.all_ge(&Vector3::<f32>::zeros()) && p.all_lt(&dims);
     let origin_inside = inside(origin);
     let max_range_sq = (max_range_m * max_range_m) as f32;
     let min_range_sq = (min_range_m * min_range_m) as f32;
@@ -1435,15 +1458,15 @@ fn trace_points(
             report.skipped_non_finite += 1;
             continue;
         }
-        let range_sq = p.length_squared();
+        let range_sq = p.norm_squared();
         if range_sq < min_range_sq {
             report.too_close += 1;
             continue;
         }
         let (end, in_range) = if range_sq > max_range_sq {
             // f64 so that huge finite points neither overflow nor lose direction.
-            let pd = p.as_dvec3();
-            let scaled = (pd * (max_range_m / pd.length())).as_vec3();
+            let pd = p.map(f64::from);
+            let scaled = (pd * (max_range_m / pd.norm())).map(|c| c as f32);
             (rot * scaled + origin, false)
         } else {
             (rot * p + origin, true)

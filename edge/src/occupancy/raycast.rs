@@ -16,7 +16,8 @@
 //! Scratch layout: window-local, x fastest (`lx + dims.x * (ly + dims.y * lz)`),
 //! so the traversal never wraps; the update pass maps local to ring slots.
 
-use glam::Vec3;
+use crate::geometry::{Componentwise, FloatComponentwise};
+use nalgebra::Vector3;
 
 /// Scratch mark: a ray passed through the voxel in this scan.
 pub(crate) const FREE_MARK: u8 = 1;
@@ -26,7 +27,11 @@ pub(crate) const HIT_MARK: u8 = 2;
 /// Clips the segment `a → b` to the box `[0, dims]` (Liang–Barsky). Returns
 /// the parameter interval `(t0, t1)` inside the box, or `None` when the
 /// segment misses it.
-pub(crate) fn clip_segment(a: Vec3, b: Vec3, dims: Vec3) -> Option<(f32, f32)> {
+pub(crate) fn clip_segment(
+    a: Vector3<f32>,
+    b: Vector3<f32>,
+    dims: Vector3<f32>,
+) -> Option<(f32, f32)> {
     if !(a.is_finite() && b.is_finite()) {
         return None;
     }
@@ -120,7 +125,7 @@ impl RayTracer<'_> {
     /// the minors are clamped to their end values, so the traversal never
     /// leaves the box spanned by the end voxels, whatever the round-off.
     #[inline]
-    pub(crate) fn cast(&mut self, a: Vec3, b: Vec3, hit_end: bool) {
+    pub(crate) fn cast(&mut self, a: Vector3<f32>, b: Vector3<f32>, hit_end: bool) {
         let ad = (b - a).abs();
         let (a, b) = (a.to_array(), b.to_array());
         let dims = self.marks.dims;
@@ -401,11 +406,10 @@ fn cast_along<const M: usize, const P: usize, const Q: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::IVec3;
 
     /// Traces into a small grid and returns the marked local voxels with
     /// their marks.
-    fn trace(a: Vec3, b: Vec3, dims: IVec3) -> Vec<(IVec3, u8)> {
+    fn trace(a: Vector3<f32>, b: Vector3<f32>, dims: Vector3<i32>) -> Vec<(Vector3<i32>, u8)> {
         let mut marks = ScanMarks::new(dims.to_array());
         let mut hits = Vec::new();
         RayTracer {
@@ -419,7 +423,7 @@ mod tests {
             if m != 0 {
                 let i = i as i32;
                 out.push((
-                    IVec3::new(i % dims.x, (i / dims.x) % dims.y, i / (dims.x * dims.y)),
+                    Vector3::<i32>::new(i % dims.x, (i / dims.x) % dims.y, i / (dims.x * dims.y)),
                     m,
                 ));
             }
@@ -428,25 +432,37 @@ mod tests {
     }
 
     /// Whether the segment a→b passes through the (slightly grown) unit box at `v`.
-    fn segment_touches_voxel(a: Vec3, b: Vec3, v: IVec3) -> bool {
-        let lo = v.as_vec3() - Vec3::splat(1e-4);
-        let hi = v.as_vec3() + Vec3::splat(1.0 + 1e-4);
+    fn segment_touches_voxel(a: Vector3<f32>, b: Vector3<f32>, v: Vector3<i32>) -> bool {
+        let lo = v.map(|c| c as f32) - Vector3::<f32>::repeat(1e-4);
+        let hi = v.map(|c| c as f32) + Vector3::<f32>::repeat(1.0 + 1e-4);
         clip_segment(a - lo, b - lo, hi - lo).is_some()
     }
 
     #[test]
     fn traversal_is_connected_and_exact() {
-        let dims = IVec3::new(16, 12, 9);
+        let dims = Vector3::<i32>::new(16, 12, 9);
         let cases = [
-            (Vec3::new(0.5, 0.5, 0.5), Vec3::new(15.2, 11.7, 8.9)),
-            (Vec3::new(14.9, 1.1, 7.3), Vec3::new(0.2, 10.6, 0.4)),
-            (Vec3::new(3.3, 6.0, 4.5), Vec3::new(3.3, 6.0, 4.5)),
-            (Vec3::new(8.0, 2.5, 1.5), Vec3::new(8.0, 9.5, 1.5)),
+            (
+                Vector3::<f32>::new(0.5, 0.5, 0.5),
+                Vector3::<f32>::new(15.2, 11.7, 8.9),
+            ),
+            (
+                Vector3::<f32>::new(14.9, 1.1, 7.3),
+                Vector3::<f32>::new(0.2, 10.6, 0.4),
+            ),
+            (
+                Vector3::<f32>::new(3.3, 6.0, 4.5),
+                Vector3::<f32>::new(3.3, 6.0, 4.5),
+            ),
+            (
+                Vector3::<f32>::new(8.0, 2.5, 1.5),
+                Vector3::<f32>::new(8.0, 9.5, 1.5),
+            ),
         ];
         for (a, b) in cases {
             let marked = trace(a, b, dims);
-            let end = b.floor().as_ivec3();
-            let n_expected = (end - a.floor().as_ivec3()).abs().element_sum() as usize + 1;
+            let end = b.floor().map(|c| c as i32);
+            let n_expected = (end - a.floor().map(|c| c as i32)).abs().sum() as usize + 1;
             assert_eq!(marked.len(), n_expected, "one voxel per step");
             for (v, m) in &marked {
                 assert!(segment_touches_voxel(a, b, *v), "{v} is off the segment");
@@ -462,12 +478,21 @@ mod tests {
 
     #[test]
     fn clip_rejects_misses_and_clips_crossings() {
-        let dims = Vec3::new(10.0, 10.0, 4.0);
-        assert!(clip_segment(Vec3::new(-5.0, 1.0, 1.0), Vec3::new(-1.0, 2.0, 1.0), dims).is_none());
-        let (t0, t1) = clip_segment(Vec3::new(-5.0, 5.0, 2.0), Vec3::new(15.0, 5.0, 2.0), dims)
-            .unwrap_or_default();
+        let dims = Vector3::<f32>::new(10.0, 10.0, 4.0);
+        assert!(clip_segment(
+            Vector3::<f32>::new(-5.0, 1.0, 1.0),
+            Vector3::<f32>::new(-1.0, 2.0, 1.0),
+            dims
+        )
+        .is_none());
+        let (t0, t1) = clip_segment(
+            Vector3::<f32>::new(-5.0, 5.0, 2.0),
+            Vector3::<f32>::new(15.0, 5.0, 2.0),
+            dims,
+        )
+        .unwrap_or_default();
         assert!((t0 - 0.25).abs() < 1e-6 && (t1 - 0.75).abs() < 1e-6);
-        let nan = Vec3::new(f32::NAN, 1.0, 1.0);
-        assert!(clip_segment(nan, Vec3::ONE, dims).is_none());
+        let nan = Vector3::<f32>::new(f32::NAN, 1.0, 1.0);
+        assert!(clip_segment(nan, Vector3::<f32>::repeat(1.0), dims).is_none());
     }
 }

@@ -10,37 +10,41 @@
 //! in *window-local* coordinates `l = w - window.min` (each in `[0, dims)`) and
 //! per-axis lookup tables that map `l` to that axis' share of the slot index.
 
-use glam::IVec3;
+use crate::geometry::Componentwise;
+use nalgebra::Vector3;
 
 /// A half-open box of integer voxel coordinates `[min, max)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct VoxelBox {
-    pub(crate) min: IVec3,
-    pub(crate) max: IVec3,
+    pub(crate) min: Vector3<i32>,
+    pub(crate) max: Vector3<i32>,
 }
 
 impl VoxelBox {
-    pub(crate) const fn new(min: IVec3, max: IVec3) -> Self {
+    pub(crate) const fn new(min: Vector3<i32>, max: Vector3<i32>) -> Self {
         VoxelBox { min, max }
     }
 
     pub(crate) fn is_empty(&self) -> bool {
-        self.max.cmple(self.min).any()
+        self.max.any_le(&self.min)
     }
 
-    pub(crate) fn contains(&self, v: IVec3) -> bool {
-        v.cmpge(self.min).all() && v.cmplt(self.max).all()
+    pub(crate) fn contains(&self, v: Vector3<i32>) -> bool {
+        v.all_ge(&self.min) && v.all_lt(&self.max)
     }
 
     pub(crate) fn intersection(&self, other: &VoxelBox) -> VoxelBox {
-        VoxelBox::new(self.min.max(other.min), self.max.min(other.max))
+        VoxelBox::new(self.min.sup(&other.min), self.max.inf(&other.max))
     }
 
     pub(crate) fn expanded(&self, by: i32) -> VoxelBox {
-        VoxelBox::new(self.min - IVec3::splat(by), self.max + IVec3::splat(by))
+        VoxelBox::new(
+            self.min - Vector3::<i32>::repeat(by),
+            self.max + Vector3::<i32>::repeat(by),
+        )
     }
 
-    pub(crate) fn translated(&self, by: IVec3) -> VoxelBox {
+    pub(crate) fn translated(&self, by: Vector3<i32>) -> VoxelBox {
         VoxelBox::new(self.min + by, self.max + by)
     }
 
@@ -84,11 +88,11 @@ impl VoxelBox {
     }
 
     /// Calls `f` for every voxel of the box, x fastest.
-    pub(crate) fn for_each(&self, mut f: impl FnMut(IVec3)) {
+    pub(crate) fn for_each(&self, mut f: impl FnMut(Vector3<i32>)) {
         for z in self.min.z..self.max.z {
             for y in self.min.y..self.max.y {
                 for x in self.min.x..self.max.x {
-                    f(IVec3::new(x, y, z));
+                    f(Vector3::<i32>::new(x, y, z));
                 }
             }
         }
@@ -98,19 +102,19 @@ impl VoxelBox {
 /// Maps window-local voxel coordinates to ring-buffer slots.
 #[derive(Debug, Clone)]
 pub(crate) struct RingAddress {
-    dims: IVec3,
+    dims: Vector3<i32>,
     /// `window.min mod dims`: the ring coordinate of local coordinate 0.
-    ring_origin: IVec3,
+    ring_origin: Vector3<i32>,
     x: Vec<usize>,
     y: Vec<usize>,
     z: Vec<usize>,
 }
 
 impl RingAddress {
-    pub(crate) fn new(dims: IVec3, window_min: IVec3) -> Self {
+    pub(crate) fn new(dims: Vector3<i32>, window_min: Vector3<i32>) -> Self {
         let mut ring = RingAddress {
             dims,
-            ring_origin: IVec3::ZERO,
+            ring_origin: Vector3::<i32>::zeros(),
             x: vec![0; dims.x as usize],
             y: vec![0; dims.y as usize],
             z: vec![0; dims.z as usize],
@@ -120,7 +124,7 @@ impl RingAddress {
     }
 
     /// Ring coordinate of window-local coordinate 0 (`window.min mod dims`).
-    pub(crate) fn ring_origin(&self) -> IVec3 {
+    pub(crate) fn ring_origin(&self) -> Vector3<i32> {
         self.ring_origin
     }
 
@@ -132,8 +136,8 @@ impl RingAddress {
 
     /// Rebuilds the local-to-slot tables for a window whose minimum corner is
     /// the world voxel `window_min`.
-    pub(crate) fn set_window_min(&mut self, window_min: IVec3) {
-        self.ring_origin = window_min.rem_euclid(self.dims);
+    pub(crate) fn set_window_min(&mut self, window_min: Vector3<i32>) {
+        self.ring_origin = window_min.zip_map(&self.dims, i32::rem_euclid);
         let strides = self.strides();
         let (o, d) = (self.ring_origin, self.dims);
         fill_axis(&mut self.x, o.x, d.x, strides[0]);
@@ -143,7 +147,7 @@ impl RingAddress {
 
     /// The slot of window-local voxel `l`; `None` when `l` is outside `[0, dims)`.
     #[inline]
-    pub(crate) fn slot(&self, l: IVec3) -> Option<usize> {
+    pub(crate) fn slot(&self, l: Vector3<i32>) -> Option<usize> {
         let x = self.x.get(usize::try_from(l.x).ok()?)?;
         let y = self.y.get(usize::try_from(l.y).ok()?)?;
         let z = self.z.get(usize::try_from(l.z).ok()?)?;
@@ -178,15 +182,15 @@ impl RingAddress {
 
     /// The window-local coordinates of a slot (inverse of [`RingAddress::slot`]).
     #[cfg(test)]
-    pub(crate) fn local_of_slot(&self, slot: usize) -> IVec3 {
+    pub(crate) fn local_of_slot(&self, slot: usize) -> Vector3<i32> {
         let dx = self.dims.x as usize;
         let dy = self.dims.y as usize;
-        let ring = IVec3::new(
+        let ring = Vector3::<i32>::new(
             (slot % dx) as i32,
             ((slot / dx) % dy) as i32,
             (slot / (dx * dy)) as i32,
         );
-        (ring - self.ring_origin).rem_euclid(self.dims)
+        (ring - self.ring_origin).zip_map(&self.dims, i32::rem_euclid)
     }
 }
 
@@ -206,13 +210,13 @@ mod tests {
 
     #[test]
     fn slot_is_world_coordinate_modulo_dims() {
-        let dims = IVec3::new(5, 4, 3);
-        let min = IVec3::new(-7, 9, -1);
+        let dims = Vector3::<i32>::new(5, 4, 3);
+        let min = Vector3::<i32>::new(-7, 9, -1);
         let ring = RingAddress::new(dims, min);
         let window = VoxelBox::new(min, min + dims);
         let mut seen = vec![false; window.volume()];
         window.for_each(|w| {
-            let r = w.rem_euclid(dims);
+            let r = w.zip_map(&dims, i32::rem_euclid);
             let expected = (r.x + dims.x * (r.y + dims.y * r.z)) as usize;
             let slot = ring.slot(w - min);
             assert_eq!(slot, Some(expected));
@@ -220,18 +224,18 @@ mod tests {
             seen[expected] = true;
         });
         assert!(seen.iter().all(|&s| s), "every slot is used exactly once");
-        assert_eq!(ring.slot(IVec3::new(-1, 0, 0)), None);
-        assert_eq!(ring.slot(IVec3::new(0, 4, 0)), None);
+        assert_eq!(ring.slot(Vector3::<i32>::new(-1, 0, 0)), None);
+        assert_eq!(ring.slot(Vector3::<i32>::new(0, 4, 0)), None);
     }
 
     #[test]
     fn difference_covers_exactly_the_complement() {
-        let a = VoxelBox::new(IVec3::new(0, 0, 0), IVec3::new(6, 5, 4));
+        let a = VoxelBox::new(Vector3::<i32>::new(0, 0, 0), Vector3::<i32>::new(6, 5, 4));
         for shift in [
-            IVec3::new(2, 0, 0),
-            IVec3::new(-1, 3, 1),
-            IVec3::new(1, 1, -2),
-            IVec3::new(9, 0, 0),
+            Vector3::<i32>::new(2, 0, 0),
+            Vector3::<i32>::new(-1, 3, 1),
+            Vector3::<i32>::new(1, 1, -2),
+            Vector3::<i32>::new(9, 0, 0),
         ] {
             let b = a.translated(shift);
             let parts = a.difference(&b);
@@ -240,7 +244,7 @@ mod tests {
                 assert_eq!(hits, usize::from(!b.contains(v)), "voxel {v} shift {shift}");
             });
         }
-        let inner = VoxelBox::new(IVec3::ONE, IVec3::splat(3));
+        let inner = VoxelBox::new(Vector3::<i32>::repeat(1), Vector3::<i32>::repeat(3));
         let parts = a.difference(&inner);
         assert_eq!(
             parts.iter().map(VoxelBox::volume).sum::<usize>(),

@@ -13,7 +13,8 @@
 //! elevation (the Mid-360 field of view); rays that hit nothing within 60 m
 //! give no point, like the real sensor. Ranges carry ±1 cm of noise.
 
-use glam::{DQuat, DVec3, Vec3};
+use crate::geometry::Componentwise;
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::geometry::{Pose, PoseError};
 
@@ -21,7 +22,7 @@ use crate::geometry::{Pose, PoseError};
 #[derive(Debug, Clone, PartialEq)]
 pub struct SyntheticScan {
     /// Endpoints in the LiDAR frame, metres.
-    pub points_in_lidar: Vec<Vec3>,
+    pub points_in_lidar: Vec<Vector3<f32>>,
     /// Pose of the LiDAR in the world frame.
     pub world_from_lidar: Pose,
 }
@@ -34,8 +35,8 @@ pub const MAX_ELEVATION_DEG: f64 = 52.0;
 pub const NO_RETURN_BEYOND_M: f64 = 60.0;
 
 struct Aabb {
-    min: DVec3,
-    max: DVec3,
+    min: Vector3<f64>,
+    max: Vector3<f64>,
 }
 
 struct Cylinder {
@@ -47,8 +48,8 @@ struct Cylinder {
 
 fn scene() -> (Vec<Aabb>, Vec<Cylinder>) {
     let b = |x0: f64, y0: f64, z0: f64, x1: f64, y1: f64, z1: f64| Aabb {
-        min: DVec3::new(x0, y0, z0),
-        max: DVec3::new(x1, y1, z1),
+        min: Vector3::new(x0, y0, z0),
+        max: Vector3::new(x1, y1, z1),
     };
     let mut boxes = vec![
         // Vehicles and containers.
@@ -66,11 +67,11 @@ fn scene() -> (Vec<Aabb>, Vec<Cylinder>) {
     for k in 0..16 {
         let a = f64::from(k) * std::f64::consts::TAU / 16.0;
         let r = 30.0 + 8.0 * (0.5 + 0.5 * (3.0 * a).sin());
-        let c = DVec3::new(r * a.cos(), r * a.sin(), 0.0);
+        let c = Vector3::new(r * a.cos(), r * a.sin(), 0.0);
         let h = 10.0 + 15.0 * (0.5 + 0.5 * (5.0 * a + 1.0).cos());
         boxes.push(Aabb {
-            min: c - DVec3::new(5.0, 5.0, 0.0),
-            max: c + DVec3::new(5.0, 5.0, h),
+            min: c - Vector3::new(5.0, 5.0, 0.0),
+            max: c + Vector3::new(5.0, 5.0, h),
         });
     }
     let mut cylinders = Vec::new();
@@ -87,7 +88,7 @@ fn scene() -> (Vec<Aabb>, Vec<Cylinder>) {
     (boxes, cylinders)
 }
 
-fn ray_aabb(o: DVec3, d: DVec3, b: &Aabb) -> Option<f64> {
+fn ray_aabb(o: Vector3<f64>, d: Vector3<f64>, b: &Aabb) -> Option<f64> {
     let mut t0: f64 = 0.0;
     let mut t1 = f64::INFINITY;
     for i in 0..3 {
@@ -111,7 +112,7 @@ fn ray_aabb(o: DVec3, d: DVec3, b: &Aabb) -> Option<f64> {
     (t0 > 0.0).then_some(t0)
 }
 
-fn ray_cylinder(o: DVec3, d: DVec3, c: &Cylinder) -> Option<f64> {
+fn ray_cylinder(o: Vector3<f64>, d: Vector3<f64>, c: &Cylinder) -> Option<f64> {
     let (ox, oy) = (o.x - c.x, o.y - c.y);
     let a = d.x * d.x + d.y * d.y;
     if a < 1e-12 {
@@ -146,8 +147,8 @@ impl SplitMix {
 /// many rays all miss, which the scene does not allow). `seed` changes the
 /// ray pattern's phase and the range noise; the scene itself is fixed.
 pub fn livox_like_scan(n_points: usize, seed: u64) -> Result<SyntheticScan, PoseError> {
-    let rotation = DQuat::from_euler(glam::EulerRot::ZYX, 0.4, 0.03, -0.02);
-    let world_from_lidar = Pose::new(DVec3::new(0.3, -0.2, 2.0), rotation)?;
+    let rotation = UnitQuaternion::from_euler_angles(-0.02, 0.03, 0.4);
+    let world_from_lidar = Pose::new(Vector3::new(0.3, -0.2, 2.0), rotation)?;
     let (boxes, cylinders) = scene();
     let mut rng = SplitMix(seed);
     let phase = (rng.next_unit(), rng.next_unit());
@@ -167,7 +168,7 @@ pub fn livox_like_scan(n_points: usize, seed: u64) -> Result<SyntheticScan, Pose
         let v = (phase.1 + A2 * i as f64).fract();
         let azimuth = u * std::f64::consts::TAU;
         let elevation = el_lo + v * (el_hi - el_lo);
-        let dir_lidar = DVec3::new(
+        let dir_lidar = Vector3::new(
             elevation.cos() * azimuth.cos(),
             elevation.cos() * azimuth.sin(),
             elevation.sin(),
@@ -191,7 +192,7 @@ pub fn livox_like_scan(n_points: usize, seed: u64) -> Result<SyntheticScan, Pose
             continue;
         }
         let range = t + 0.02 * (rng.next_unit() - 0.5);
-        points_in_lidar.push((dir_lidar * range).as_vec3());
+        points_in_lidar.push((dir_lidar * range).map(|c| c as f32));
     }
     Ok(SyntheticScan {
         points_in_lidar,
@@ -222,7 +223,7 @@ pub struct ScanFile {
     /// The scan and its pose.
     pub scan: SyntheticScan,
     /// World window the Rust map used, `(min, max)`, m.
-    pub window_m: (DVec3, DVec3),
+    pub window_m: (Vector3<f64>, Vector3<f64>),
     /// Max range the scan is inserted with, m.
     pub max_range_m: f64,
     /// Voxel size, m.
@@ -264,13 +265,12 @@ impl ScanFile {
         out.extend_from_slice(&(pts.len() as u32).to_le_bytes());
         out.extend_from_slice(&0u32.to_le_bytes());
         let pose = &self.scan.world_from_lidar;
-        let q = pose.rotation();
         let (lo, hi) = self.window_m;
         for v in pose
             .translation()
             .to_array()
             .into_iter()
-            .chain([q.x, q.y, q.z, q.w])
+            .chain(pose.rotation_xyzw())
             .chain(lo.to_array())
             .chain(hi.to_array())
             .chain([self.max_range_m, self.voxel_size_m])
@@ -311,14 +311,14 @@ impl ScanFile {
                 actual: bytes.len(),
             });
         }
-        let v3 = |at: usize| DVec3::new(f64_at(at), f64_at(at + 8), f64_at(at + 16));
-        let rotation = DQuat::from_xyzw(f64_at(40), f64_at(48), f64_at(56), f64_at(64));
-        let world_from_lidar = Pose::new(v3(16), rotation)?;
+        let v3 = |at: usize| Vector3::new(f64_at(at), f64_at(at + 8), f64_at(at + 16));
+        let rotation_xyzw = [f64_at(40), f64_at(48), f64_at(56), f64_at(64)];
+        let world_from_lidar = Pose::from_xyzw(v3(16), rotation_xyzw)?;
         let points_in_lidar = bytes[HEADER_LEN..]
             .chunks_exact(12)
             .map(|c| {
                 let f = |i: usize| f32::from_le_bytes([c[i], c[i + 1], c[i + 2], c[i + 3]]);
-                Vec3::new(f(0), f(4), f(8))
+                Vector3::<f32>::new(f(0), f(4), f(8))
             })
             .collect();
         Ok(ScanFile {
@@ -341,7 +341,10 @@ mod tests {
     fn scan_file_round_trips_and_rejects_malformed_bytes() {
         let file = ScanFile {
             scan: livox_like_scan(100, 3).expect("valid pose"),
-            window_m: (DVec3::new(-15.0, -15.0, -0.4), DVec3::new(15.0, 15.0, 7.6)),
+            window_m: (
+                Vector3::new(-15.0, -15.0, -0.4),
+                Vector3::new(15.0, 15.0, 7.6),
+            ),
             max_range_m: 30.0,
             voxel_size_m: 0.2,
         };
@@ -370,17 +373,13 @@ mod tests {
         assert_eq!(a, b);
         assert_eq!(a.points_in_lidar.len(), 2000);
         for p in &a.points_in_lidar {
-            let r = p.length();
+            let r = p.norm();
             assert!(r > 0.5 && r < 60.1, "range {r}");
             let el = (p.z / r).asin().to_degrees();
             assert!((-7.01..=52.01).contains(&el), "elevation {el}");
         }
         // Some returns beyond the 30 m default max range, most well inside it.
-        let far = a
-            .points_in_lidar
-            .iter()
-            .filter(|p| p.length() > 30.0)
-            .count();
+        let far = a.points_in_lidar.iter().filter(|p| p.norm() > 30.0).count();
         assert!(far > 0 && far < 1000, "far returns {far}");
     }
 }

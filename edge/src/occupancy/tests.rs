@@ -13,7 +13,7 @@ fn default_map() -> OccupancyMap {
 /// for brute-force checks.
 fn small_config() -> OccupancyConfig {
     OccupancyConfig {
-        window_size_m: DVec3::new(6.0, 6.0, 4.0),
+        window_size_m: Vector3::new(6.0, 6.0, 4.0),
         window_floor_z_m: None,
         max_range_m: 10.0,
         ..OccupancyConfig::default()
@@ -24,12 +24,12 @@ fn small_map() -> OccupancyMap {
     OccupancyMap::new(small_config()).expect("small config is valid")
 }
 
-fn pose(at: DVec3, yaw_rad: f64) -> Pose {
+fn pose(at: Vector3<f64>, yaw_rad: f64) -> Pose {
     Pose::from_position_yaw(at, yaw_rad).expect("finite pose")
 }
 
 /// Every world voxel of the window with its raw stored value.
-fn raw_window(map: &OccupancyMap) -> Vec<(IVec3, i8, u16)> {
+fn raw_window(map: &OccupancyMap) -> Vec<(Vector3<i32>, i8, u16)> {
     let mut out = Vec::new();
     map.window.for_each(|w| {
         let slot = map.slot_of_voxel(w).expect("window voxel has a slot");
@@ -46,7 +46,7 @@ fn brute_inflation(map: &OccupancyMap) -> Vec<u16> {
         for dz in -k..=k {
             for dy in -k..=k {
                 for dx in -k..=k {
-                    let d = IVec3::new(dx, dy, dz);
+                    let d = Vector3::<i32>::new(dx, dy, dz);
                     if !map.kernel.contains(d) {
                         continue;
                     }
@@ -69,12 +69,12 @@ fn assert_inflation_consistent(map: &OccupancyMap) {
     assert_eq!(map.occupied_count(), map.occupied_voxels().count());
 }
 
-fn occupied_centres(map: &OccupancyMap) -> Vec<DVec3> {
+fn occupied_centres(map: &OccupancyMap) -> Vec<Vector3<f64>> {
     map.occupied_voxels().map(|v| map.voxel_center(v)).collect()
 }
 
 /// A scan of `n` points scattered around the sensor, in the LiDAR frame.
-fn scattered_scan(seed: u64, n: usize, reach_m: f32) -> Vec<Vec3> {
+fn scattered_scan(seed: u64, n: usize, reach_m: f32) -> Vec<Vector3<f32>> {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
     let mut next = move || {
         s ^= s << 13;
@@ -83,7 +83,7 @@ fn scattered_scan(seed: u64, n: usize, reach_m: f32) -> Vec<Vec3> {
         (s >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
     };
     (0..n)
-        .map(|_| Vec3::new(next(), next(), next() * 0.6) * reach_m)
+        .map(|_| Vector3::<f32>::new(next(), next(), next() * 0.6) * reach_m)
         .collect()
 }
 
@@ -93,15 +93,15 @@ fn scattered_scan(seed: u64, n: usize, reach_m: f32) -> Vec<Vec3> {
 fn default_config_has_the_papers_constants() {
     let c = OccupancyConfig::default();
     assert_eq!(c.voxel_size_m, 0.2);
-    assert_eq!(c.window_size_m, DVec3::new(30.0, 30.0, 8.0));
+    assert_eq!(c.window_size_m, Vector3::new(30.0, 30.0, 8.0));
     assert_eq!(c.inflation_radius_m, 0.45);
     let map = default_map();
     assert_eq!(map.voxel_size_m(), 0.2);
-    assert_eq!(map.dims(), IVec3::new(150, 150, 40));
+    assert_eq!(map.dims(), Vector3::<i32>::new(150, 150, 40));
     assert!(
-        (map.window_size_m() - DVec3::new(30.0, 30.0, 8.0))
+        (map.window_size_m() - Vector3::new(30.0, 30.0, 8.0))
             .abs()
-            .max_element()
+            .max()
             < 1e-9
     );
     assert_eq!(map.inflation_kernel_len(), 117);
@@ -156,7 +156,7 @@ fn config_validation_names_the_bad_field() {
         Some(ConfigError::RangeOrder { .. })
     ));
     assert!(matches!(
-        with(|c| c.window_size_m = DVec3::splat(1.0e4)),
+        with(|c| c.window_size_m = Vector3::repeat(1.0e4)),
         Some(ConfigError::WindowTooLarge { .. })
     ));
     assert!(matches!(
@@ -217,23 +217,26 @@ fn config_deserializes_with_defaults_and_rejects_unknown_fields() {
 #[test]
 fn window_is_centred_horizontally_and_clamped_at_the_floor() {
     let mut map = default_map();
-    map.recenter(DVec3::new(10.05, -3.0, 2.0))
+    map.recenter(Vector3::new(10.05, -3.0, 2.0))
         .expect("finite centre");
     let (lo, hi) = map.window_bounds_m();
     assert!(
-        (lo - DVec3::new(-5.0, -18.0, -0.4)).abs().max_element() < 1e-9,
+        (lo - Vector3::new(-5.0, -18.0, -0.4)).abs().max() < 1e-9,
         "{lo}"
     );
     assert!(
-        (hi - DVec3::new(25.0, 12.0, 7.6)).abs().max_element() < 1e-9,
+        (hi - Vector3::new(25.0, 12.0, 7.6)).abs().max() < 1e-9,
         "{hi}"
     );
-    assert_eq!(map.center(), DVec3::new(10.05, -3.0, 2.0));
+    assert_eq!(map.center(), Vector3::new(10.05, -3.0, 2.0));
     assert!(map.contains(lo) && !map.contains(hi));
-    assert!(!map.contains(DVec3::new(0.0, 0.0, -0.5)), "below the floor");
+    assert!(
+        !map.contains(Vector3::new(0.0, 0.0, -0.5)),
+        "below the floor"
+    );
 
     // Above 3.6 m the window follows the UAV: ±4 m.
-    map.recenter(DVec3::new(10.05, -3.0, 6.0))
+    map.recenter(Vector3::new(10.05, -3.0, 6.0))
         .expect("finite centre");
     let (lo, hi) = map.window_bounds_m();
     assert!((lo.z - 2.0).abs() < 1e-9 && (hi.z - 10.0).abs() < 1e-9);
@@ -244,16 +247,16 @@ fn window_is_centred_horizontally_and_clamped_at_the_floor() {
         ..OccupancyConfig::default()
     })
     .expect("valid");
-    free.recenter(DVec3::new(0.0, 0.0, 2.0))
+    free.recenter(Vector3::new(0.0, 0.0, 2.0))
         .expect("finite centre");
     let (lo, hi) = free.window_bounds_m();
     assert!((lo.z + 2.0).abs() < 1e-9 && (hi.z - 6.0).abs() < 1e-9);
 
-    assert!(map.recenter(DVec3::new(f64::NAN, 0.0, 0.0)).is_err());
-    assert!(map.recenter(DVec3::new(1e300, 0.0, 0.0)).is_err());
+    assert!(map.recenter(Vector3::new(f64::NAN, 0.0, 0.0)).is_err());
+    assert!(map.recenter(Vector3::new(1e300, 0.0, 0.0)).is_err());
     assert_eq!(
         map.center(),
-        DVec3::new(10.05, -3.0, 6.0),
+        Vector3::new(10.05, -3.0, 6.0),
         "refused centre changes nothing"
     );
 }
@@ -262,7 +265,7 @@ fn window_is_centred_horizontally_and_clamped_at_the_floor() {
 fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
     let mut map = small_map();
     for (i, seed) in (0..6u64).enumerate() {
-        let sensor = DVec3::new(0.5 * i as f64 - 1.0, 0.3, 0.1);
+        let sensor = Vector3::new(0.5 * i as f64 - 1.0, 0.3, 0.1);
         map.insert_scan(
             &scattered_scan(seed, 300, 3.5),
             &pose(sensor, 0.4),
@@ -276,9 +279,9 @@ fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
 
     // Shift by (+5, -2, +1) voxels.
     let report = map
-        .recenter(DVec3::new(1.0, -0.4, 0.2))
+        .recenter(Vector3::new(1.0, -0.4, 0.2))
         .expect("finite centre");
-    assert_eq!(report.shift_voxels, IVec3::new(5, -2, 1));
+    assert_eq!(report.shift_voxels, Vector3::<i32>::new(5, -2, 1));
     let new = map.window;
     let stay = old.intersection(&new);
     assert_eq!(report.voxels_cleared, old.volume() - stay.volume());
@@ -303,7 +306,7 @@ fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
     assert_inflation_consistent(&map);
 
     // Back again: what scrolled out is gone, what stayed is still there.
-    map.recenter(DVec3::ZERO).expect("finite centre");
+    map.recenter(Vector3::zeros()).expect("finite centre");
     assert_eq!(map.window, old);
     for &(w, stored, _) in &before {
         let slot = map.slot_of_voxel(w).expect("inside again");
@@ -321,12 +324,12 @@ fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
     // Sub-voxel moves change nothing; a jump beyond the window clears all.
     let snapshot = raw_window(&map);
     let report = map
-        .recenter(DVec3::new(0.05, -0.05, 0.0))
+        .recenter(Vector3::new(0.05, -0.05, 0.0))
         .expect("finite centre");
     assert_eq!(report, RecenterReport::default());
     assert_eq!(raw_window(&map), snapshot);
     let report = map
-        .recenter(DVec3::new(100.0, 0.0, 0.0))
+        .recenter(Vector3::new(100.0, 0.0, 0.0))
         .expect("finite centre");
     assert_eq!(report.voxels_cleared, old.volume());
     assert_eq!(map.occupied_count(), 0);
@@ -339,14 +342,14 @@ fn recentre_keeps_overlap_and_clears_only_what_scrolled_out() {
 #[test]
 fn single_ray_marks_path_free_and_endpoint_occupied() {
     let mut map = default_map();
-    let sensor = DVec3::new(0.13, -0.27, 2.05);
+    let sensor = Vector3::new(0.13, -0.27, 2.05);
     let world_from_lidar = pose(sensor, 0.3);
     map.recenter(sensor).expect("finite centre");
-    let p_lidar = Vec3::new(6.0, 2.5, -1.0);
+    let p_lidar = Vector3::<f32>::new(6.0, 2.5, -1.0);
     let report = map
         .insert_scan(&[p_lidar], &world_from_lidar, 1)
         .expect("first scan");
-    let end = world_from_lidar.transform_point(p_lidar.as_dvec3());
+    let end = world_from_lidar.transform_point(p_lidar.map(f64::from));
     assert_eq!(report.inserted, 1);
     assert_eq!(map.state(end), VoxelState::Occupied);
     assert_eq!(map.occupied_count(), 1);
@@ -354,7 +357,7 @@ fn single_ray_marks_path_free_and_endpoint_occupied() {
     // Every sample of the segment short of the end voxel is free.
     let end_voxel = map.voxel_of(end);
     for i in 0..=1000 {
-        let p = sensor.lerp(end, f64::from(i) / 1000.0);
+        let p = sensor.lerp(&end, f64::from(i) / 1000.0);
         if map.voxel_of(p) != end_voxel {
             assert_eq!(map.state(p), VoxelState::Free, "sample {i} at {p}");
         }
@@ -362,13 +365,13 @@ fn single_ray_marks_path_free_and_endpoint_occupied() {
     // Exactly the DDA's voxels were updated: one per step plus the start.
     let steps = (map.voxel_of(end).expect("in window") - map.voxel_of(sensor).expect("in window"))
         .abs()
-        .element_sum() as usize;
+        .sum() as usize;
     assert_eq!(report.voxels_updated, steps + 1);
     // Beyond the endpoint and beside the ray nothing is known.
     let dir = (end - sensor).normalize();
     assert_eq!(map.state(end + dir * 0.5), VoxelState::Unknown);
     assert_eq!(
-        map.state(sensor.lerp(end, 0.5) + DVec3::Z * 0.6),
+        map.state(sensor.lerp(&end, 0.5) + Vector3::z() * 0.6),
         VoxelState::Unknown
     );
     let p = map.occupancy_probability(end).expect("observed");
@@ -385,56 +388,71 @@ fn max_range_casts_free_without_endpoint() {
         ..small_config()
     })
     .expect("valid");
-    let sensor = DVec3::new(-2.5, 0.1, 0.1);
+    let sensor = Vector3::new(-2.5, 0.1, 0.1);
     let report = map
-        .insert_scan(&[Vec3::new(4.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+        .insert_scan(&[Vector3::<f32>::new(4.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
         .expect("first scan");
     assert_eq!(report.beyond_max_range, 1);
     assert_eq!(report.inserted, 0);
     assert_eq!(map.occupied_count(), 0);
-    assert_eq!(map.state(sensor + DVec3::X * 1.9), VoxelState::Free);
-    assert_eq!(map.state(sensor + DVec3::X * 2.3), VoxelState::Unknown);
-    assert_eq!(map.state(sensor + DVec3::X * 4.0), VoxelState::Unknown);
+    assert_eq!(map.state(sensor + Vector3::x() * 1.9), VoxelState::Free);
+    assert_eq!(map.state(sensor + Vector3::x() * 2.3), VoxelState::Unknown);
+    assert_eq!(map.state(sensor + Vector3::x() * 4.0), VoxelState::Unknown);
 }
 
 #[test]
 fn ray_leaving_the_window_is_clipped_to_it() {
     let mut map = default_map();
-    let sensor = DVec3::new(0.1, 0.1, 2.1);
+    let sensor = Vector3::new(0.1, 0.1, 2.1);
     let report = map
-        .insert_scan(&[Vec3::new(20.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+        .insert_scan(
+            &[Vector3::<f32>::new(20.0, 0.0, 0.0)],
+            &pose(sensor, 0.0),
+            0,
+        )
         .expect("first scan");
     assert_eq!(report.out_of_window, 1);
     assert_eq!(map.occupied_count(), 0);
-    assert_eq!(map.state(DVec3::new(14.9, 0.1, 2.1)), VoxelState::Free);
+    assert_eq!(map.state(Vector3::new(14.9, 0.1, 2.1)), VoxelState::Free);
     assert_eq!(
-        map.state(DVec3::new(15.1, 0.1, 2.1)),
+        map.state(Vector3::new(15.1, 0.1, 2.1)),
         VoxelState::Unknown,
         "outside"
     );
     // Straight up: clipped at the window's top (7.6 m).
     let report = map
-        .insert_scan(&[Vec3::new(0.0, 0.0, 12.0)], &pose(sensor, 0.0), 1)
+        .insert_scan(
+            &[Vector3::<f32>::new(0.0, 0.0, 12.0)],
+            &pose(sensor, 0.0),
+            1,
+        )
         .expect("later scan");
     assert_eq!(report.out_of_window, 1);
-    assert_eq!(map.state(DVec3::new(0.1, 0.1, 7.5)), VoxelState::Free);
+    assert_eq!(map.state(Vector3::new(0.1, 0.1, 7.5)), VoxelState::Free);
 }
 
 #[test]
 fn sensor_outside_the_window_casts_the_part_inside() {
     let mut map = small_map(); // x in [-3, 3)
-    let sensor = DVec3::new(-5.0, 0.1, 0.1);
+    let sensor = Vector3::new(-5.0, 0.1, 0.1);
     let report = map
-        .insert_scan(&[Vec3::new(6.05, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+        .insert_scan(
+            &[Vector3::<f32>::new(6.05, 0.0, 0.0)],
+            &pose(sensor, 0.0),
+            0,
+        )
         .expect("first scan");
     assert_eq!(report.inserted, 1);
-    assert_eq!(map.state(DVec3::new(1.05, 0.1, 0.1)), VoxelState::Occupied);
-    assert_eq!(map.state(DVec3::new(-2.9, 0.1, 0.1)), VoxelState::Free);
-    assert_eq!(map.state(DVec3::new(0.5, 0.1, 0.1)), VoxelState::Free);
+    assert_eq!(
+        map.state(Vector3::new(1.05, 0.1, 0.1)),
+        VoxelState::Occupied
+    );
+    assert_eq!(map.state(Vector3::new(-2.9, 0.1, 0.1)), VoxelState::Free);
+    assert_eq!(map.state(Vector3::new(0.5, 0.1, 0.1)), VoxelState::Free);
     // A ray that misses the window entirely changes nothing.
     let before = raw_window(&map);
     let report = map
-        .insert_scan(&[Vec3::new(0.0, 5.0, 0.0)], &pose(sensor, 0.0), 1)
+        .insert_scan(&[Vector3::<f32>::new(0.0, 5.0, 0.0)], &pose(sensor, 0.0), 1)
         .expect("later scan");
     assert_eq!(report.out_of_window, 1);
     assert_eq!(report.voxels_updated, 0);
@@ -444,11 +462,11 @@ fn sensor_outside_the_window_casts_the_part_inside() {
 #[test]
 fn hit_wins_over_miss_within_a_scan_and_clamps_bound_memory() {
     let mut map = small_map();
-    let sensor = DVec3::new(-2.5, 0.1, 0.1);
+    let sensor = Vector3::new(-2.5, 0.1, 0.1);
     let world_from_lidar = pose(sensor, 0.0);
-    let near = Vec3::new(2.0, 0.0, 0.0); // ends in voxel V
-    let far = Vec3::new(4.0, 0.0, 0.0); // passes through V
-    let v = sensor + DVec3::X * 2.0;
+    let near = Vector3::<f32>::new(2.0, 0.0, 0.0); // ends in voxel V
+    let far = Vector3::<f32>::new(4.0, 0.0, 0.0); // passes through V
+    let v = sensor + Vector3::x() * 2.0;
     map.insert_scan(&[far, near], &world_from_lidar, 0)
         .expect("scan");
     assert_eq!(
@@ -500,7 +518,7 @@ fn hit_wins_over_miss_within_a_scan_and_clamps_bound_memory() {
 #[test]
 fn empty_and_non_finite_input_is_counted_not_fatal() {
     let mut map = small_map();
-    let world_from_lidar = pose(DVec3::new(0.1, 0.1, 0.1), 0.0);
+    let world_from_lidar = pose(Vector3::new(0.1, 0.1, 0.1), 0.0);
     let report = map
         .insert_scan(&[], &world_from_lidar, 5)
         .expect("empty is fine");
@@ -508,12 +526,12 @@ fn empty_and_non_finite_input_is_counted_not_fatal() {
     assert_eq!(map.last_stamp(), Some(5));
 
     let points = [
-        Vec3::new(f32::NAN, 0.0, 0.0),
-        Vec3::new(1.0, f32::INFINITY, 0.0),
-        Vec3::new(0.0, 0.0, f32::NEG_INFINITY),
-        Vec3::ZERO,                     // driver's "no return"
-        Vec3::new(1.0e30, 1.0e30, 0.0), // finite but absurd
-        Vec3::new(1.5, 0.0, 0.0),
+        Vector3::<f32>::new(f32::NAN, 0.0, 0.0),
+        Vector3::<f32>::new(1.0, f32::INFINITY, 0.0),
+        Vector3::<f32>::new(0.0, 0.0, f32::NEG_INFINITY),
+        Vector3::<f32>::zeros(),                  // driver's "no return"
+        Vector3::<f32>::new(1.0e30, 1.0e30, 0.0), // finite but absurd
+        Vector3::<f32>::new(1.5, 0.0, 0.0),
     ];
     let report = map
         .insert_scan(&points, &world_from_lidar, 6)
@@ -537,7 +555,7 @@ fn empty_and_non_finite_input_is_counted_not_fatal() {
 #[test]
 fn backwards_stamp_is_refused_and_leaves_the_map_unchanged() {
     let mut map = small_map();
-    let world_from_lidar = pose(DVec3::new(0.1, 0.1, 0.1), 0.0);
+    let world_from_lidar = pose(Vector3::new(0.1, 0.1, 0.1), 0.0);
     map.insert_scan(&scattered_scan(1, 50, 2.5), &world_from_lidar, 100)
         .expect("first scan");
     let before = raw_window(&map);
@@ -560,19 +578,22 @@ fn backwards_stamp_is_refused_and_leaves_the_map_unchanged() {
 fn queries_do_not_panic_on_non_finite_input() {
     let map = default_map();
     for p in [
-        DVec3::new(f64::NAN, 0.0, 0.0),
-        DVec3::splat(f64::INFINITY),
-        DVec3::splat(1e300),
+        Vector3::new(f64::NAN, 0.0, 0.0),
+        Vector3::repeat(f64::INFINITY),
+        Vector3::repeat(1e300),
     ] {
         assert_eq!(map.state(p), VoxelState::Unknown);
         assert!(!map.is_navigable(p) && !map.is_inflated_occupied(p) && !map.contains(p));
         assert_eq!(map.distance_to_non_free(p, 1.0), 0.0);
         assert!(map.nearest_obstacle(p, 1.0).is_none());
     }
-    assert_eq!(map.distance_to_obstacle(DVec3::splat(f64::NAN), 1.0), 0.0);
-    assert_eq!(map.distance_to_obstacle(DVec3::ZERO, f64::NAN), 0.0);
-    assert_eq!(map.distance_to_obstacle(DVec3::ZERO, -1.0), 0.0);
-    let capped = map.distance_to_obstacle(DVec3::ZERO, 50.0);
+    assert_eq!(
+        map.distance_to_obstacle(Vector3::repeat(f64::NAN), 1.0),
+        0.0
+    );
+    assert_eq!(map.distance_to_obstacle(Vector3::zeros(), f64::NAN), 0.0);
+    assert_eq!(map.distance_to_obstacle(Vector3::zeros(), -1.0), 0.0);
+    let capped = map.distance_to_obstacle(Vector3::zeros(), 50.0);
     assert!(
         (capped - 2.0).abs() < 1e-12,
         "capped at the table radius, got {capped}"
@@ -585,38 +606,41 @@ fn queries_do_not_panic_on_non_finite_input() {
 #[test]
 fn unknown_is_never_navigable() {
     let mut map = default_map();
-    let sensor = DVec3::new(0.1, 0.1, 2.1);
+    let sensor = Vector3::new(0.1, 0.1, 2.1);
     for p in [
         sensor,
-        DVec3::new(3.0, -4.0, 1.0),
-        DVec3::new(100.0, 0.0, 2.0),
+        Vector3::new(3.0, -4.0, 1.0),
+        Vector3::new(100.0, 0.0, 2.0),
     ] {
         assert_eq!(map.state(p), VoxelState::Unknown);
         assert!(!map.is_navigable(p), "unknown {p} must not be navigable");
     }
-    map.insert_scan(&[Vec3::new(5.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+    map.insert_scan(&[Vector3::<f32>::new(5.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
         .expect("scan");
-    let obstacle = sensor + DVec3::X * 5.0;
+    let obstacle = sensor + Vector3::x() * 5.0;
     assert!(
-        map.is_navigable(sensor + DVec3::X * 2.0),
+        map.is_navigable(sensor + Vector3::x() * 2.0),
         "known free, clear"
     );
     assert!(!map.is_navigable(obstacle), "occupied");
     assert!(
-        !map.is_navigable(obstacle - DVec3::X * 0.4),
+        !map.is_navigable(obstacle - Vector3::x() * 0.4),
         "free but inflated"
     );
-    assert_eq!(map.state(obstacle + DVec3::X * 1.0), VoxelState::Unknown);
+    assert_eq!(
+        map.state(obstacle + Vector3::x() * 1.0),
+        VoxelState::Unknown
+    );
     assert!(
-        !map.is_navigable(obstacle + DVec3::X * 1.0),
+        !map.is_navigable(obstacle + Vector3::x() * 1.0),
         "shadow is unknown"
     );
     assert!(
-        !map.is_navigable(sensor + DVec3::new(2.0, 1.0, 0.0)),
+        !map.is_navigable(sensor + Vector3::new(2.0, 1.0, 0.0)),
         "beside the ray"
     );
     assert!(
-        !map.is_navigable(DVec3::new(40.0, 0.0, 2.0)),
+        !map.is_navigable(Vector3::new(40.0, 0.0, 2.0)),
         "outside the window"
     );
 }
@@ -624,15 +648,15 @@ fn unknown_is_never_navigable() {
 #[test]
 fn inflation_radius_is_0_45_m_from_occupied_voxel_centres() {
     let mut map = default_map();
-    let sensor = DVec3::new(0.1, 0.1, 2.1); // a voxel centre
-    let c = DVec3::new(3.1, 0.1, 2.1); // the endpoint voxel's centre
-    map.insert_scan(&[(c - sensor).as_vec3()], &pose(sensor, 0.0), 0)
+    let sensor = Vector3::new(0.1, 0.1, 2.1); // a voxel centre
+    let c = Vector3::new(3.1, 0.1, 2.1); // the endpoint voxel's centre
+    map.insert_scan(&[(c - sensor).map(|c| c as f32)], &pose(sensor, 0.0), 0)
         .expect("scan");
     let centres = occupied_centres(&map);
     assert_eq!(centres.len(), 1);
-    assert!((centres[0] - c).length() < 1e-9);
+    assert!((centres[0] - c).norm() < 1e-9);
 
-    for dir in [DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Z] {
+    for dir in [Vector3::x(), -Vector3::x(), Vector3::y(), -Vector3::z()] {
         assert!(
             map.is_inflated_occupied(c + dir * 0.40),
             "0.40 m along {dir}"
@@ -642,13 +666,13 @@ fn inflation_radius_is_0_45_m_from_occupied_voxel_centres() {
             "0.60 m along {dir}"
         );
     }
-    assert!(map.is_inflated_occupied(c + DVec3::ONE.normalize() * 0.44));
+    assert!(map.is_inflated_occupied(c + Vector3::repeat(1.0).normalize() * 0.44));
     assert!(map.is_inflated_occupied(c));
     // On the ray: 0.4 m short of the obstacle is free but not navigable,
     // 0.6 m short is navigable.
-    assert_eq!(map.state(c - DVec3::X * 0.4), VoxelState::Free);
-    assert!(!map.is_navigable(c - DVec3::X * 0.4));
-    assert!(map.is_navigable(c - DVec3::X * 0.6));
+    assert_eq!(map.state(c - Vector3::x() * 0.4), VoxelState::Free);
+    assert!(!map.is_navigable(c - Vector3::x() * 0.4));
+    assert!(map.is_navigable(c - Vector3::x() * 0.6));
 
     // Dense check of the guarantee: within 0.45 m always inflated; beyond
     // 0.45 m + a voxel diagonal never.
@@ -657,8 +681,8 @@ fn inflation_radius_is_0_45_m_from_occupied_voxel_centres() {
     for i in -9..=9 {
         for j in -9..=9 {
             for k in -9..=9 {
-                let p = c + DVec3::new(f64::from(i), f64::from(j), f64::from(k)) * 0.0731;
-                let d = (p - c).length();
+                let p = c + Vector3::new(f64::from(i), f64::from(j), f64::from(k)) * 0.0731;
+                let d = (p - c).norm();
                 if d <= R_INFLATE {
                     inside += 1;
                     assert!(map.is_inflated_occupied(p), "{d} m");
@@ -674,8 +698,8 @@ fn inflation_radius_is_0_45_m_from_occupied_voxel_centres() {
 #[test]
 fn slice_shows_a_layer_in_world_order() {
     let mut map = default_map();
-    let sensor = DVec3::new(0.1, 0.1, 2.1);
-    map.insert_scan(&[Vec3::new(3.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
+    let sensor = Vector3::new(0.1, 0.1, 2.1);
+    map.insert_scan(&[Vector3::<f32>::new(3.0, 0.0, 0.0)], &pose(sensor, 0.0), 0)
         .expect("scan");
     let slice = map.slice_z(2.1).expect("inside");
     assert_eq!((slice.nx, slice.ny), (150, 150));
@@ -684,7 +708,7 @@ fn slice_shows_a_layer_in_world_order() {
     let cell = slice.cell(ix, iy).expect("in slice");
     assert_eq!(cell.state, VoxelState::Occupied);
     assert!(cell.inflated);
-    assert!((slice.cell_center_m(ix, iy) - DVec2::new(3.1, 0.1)).length() < 1e-9);
+    assert!((slice.cell_center_m(ix, iy) - Vector2::new(3.1, 0.1)).norm() < 1e-9);
     assert_eq!(slice.cell(75, 75).map(|c| c.state), Some(VoxelState::Free));
     assert!(slice.cell(150, 0).is_none());
     assert!(map.slice_z(9.0).is_none());
@@ -695,7 +719,7 @@ fn slice_shows_a_layer_in_world_order() {
 fn filled_small_map(seed: u64) -> OccupancyMap {
     let mut map = small_map();
     for i in 0..4u64 {
-        let sensor = DVec3::new(0.7 * i as f64 - 1.0, -0.5, 0.1);
+        let sensor = Vector3::new(0.7 * i as f64 - 1.0, -0.5, 0.1);
         map.insert_scan(
             &scattered_scan(seed + i, 80, 3.0),
             &pose(sensor, 0.2),
@@ -715,17 +739,14 @@ fn distance_matches_brute_force() {
     let cap = 1.5;
     let mut n_capped = 0;
     for i in 0..400 {
-        let t = DVec3::new(
+        let t = Vector3::new(
             (f64::from(i) * 0.618_034).fract(),
             (f64::from(i) * 0.754_877).fract(),
             (f64::from(i) * 0.569_840).fract(),
         );
         // Also probe a margin outside the window.
-        let p = lo - DVec3::splat(0.5) + (hi - lo + DVec3::splat(1.0)) * t;
-        let brute = centres
-            .iter()
-            .map(|c| (p - *c).length())
-            .fold(cap, f64::min);
+        let p = lo - Vector3::repeat(0.5) + (hi - lo + Vector3::repeat(1.0)).component_mul(&t);
+        let brute = centres.iter().map(|c| (p - *c).norm()).fold(cap, f64::min);
         let got = map.distance_to_obstacle(p, cap);
         assert!(
             (got - brute).abs() < 1e-9,
@@ -740,7 +761,7 @@ fn distance_matches_brute_force() {
         }
         match map.nearest_obstacle(p, cap) {
             Some((c, d)) => {
-                assert!((d - got).abs() < 1e-9 && ((p - c).length() - d).abs() < 1e-9);
+                assert!((d - got).abs() < 1e-9 && ((p - c).norm() - d).abs() < 1e-9);
                 assert!(map.is_occupied(c));
             }
             None => assert_eq!(got, cap),
@@ -762,14 +783,14 @@ fn distance_to_non_free_counts_unknown_and_outside() {
     });
     let mut checked = 0;
     for i in 0..300 {
-        let p = DVec3::new(
+        let p = Vector3::new(
             -2.9 + 5.8 * (f64::from(i) * 0.618_034).fract(),
             -2.9 + 5.8 * (f64::from(i) * 0.754_877).fract(),
             -1.9 + 3.8 * (f64::from(i) * 0.569_840).fract(),
         );
         let brute = candidates
             .iter()
-            .map(|c| (p - *c).length())
+            .map(|c| (p - *c).norm())
             .fold(cap, f64::min);
         let got = map.distance_to_non_free(p, cap);
         assert!(
@@ -780,7 +801,7 @@ fn distance_to_non_free_counts_unknown_and_outside() {
     }
     assert!(checked > 0);
     assert_eq!(
-        map.distance_to_non_free(DVec3::new(10.0, 0.0, 0.0), cap),
+        map.distance_to_non_free(Vector3::new(10.0, 0.0, 0.0), cap),
         0.0
     );
 }
@@ -790,12 +811,12 @@ fn distance_to_non_free_counts_unknown_and_outside() {
 #[derive(Debug, Clone)]
 enum Op {
     Scan {
-        sensor: DVec3,
+        sensor: Vector3<f64>,
         yaw: f64,
         seed: u64,
         n: usize,
     },
-    Recenter(DVec3),
+    Recenter(Vector3<f64>),
 }
 
 fn op() -> impl Strategy<Value = Op> {
@@ -807,13 +828,13 @@ fn op() -> impl Strategy<Value = Op> {
             1usize..120,
         )
             .prop_map(|((x, y, z), yaw, seed, n)| Op::Scan {
-                sensor: DVec3::new(x, y, z),
+                sensor: Vector3::new(x, y, z),
                 yaw,
                 seed,
                 n,
             }),
         1 => (-2.0f64..2.0, -2.0f64..2.0, -1.0f64..1.0)
-            .prop_map(|(x, y, z)| Op::Recenter(DVec3::new(x, y, z))),
+            .prop_map(|(x, y, z)| Op::Recenter(Vector3::new(x, y, z))),
     ]
 }
 
@@ -853,8 +874,8 @@ proptest! {
         let centres = occupied_centres(&map);
         let (lo, hi) = map.window_bounds_m();
         for (u, v, w) in probes {
-            let p = lo + (hi - lo) * DVec3::new(u, v, w);
-            let nearest = centres.iter().map(|c| (p - *c).length()).fold(f64::INFINITY, f64::min);
+            let p = lo + (hi - lo).component_mul(&Vector3::new(u, v, w));
+            let nearest = centres.iter().map(|c| (p - *c).norm()).fold(f64::INFINITY, f64::min);
             if map.is_navigable(p) {
                 prop_assert_eq!(map.state(p), VoxelState::Free);
                 prop_assert!(nearest > R_INFLATE, "navigable {} is {} m from an obstacle", p, nearest);

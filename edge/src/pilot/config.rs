@@ -5,7 +5,7 @@ use crate::camera::forward_camera_mount;
 use crate::config::{CoreConfig, CoreConfigError};
 use crate::geometry::Pose;
 use crate::planner::{PlannerConfig, PlannerConfigError};
-use glam::DVec3;
+use nalgebra::Vector3;
 use thiserror::Error;
 
 /// Everything the flight loop is parameterised by.
@@ -38,7 +38,7 @@ impl Default for PilotConfig {
             core: CoreConfig::default(),
             planner: PlannerConfig::default(),
             // The rotation is a fixed proper rotation, so the mount always builds.
-            body_from_camera: forward_camera_mount(DVec3::new(0.1, 0.0, 0.05))
+            body_from_camera: forward_camera_mount(Vector3::new(0.1, 0.0, 0.05))
                 .unwrap_or(Pose::IDENTITY),
             body_from_lidar: Pose::IDENTITY,
             query_budget_ms: 1800,

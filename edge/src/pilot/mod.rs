@@ -39,10 +39,11 @@ pub use capture::{encode_jpeg, CameraFrame, CaptureError, StoredCapture};
 pub use config::{PilotConfig, PilotConfigError};
 pub use status::{PilotCounters, PilotStatus};
 
+use crate::geometry::Componentwise;
 use fly0_proto::cloud_to_edge::GroundingReply;
 use fly0_proto::edge_to_cloud::{GroundingQuery, QueryRequest};
 use fly0_proto::keys::KeyId;
-use glam::{DVec3, Vec3};
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::clause::{ClauseError, Instruction};
@@ -194,7 +195,7 @@ pub struct Pilot {
     high_depth_uncertainty: bool,
     map_updated: bool,
     last_output: Option<StepOutput>,
-    position: Option<DVec3>,
+    position: Option<Vector3<f64>>,
     offboard_requested: bool,
     offboard_retry_at: Option<Nanos>,
     land_sent: bool,
@@ -299,7 +300,7 @@ impl Pilot {
     /// believed then. The map window follows the UAV.
     pub fn on_lidar(
         &mut self,
-        points_in_lidar: &[Vec3],
+        points_in_lidar: &[Vector3<f32>],
         world_from_body: &Pose,
         stamp: Nanos,
     ) -> Result<ScanReport, MapInputError> {
@@ -573,7 +574,7 @@ impl Pilot {
     fn schedule_inputs(&self) -> ScheduleInputs {
         ScheduleInputs {
             distance_to_anchor_m: match (self.core.anchor(), self.position) {
-                (Some(anchor), Some(p)) => Some(anchor.position.distance(p)),
+                (Some(anchor), Some(p)) => Some(anchor.position.metric_distance(&p)),
                 _ => None,
             },
             high_depth_uncertainty: self.high_depth_uncertainty,

@@ -4,7 +4,7 @@ use crate::lift::DepthFrame;
 use crate::px4::PositionSubMode;
 use fly0_proto::cloud_to_edge::{Outcome, RejectionReason, Timings};
 use fly0_proto::{Grounding, ImageSize, Relation};
-use glam::DVec3;
+use nalgebra::Vector3;
 
 const MS: Nanos = 1_000_000;
 const W: u32 = 896;
@@ -18,10 +18,10 @@ fn pilot(instruction: &str) -> Pilot {
     Pilot::new(instruction, uav(), PilotConfig::default()).unwrap()
 }
 
-fn vehicle(position: DVec3, armed: bool, mode: FlightMode, stamp: Nanos) -> VehicleState {
+fn vehicle(position: Vector3<f64>, armed: bool, mode: FlightMode, stamp: Nanos) -> VehicleState {
     VehicleState {
         position_enu: position,
-        velocity_enu: DVec3::ZERO,
+        velocity_enu: Vector3::zeros(),
         world_from_body: Pose::from_position_yaw(position, 0.0).unwrap(),
         armed,
         mode,
@@ -29,28 +29,28 @@ fn vehicle(position: DVec3, armed: bool, mode: FlightMode, stamp: Nanos) -> Vehi
     }
 }
 
-fn flying(position: DVec3, stamp: Nanos) -> VehicleState {
+fn flying(position: Vector3<f64>, stamp: Nanos) -> VehicleState {
     vehicle(position, true, FlightMode::Offboard, stamp)
 }
 
 /// Rays in every direction from `center` to the ground or to a wall 20 m
 /// away: known free space all around the UAV, in a world-aligned frame.
-fn open_field(center: DVec3) -> Vec<Vec3> {
+fn open_field(center: Vector3<f64>) -> Vec<Vector3<f32>> {
     let mut points = Vec::new();
     for el in -40..=30 {
         for az in 0..180 {
             let (el, az) = (f64::from(el).to_radians(), f64::from(az * 2).to_radians());
-            let dir = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            let dir = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
             let to_ground = (dir.z < 0.0).then(|| -center.z / dir.z);
             let to_wall = 20.0 / el.cos();
             let range = to_ground.map_or(to_wall, |g| g.min(to_wall));
-            points.push((dir * range).as_vec3());
+            points.push((dir * range).map(|c| c as f32));
         }
     }
     points
 }
 
-fn frame(position: DVec3, stamp: Nanos, depth_m: f32) -> CameraFrame {
+fn frame(position: Vector3<f64>, stamp: Nanos, depth_m: f32) -> CameraFrame {
     CameraFrame {
         stamp,
         rgb: vec![90; (W * W * 3) as usize],
@@ -96,7 +96,7 @@ fn take_off(p: &mut Pilot) -> Nanos {
 
 /// [`take_off`] with the tick that reached the altitude.
 fn take_off_tick(p: &mut Pilot) -> (Nanos, Tick) {
-    let ground = DVec3::ZERO;
+    let ground = Vector3::zeros();
     let position_mode = FlightMode::Position(PositionSubMode::Position);
     let t = p.tick(
         0,
@@ -109,7 +109,7 @@ fn take_off_tick(p: &mut Pilot) -> (Nanos, Tick) {
     let t = p.tick(20 * MS, Some(&flying(ground, 20 * MS)), LinkStatus::Up);
     assert_eq!(t.mission.unwrap().mode, Mode::TakingOff);
     assert!(t.commands.is_empty(), "offboard is asked for once");
-    let up = DVec3::new(0.0, 0.0, ALTITUDE);
+    let up = Vector3::new(0.0, 0.0, ALTITUDE);
     let t = p.tick(40 * MS, Some(&flying(up, 40 * MS)), LinkStatus::Up);
     let out = t.mission.as_ref().unwrap();
     assert!(!matches!(out.mode, Mode::Idle | Mode::TakingOff), "{out:?}");
@@ -117,7 +117,7 @@ fn take_off_tick(p: &mut Pilot) -> (Nanos, Tick) {
 }
 
 /// Gives the pilot a frame at `here` and ticks: the query's request id.
-fn send_query(p: &mut Pilot, now: Nanos, here: DVec3) -> u64 {
+fn send_query(p: &mut Pilot, now: Nanos, here: Vector3<f64>) -> u64 {
     p.on_camera(frame(here, now, 10.0)).unwrap();
     p.tick(now, Some(&flying(here, now)), LinkStatus::Up)
         .query
@@ -138,7 +138,7 @@ fn a_query_carries_the_clause_and_its_reply_is_lifted_with_its_own_capture() {
     let mut p = pilot("fly to the front of the car");
     let mut now = take_off(&mut p);
     assert_eq!(p.mode(), Mode::Hovering, "no anchor yet");
-    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let here = Vector3::new(0.0, 0.0, ALTITUDE);
     let pose = Pose::from_position_yaw(here, 0.0).unwrap();
     p.on_lidar(&open_field(here), &pose, now).unwrap();
     assert!(p.capture_wanted(now));
@@ -152,7 +152,7 @@ fn a_query_carries_the_clause_and_its_reply_is_lifted_with_its_own_capture() {
     assert_eq!(p.pending_request(), Some(query.request_id()));
     assert!(!p.capture_wanted(now), "one query at a time");
     // The UAV moves 5 m north and a newer frame arrives before the reply.
-    let moved = DVec3::new(0.0, 5.0, ALTITUDE);
+    let moved = Vector3::new(0.0, 5.0, ALTITUDE);
     now += 500 * MS;
     p.on_camera(frame(moved, now, 10.0)).unwrap();
     let handled = p.on_reply(now, &reply(query.request_id(), Relation::Front));
@@ -162,7 +162,7 @@ fn a_query_carries_the_clause_and_its_reply_is_lifted_with_its_own_capture() {
     // Lifted from the capture pose: camera 0.1 m ahead, 0.05 m up, 10 m deep.
     let object = report.lifted[0].object_world;
     assert!(
-        (object - DVec3::new(10.1, 0.0, 2.55)).length() < 0.05,
+        (object - Vector3::new(10.1, 0.0, 2.55)).norm() < 0.05,
         "{object}"
     );
     assert_eq!(report.outcome.kind(), "accepted");
@@ -180,7 +180,7 @@ fn a_query_carries_the_clause_and_its_reply_is_lifted_with_its_own_capture() {
 fn foreign_late_and_missing_replies_are_discarded_and_counted() {
     let mut p = pilot("fly to the front of the car");
     let mut now = take_off(&mut p);
-    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let here = Vector3::new(0.0, 0.0, ALTITUDE);
     let pose = Pose::from_position_yaw(here, 0.0).unwrap();
     p.on_lidar(&open_field(here), &pose, now).unwrap();
     p.on_camera(frame(here, now, 10.0)).unwrap();
@@ -224,7 +224,7 @@ fn foreign_late_and_missing_replies_are_discarded_and_counted() {
 fn a_query_that_ends_unanswered_is_missed_at_once() {
     let mut p = pilot("fly to the front of the car");
     let now = take_off(&mut p);
-    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let here = Vector3::new(0.0, 0.0, ALTITUDE);
     let id = send_query(&mut p, now, here);
     assert!(!p.on_query_unanswered(now, id + 1), "not the pending query");
     assert_eq!(p.pending_request(), Some(id));
@@ -245,7 +245,7 @@ fn a_query_that_ends_unanswered_is_missed_at_once() {
 fn a_query_with_no_reply_times_out_and_the_mission_hears_of_it() {
     let mut p = pilot("fly to the front of the car");
     let mut now = take_off(&mut p);
-    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let here = Vector3::new(0.0, 0.0, ALTITUDE);
     let id = send_query(&mut p, now, here);
     now += secs(2.0);
     let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
@@ -262,7 +262,7 @@ fn a_query_with_no_reply_times_out_and_the_mission_hears_of_it() {
 fn a_stale_frame_is_not_sent() {
     let mut p = pilot("fly to the front of the car");
     let mut now = take_off(&mut p);
-    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let here = Vector3::new(0.0, 0.0, ALTITUDE);
     p.on_camera(frame(here, now, 10.0)).unwrap();
     now += secs(0.6);
     let t = p.tick(now, Some(&flying(here, now)), LinkStatus::Up);
@@ -276,7 +276,7 @@ fn a_stale_frame_is_not_sent() {
 #[test]
 fn bad_frames_are_refused_and_the_previous_capture_kept() {
     let mut p = pilot("fly to the front of the car");
-    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let here = Vector3::new(0.0, 0.0, ALTITUDE);
     p.on_camera(frame(here, 100 * MS, 10.0)).unwrap();
     let mut short = frame(here, 200 * MS, 10.0);
     short.rgb.truncate(10);
@@ -299,7 +299,7 @@ fn bad_frames_are_refused_and_the_previous_capture_kept() {
 fn a_cloud_rejection_is_applied_as_a_reply_and_keeps_no_anchor() {
     let mut p = pilot("fly to the front of the car");
     let now = take_off(&mut p);
-    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let here = Vector3::new(0.0, 0.0, ALTITUDE);
     let id = send_query(&mut p, now, here);
     let mut rejected = reply(id, Relation::Front);
     rejected.outcome = Outcome::Rejected {
@@ -324,7 +324,7 @@ fn a_land_request_goes_to_px4_once_and_stops_the_stream() {
     assert_eq!(p.mode(), Mode::Landing);
     assert_eq!(first.commands, vec![PilotCommand::Land]);
     assert_eq!(first.setpoint, None);
-    let here = DVec3::new(0.0, 0.0, ALTITUDE);
+    let here = Vector3::new(0.0, 0.0, ALTITUDE);
     let mut lands = 1;
     for _ in 0..5 {
         now += 20 * MS;
@@ -341,7 +341,7 @@ fn a_land_request_goes_to_px4_once_and_stops_the_stream() {
     assert_eq!(lands, 1);
     // PX4 disarms on touch-down: the mission completes on the ground.
     now += 20 * MS;
-    let ground = vehicle(DVec3::ZERO, false, FlightMode::Offboard, now);
+    let ground = vehicle(Vector3::zeros(), false, FlightMode::Offboard, now);
     let out = p.tick(now, Some(&ground), LinkStatus::Up).mission.unwrap();
     assert_eq!(out.mode, Mode::MissionComplete);
 }
@@ -375,7 +375,7 @@ fn recorded_updates_replay_to_the_same_decisions_and_a_changed_input_is_caught()
     let mut now = take_off(&mut p);
     let mut inputs = Vec::new();
     for (step, depth_m) in [10.0, 10.2, 9.8, 14.0].into_iter().enumerate() {
-        let here = DVec3::new(0.0, 0.5 * step as f64, ALTITUDE);
+        let here = Vector3::new(0.0, 0.5 * step as f64, ALTITUDE);
         let pose = Pose::from_position_yaw(here, 0.0).unwrap();
         p.on_lidar(&open_field(here), &pose, now).unwrap();
         p.on_camera(frame(here, now, depth_m)).unwrap();
@@ -450,7 +450,7 @@ fn recorded_updates_replay_to_the_same_decisions_and_a_changed_input_is_caught()
 #[test]
 fn a_refused_start_is_asked_again_after_the_retry_wait() {
     let mut p = pilot("fly to the front of the car");
-    let ground = DVec3::ZERO;
+    let ground = Vector3::zeros();
     let position_mode = FlightMode::Position(PositionSubMode::Position);
     let on_ground = |t: Nanos| vehicle(ground, false, position_mode, t);
     let t = p.tick(0, Some(&on_ground(0)), LinkStatus::Up);

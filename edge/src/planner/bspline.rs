@@ -18,24 +18,25 @@
 //! `v = (p_2 − p_0)/(2Δt)`, `a = (p_0 − 2p_1 + p_2)/Δt²`; three equal end
 //! points make the curve end at rest there.
 
-use glam::DVec3;
+use crate::geometry::FloatComponentwise;
+use nalgebra::Vector3;
 
 /// Position, velocity and acceleration at one instant (world ENU, SI).
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct Kinematics {
     /// Position, m.
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// Velocity, m/s.
-    pub velocity: DVec3,
+    pub velocity: Vector3<f64>,
     /// Acceleration, m/s².
-    pub acceleration: DVec3,
+    pub acceleration: Vector3<f64>,
 }
 
 /// A uniform cubic B-spline in the world frame, time measured in seconds
 /// from its start. Always has at least 4 control points (one segment).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct UniformBspline {
-    control_points: Vec<DVec3>,
+    control_points: Vec<Vector3<f64>>,
     knot_span_s: f64,
 }
 
@@ -45,7 +46,7 @@ pub const MIN_CONTROL_POINTS: usize = 4;
 impl UniformBspline {
     /// A spline from its control points; `None` with fewer than 4 points, a
     /// non-finite point or a knot span that is not finite and positive.
-    pub fn new(control_points: Vec<DVec3>, knot_span_s: f64) -> Option<Self> {
+    pub fn new(control_points: Vec<Vector3<f64>>, knot_span_s: f64) -> Option<Self> {
         if control_points.len() < MIN_CONTROL_POINTS
             || !(knot_span_s.is_finite() && knot_span_s > 0.0)
             || control_points.iter().any(|p| !p.is_finite())
@@ -60,8 +61,8 @@ impl UniformBspline {
 
     /// A spline resting at `p` (four equal control points, knot span 1 s);
     /// a non-finite `p` becomes the origin.
-    pub fn constant(p: DVec3) -> Self {
-        let p = if p.is_finite() { p } else { DVec3::ZERO };
+    pub fn constant(p: Vector3<f64>) -> Self {
+        let p = if p.is_finite() { p } else { Vector3::zeros() };
         UniformBspline {
             control_points: vec![p; MIN_CONTROL_POINTS],
             knot_span_s: 1.0,
@@ -69,7 +70,7 @@ impl UniformBspline {
     }
 
     /// The control points.
-    pub fn control_points(&self) -> &[DVec3] {
+    pub fn control_points(&self) -> &[Vector3<f64>] {
         &self.control_points
     }
 
@@ -129,8 +130,8 @@ impl UniformBspline {
         k.acceleration /= dt * dt;
         // Past the end the curve is held where it ended.
         if t_s > self.duration_s() {
-            k.velocity = DVec3::ZERO;
-            k.acceleration = DVec3::ZERO;
+            k.velocity = Vector3::zeros();
+            k.acceleration = Vector3::zeros();
         }
         k
     }
@@ -142,7 +143,7 @@ impl UniformBspline {
         self.control_points
             .windows(2)
             .skip(skip)
-            .map(|w| ((w[1] - w[0]) / dt).length())
+            .map(|w| ((w[1] - w[0]) / dt).norm())
             .fold(0.0, f64::max)
     }
 
@@ -152,14 +153,14 @@ impl UniformBspline {
         self.control_points
             .windows(3)
             .skip(skip)
-            .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / dt2).length())
+            .map(|w| ((w[2] - 2.0 * w[1] + w[0]) / dt2).norm())
             .fold(0.0, f64::max)
     }
 }
 
 /// The three control points that make a spline start in `state` with knot
 /// span `dt` (inverse of the start-state formulas in the module docs).
-pub fn start_control_points(state: &Kinematics, dt: f64) -> [DVec3; 3] {
+pub fn start_control_points(state: &Kinematics, dt: f64) -> [Vector3<f64>; 3] {
     let a_term = state.acceleration * (dt * dt);
     let p1 = state.position - a_term / 6.0;
     let p0 = p1 + a_term * 0.5 - state.velocity * dt;
@@ -173,12 +174,12 @@ mod tests {
 
     fn spline() -> UniformBspline {
         let pts = vec![
-            DVec3::new(0.0, 0.0, 1.0),
-            DVec3::new(1.0, 0.5, 1.0),
-            DVec3::new(2.0, 1.5, 1.2),
-            DVec3::new(3.5, 1.0, 1.4),
-            DVec3::new(4.0, 0.0, 1.0),
-            DVec3::new(5.0, -1.0, 1.0),
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(1.0, 0.5, 1.0),
+            Vector3::new(2.0, 1.5, 1.2),
+            Vector3::new(3.5, 1.0, 1.4),
+            Vector3::new(4.0, 0.0, 1.0),
+            Vector3::new(5.0, -1.0, 1.0),
         ];
         UniformBspline::new(pts, 0.2).expect("valid")
     }
@@ -194,8 +195,8 @@ mod tests {
             let c = s.evaluate(t);
             let v_fd = (b.position - a.position) / (2.0 * h);
             let a_fd = (b.velocity - a.velocity) / (2.0 * h);
-            assert!((v_fd - c.velocity).length() < 1e-5, "t {t}");
-            assert!((a_fd - c.acceleration).length() < 1e-3, "t {t}");
+            assert!((v_fd - c.velocity).norm() < 1e-5, "t {t}");
+            assert!((a_fd - c.acceleration).norm() < 1e-3, "t {t}");
         }
     }
 
@@ -206,26 +207,26 @@ mod tests {
             let t = j as f64 * s.knot_span_s();
             let a = s.evaluate(t - 1e-9);
             let b = s.evaluate(t + 1e-9);
-            assert!((a.position - b.position).length() < 1e-6);
-            assert!((a.velocity - b.velocity).length() < 1e-5);
-            assert!((a.acceleration - b.acceleration).length() < 1e-3);
+            assert!((a.position - b.position).norm() < 1e-6);
+            assert!((a.velocity - b.velocity).norm() < 1e-5);
+            assert!((a.acceleration - b.acceleration).norm() < 1e-3);
         }
     }
 
     #[test]
     fn start_fit_reproduces_the_state() {
         let state = Kinematics {
-            position: DVec3::new(1.0, 2.0, 3.0),
-            velocity: DVec3::new(2.0, -1.0, 0.5),
-            acceleration: DVec3::new(-0.5, 1.5, 0.2),
+            position: Vector3::new(1.0, 2.0, 3.0),
+            velocity: Vector3::new(2.0, -1.0, 0.5),
+            acceleration: Vector3::new(-0.5, 1.5, 0.2),
         };
         let dt = 0.15;
         let [p0, p1, p2] = start_control_points(&state, dt);
-        let s = UniformBspline::new(vec![p0, p1, p2, p2 + DVec3::X], dt).expect("valid");
+        let s = UniformBspline::new(vec![p0, p1, p2, p2 + Vector3::x()], dt).expect("valid");
         let k = s.evaluate(0.0);
-        assert!((k.position - state.position).length() < 1e-12);
-        assert!((k.velocity - state.velocity).length() < 1e-12);
-        assert!((k.acceleration - state.acceleration).length() < 1e-9);
+        assert!((k.position - state.position).norm() < 1e-12);
+        assert!((k.velocity - state.velocity).norm() < 1e-12);
+        assert!((k.acceleration - state.acceleration).norm() < 1e-9);
     }
 
     #[test]
@@ -234,21 +235,21 @@ mod tests {
         let (vm, am) = (s.max_velocity_cp(0), s.max_acceleration_cp(0));
         for k in 0..=200 {
             let e = s.evaluate(k as f64 * s.duration_s() / 200.0);
-            assert!(e.velocity.length() <= vm + 1e-9);
-            assert!(e.acceleration.length() <= am + 1e-9);
+            assert!(e.velocity.norm() <= vm + 1e-9);
+            assert!(e.acceleration.norm() <= am + 1e-9);
         }
     }
 
     #[test]
     fn equal_end_points_end_at_rest_and_bad_input_is_refused() {
-        let g = DVec3::new(2.0, 2.0, 2.0);
-        let s = UniformBspline::new(vec![DVec3::ZERO, g, g, g], 0.1).expect("valid");
+        let g = Vector3::new(2.0, 2.0, 2.0);
+        let s = UniformBspline::new(vec![Vector3::zeros(), g, g, g], 0.1).expect("valid");
         let e = s.evaluate(s.duration_s());
-        assert!((e.position - g).length() < 1e-12);
-        assert!(e.velocity.length() < 1e-12 && e.acceleration.length() < 1e-9);
-        assert!(UniformBspline::new(vec![DVec3::ZERO; 3], 0.1).is_none());
-        assert!(UniformBspline::new(vec![DVec3::ZERO; 4], 0.0).is_none());
-        assert!(UniformBspline::new(vec![DVec3::NAN; 4], 0.1).is_none());
+        assert!((e.position - g).norm() < 1e-12);
+        assert!(e.velocity.norm() < 1e-12 && e.acceleration.norm() < 1e-9);
+        assert!(UniformBspline::new(vec![Vector3::zeros(); 3], 0.1).is_none());
+        assert!(UniformBspline::new(vec![Vector3::zeros(); 4], 0.0).is_none());
+        assert!(UniformBspline::new(vec![Vector3::repeat(f64::NAN); 4], 0.1).is_none());
         // NaN time does not panic.
         let _ = s.evaluate(f64::NAN);
     }

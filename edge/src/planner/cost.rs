@@ -13,7 +13,7 @@
 
 use std::ops::Range;
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 /// `ρ(z) = z³` for `z > 0`, else 0 (paper, J_c).
 pub fn rho(z: f64) -> f64 {
@@ -34,11 +34,11 @@ fn rho_derivative(z: f64) -> f64 {
 }
 
 /// J_s and its gradient.
-pub fn smoothness(q: &[DVec3], grad: &mut [DVec3]) -> f64 {
+pub fn smoothness(q: &[Vector3<f64>], grad: &mut [Vector3<f64>]) -> f64 {
     let mut cost = 0.0;
     for i in 0..q.len().saturating_sub(3) {
         let jerk = q[i + 3] - 3.0 * q[i + 2] + 3.0 * q[i + 1] - q[i];
-        cost += jerk.length_squared();
+        cost += jerk.norm_squared();
         let g = 2.0 * jerk;
         grad[i] -= g;
         grad[i + 1] += 3.0 * g;
@@ -51,11 +51,11 @@ pub fn smoothness(q: &[DVec3], grad: &mut [DVec3]) -> f64 {
 /// J_c and its gradient over the control points in `free`. `clearance(p)`
 /// returns `d(p)` and `∇d(p)`.
 pub fn collision(
-    q: &[DVec3],
+    q: &[Vector3<f64>],
     free: Range<usize>,
     safe_distance_m: f64,
-    mut clearance: impl FnMut(DVec3) -> (f64, DVec3),
-    grad: &mut [DVec3],
+    mut clearance: impl FnMut(Vector3<f64>) -> (f64, Vector3<f64>),
+    grad: &mut [Vector3<f64>],
 ) -> f64 {
     let mut cost = 0.0;
     for i in free {
@@ -70,12 +70,18 @@ pub fn collision(
 }
 
 /// J_d and its gradient for knot span `dt`.
-pub fn feasibility(q: &[DVec3], dt: f64, v_max: f64, a_max: f64, grad: &mut [DVec3]) -> f64 {
+pub fn feasibility(
+    q: &[Vector3<f64>],
+    dt: f64,
+    v_max: f64,
+    a_max: f64,
+    grad: &mut [Vector3<f64>],
+) -> f64 {
     let mut cost = 0.0;
     let (v2, a2) = (v_max * v_max, a_max * a_max);
     for i in 0..q.len().saturating_sub(1) {
         let v = (q[i + 1] - q[i]) / dt;
-        let excess = v.length_squared() - v2;
+        let excess = v.norm_squared() - v2;
         if excess > 0.0 {
             cost += excess * excess;
             // d/dv (excess²) = 4 excess v; dv/dq_{i+1} = 1/dt.
@@ -87,7 +93,7 @@ pub fn feasibility(q: &[DVec3], dt: f64, v_max: f64, a_max: f64, grad: &mut [DVe
     let dt2 = dt * dt;
     for i in 0..q.len().saturating_sub(2) {
         let a = (q[i + 2] - 2.0 * q[i + 1] + q[i]) / dt2;
-        let excess = a.length_squared() - a2;
+        let excess = a.norm_squared() - a2;
         if excess > 0.0 {
             cost += excess * excess;
             let g = 4.0 * excess * a / dt2;
@@ -130,12 +136,12 @@ pub struct Weights {
 /// `J` for the control points `q` (knot span `dt`, free points `free`); the
 /// gradient over all points is written (not added) to `grad`.
 pub fn total(
-    q: &[DVec3],
+    q: &[Vector3<f64>],
     free: Range<usize>,
     dt: f64,
     w: &Weights,
-    clearance: impl FnMut(DVec3) -> (f64, DVec3),
-    grad: &mut [DVec3],
+    clearance: impl FnMut(Vector3<f64>) -> (f64, Vector3<f64>),
+    grad: &mut [Vector3<f64>],
 ) -> (f64, CostTerms) {
     Scratch::default().total(q, free, dt, w, clearance, grad)
 }
@@ -144,26 +150,26 @@ pub fn total(
 /// gradient as [`total`], with one scratch buffer per term kept by the caller.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Scratch {
-    gs: Vec<DVec3>,
-    gc: Vec<DVec3>,
-    gd: Vec<DVec3>,
+    gs: Vec<Vector3<f64>>,
+    gc: Vec<Vector3<f64>>,
+    gd: Vec<Vector3<f64>>,
 }
 
 impl Scratch {
     /// [`total`] without allocating once the buffers have grown.
     pub(crate) fn total(
         &mut self,
-        q: &[DVec3],
+        q: &[Vector3<f64>],
         free: Range<usize>,
         dt: f64,
         w: &Weights,
-        clearance: impl FnMut(DVec3) -> (f64, DVec3),
-        grad: &mut [DVec3],
+        clearance: impl FnMut(Vector3<f64>) -> (f64, Vector3<f64>),
+        grad: &mut [Vector3<f64>],
     ) -> (f64, CostTerms) {
         let n = q.len();
         for b in [&mut self.gs, &mut self.gc, &mut self.gd] {
             b.clear();
-            b.resize(n, DVec3::ZERO);
+            b.resize(n, Vector3::zeros());
         }
         let terms = CostTerms {
             smoothness: smoothness(q, &mut self.gs),

@@ -17,7 +17,8 @@
 //! not obstacles (the planner plans through unseen space and replans as the
 //! map fills in, as Ego-Planner does).
 
-use glam::{DVec3, IVec3};
+use crate::geometry::{Componentwise, FloatComponentwise};
+use nalgebra::Vector3;
 
 use crate::occupancy::{OccupancyMap, VoxelState};
 use crate::time::Nanos;
@@ -29,15 +30,15 @@ const BIN_VOX: i32 = 4;
 #[derive(Debug, Clone, Default)]
 pub struct ClearanceField {
     /// `(last scan stamp, window min voxel, voxel size bits)` the bins belong to.
-    key: Option<(Option<Nanos>, IVec3, u64)>,
-    window_min: IVec3,
-    window_max: IVec3,
-    bins_dims: IVec3,
+    key: Option<(Option<Nanos>, Vector3<i32>, u64)>,
+    window_min: Vector3<i32>,
+    window_max: Vector3<i32>,
+    bins_dims: Vector3<i32>,
     voxel_m: f64,
     /// Per bin: `u32::MAX` = not scanned yet, else start index into `points`.
     bin_start: Vec<u32>,
     bin_len: Vec<u32>,
-    points: Vec<DVec3>,
+    points: Vec<Vector3<f64>>,
     bins_scanned: usize,
 }
 
@@ -54,7 +55,7 @@ impl ClearanceField {
         self.window_max = wmax;
         self.voxel_m = map.voxel_size_m();
         let dims = wmax - wmin;
-        self.bins_dims = (dims + IVec3::splat(BIN_VOX - 1)) / BIN_VOX;
+        self.bins_dims = (dims + Vector3::<i32>::repeat(BIN_VOX - 1)) / BIN_VOX;
         let n = (self.bins_dims.x.max(0) as usize)
             * (self.bins_dims.y.max(0) as usize)
             * (self.bins_dims.z.max(0) as usize);
@@ -68,35 +69,42 @@ impl ClearanceField {
 
     /// The nearest occupied voxel centre to `p` closer than `cap_m`, and its
     /// distance. Call [`ClearanceField::sync`] with the same map first.
-    pub fn nearest(&mut self, map: &OccupancyMap, p: DVec3, cap_m: f64) -> Option<(DVec3, f64)> {
+    pub fn nearest(
+        &mut self,
+        map: &OccupancyMap,
+        p: Vector3<f64>,
+        cap_m: f64,
+    ) -> Option<(Vector3<f64>, f64)> {
         if !p.is_finite() || cap_m.is_nan() || cap_m <= 0.0 || self.bin_start.is_empty() {
             return None;
         }
         let bin_m = f64::from(BIN_VOX) * self.voxel_m;
-        let origin = self.window_min.as_dvec3() * self.voxel_m;
-        let lo = ((p - cap_m - origin) / bin_m).floor();
-        let hi = ((p + cap_m - origin) / bin_m).floor();
-        let dims = self.bins_dims.as_dvec3() - 1.0;
-        if hi.cmplt(DVec3::ZERO).any() || lo.cmpgt(dims).any() {
+        let origin = self.window_min.map(f64::from) * self.voxel_m;
+        let lo = ((p.add_scalar(-cap_m) - origin) / bin_m).floor();
+        let hi = ((p.add_scalar(cap_m) - origin) / bin_m).floor();
+        let dims = self.bins_dims.map(f64::from).add_scalar(-1.0);
+        if hi.any_lt(&Vector3::zeros()) || lo.any_gt(&dims) {
             return None;
         }
-        let lo = lo.max(DVec3::ZERO).as_ivec3();
-        let hi = hi.min(dims).as_ivec3();
+        let lo = lo.sup(&Vector3::zeros()).map(|c| c as i32);
+        let hi = hi.inf(&dims).map(|c| c as i32);
         let mut best_sq = cap_m * cap_m;
         let mut best = None;
         for bz in lo.z..=hi.z {
             for by in lo.y..=hi.y {
                 for bx in lo.x..=hi.x {
-                    let b = IVec3::new(bx, by, bz);
+                    let b = Vector3::<i32>::new(bx, by, bz);
                     // Skip bins that cannot hold anything closer.
-                    let bmin = origin + b.as_dvec3() * bin_m;
-                    let gap = (bmin - p).max(p - (bmin + bin_m)).max(DVec3::ZERO);
-                    if gap.length_squared() >= best_sq {
+                    let bmin = origin + b.map(f64::from) * bin_m;
+                    let gap = (bmin - p)
+                        .sup(&(p - bmin.add_scalar(bin_m)))
+                        .sup(&Vector3::zeros());
+                    if gap.norm_squared() >= best_sq {
                         continue;
                     }
                     let (start, len) = self.bin(map, b);
                     for &c in &self.points[start..start + len] {
-                        let d_sq = (p - c).length_squared();
+                        let d_sq = (p - c).norm_squared();
                         if d_sq < best_sq {
                             best_sq = d_sq;
                             best = Some(c);
@@ -114,14 +122,14 @@ impl ClearanceField {
     pub fn clearance(
         &mut self,
         map: &OccupancyMap,
-        p: DVec3,
+        p: Vector3<f64>,
         inflation_m: f64,
         cap_m: f64,
-    ) -> (f64, DVec3) {
+    ) -> (f64, Vector3<f64>) {
         match self.nearest(map, p, cap_m) {
             Some((c, d)) if d > 1e-9 => (d - inflation_m, (p - c) / d),
-            Some((_, d)) => (d - inflation_m, DVec3::ZERO),
-            None => (cap_m - inflation_m, DVec3::ZERO),
+            Some((_, d)) => (d - inflation_m, Vector3::zeros()),
+            None => (cap_m - inflation_m, Vector3::zeros()),
         }
     }
 
@@ -130,7 +138,7 @@ impl ClearanceField {
         self.bins_scanned
     }
 
-    fn bin(&mut self, map: &OccupancyMap, b: IVec3) -> (usize, usize) {
+    fn bin(&mut self, map: &OccupancyMap, b: Vector3<i32>) -> (usize, usize) {
         let d = self.bins_dims;
         let idx = (b.x + d.x * (b.y + d.y * b.z)) as usize;
         let Some(&start) = self.bin_start.get(idx) else {
@@ -142,11 +150,11 @@ impl ClearanceField {
         }
         let first = self.points.len();
         let vmin = self.window_min + b * BIN_VOX;
-        let vmax = (vmin + IVec3::splat(BIN_VOX)).min(self.window_max);
+        let vmax = vmin.add_scalar(BIN_VOX).inf(&self.window_max);
         for z in vmin.z..vmax.z {
             for y in vmin.y..vmax.y {
                 for x in vmin.x..vmax.x {
-                    let v = IVec3::new(x, y, z);
+                    let v = Vector3::<i32>::new(x, y, z);
                     if map.voxel_state(v) == VoxelState::Occupied {
                         self.points.push(map.voxel_center(v));
                     }

@@ -11,10 +11,11 @@
 //! take-off — may leave the blocked region it starts in, but not re-enter
 //! blocked space afterwards (the *escape* rule).
 
+use crate::geometry::{Componentwise, FloatComponentwise};
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use glam::{DVec3, IVec3};
+use nalgebra::Vector3;
 
 use super::field::ClearanceField;
 use crate::occupancy::OccupancyMap;
@@ -47,7 +48,7 @@ impl<'a> Checker<'a> {
     }
 
     /// Whether `p` is blocked.
-    pub(crate) fn inflated(&mut self, p: DVec3) -> bool {
+    pub(crate) fn inflated(&mut self, p: Vector3<f64>) -> bool {
         if self.map.is_inflated_occupied(p) {
             return true;
         }
@@ -61,18 +62,18 @@ impl<'a> Checker<'a> {
 /// A polyline with cumulative arc length.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub(crate) struct Polyline {
-    points: Vec<DVec3>,
+    points: Vec<Vector3<f64>>,
     cumulative: Vec<f64>,
 }
 
 impl Polyline {
     /// A polyline through `points`, dropping consecutive near-duplicates.
-    pub(crate) fn new(points: impl IntoIterator<Item = DVec3>) -> Self {
+    pub(crate) fn new(points: impl IntoIterator<Item = Vector3<f64>>) -> Self {
         let mut out = Polyline::default();
         for p in points {
             match out.points.last() {
                 Some(&last) => {
-                    let d = (p - last).length();
+                    let d = (p - last).norm();
                     if d > 1e-6 {
                         let total = out.length() + d;
                         out.points.push(p);
@@ -88,7 +89,7 @@ impl Polyline {
         out
     }
 
-    pub(crate) fn points(&self) -> &[DVec3] {
+    pub(crate) fn points(&self) -> &[Vector3<f64>] {
         &self.points
     }
 
@@ -96,14 +97,14 @@ impl Polyline {
         self.cumulative.last().copied().unwrap_or(0.0)
     }
 
-    pub(crate) fn last(&self) -> Option<DVec3> {
+    pub(crate) fn last(&self) -> Option<Vector3<f64>> {
         self.points.last().copied()
     }
 
     /// Point at arc length `s` (clamped).
-    pub(crate) fn point_at(&self, s: f64) -> DVec3 {
+    pub(crate) fn point_at(&self, s: f64) -> Vector3<f64> {
         let Some(&first) = self.points.first() else {
-            return DVec3::ZERO;
+            return Vector3::zeros();
         };
         if s.is_nan() || s <= 0.0 {
             return first;
@@ -121,13 +122,15 @@ impl Polyline {
     }
 
     /// Unit tangent at arc length `s` (zero for a single point).
-    pub(crate) fn tangent_at(&self, s: f64) -> DVec3 {
+    pub(crate) fn tangent_at(&self, s: f64) -> Vector3<f64> {
         let n = self.points.len();
         if n < 2 {
-            return DVec3::ZERO;
+            return Vector3::zeros();
         }
         let i = self.cumulative.partition_point(|&c| c <= s).clamp(1, n - 1);
-        (self.points[i] - self.points[i - 1]).normalize_or_zero()
+        (self.points[i] - self.points[i - 1])
+            .try_normalize(0.0)
+            .unwrap_or_default()
     }
 
     /// The part from arc length `from` to `to`.
@@ -144,18 +147,18 @@ impl Polyline {
     }
 
     /// Arc length of the point of the polyline nearest to `p`, and the distance.
-    pub(crate) fn project(&self, p: DVec3) -> (f64, f64) {
+    pub(crate) fn project(&self, p: Vector3<f64>) -> (f64, f64) {
         let mut best = (0.0, f64::INFINITY);
         if self.points.len() == 1 {
-            return (0.0, (p - self.points[0]).length());
+            return (0.0, (p - self.points[0]).norm());
         }
         for i in 1..self.points.len() {
             let (a, b) = (self.points[i - 1], self.points[i]);
             let ab = b - a;
-            let t = ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
-            let d = (p - (a + ab * t)).length();
+            let t = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+            let d = (p - (a + ab * t)).norm();
             if d < best.1 {
-                best = (self.cumulative[i - 1] + t * ab.length(), d);
+                best = (self.cumulative[i - 1] + t * ab.norm(), d);
             }
         }
         best
@@ -174,12 +177,12 @@ pub(crate) fn cut_corners(line: &Polyline, max_cut_m: f64) -> Polyline {
         let mut out = vec![pts[0]];
         for i in 1..pts.len() - 1 {
             let (a, b, c) = (pts[i - 1], pts[i], pts[i + 1]);
-            let back = (a - b).length();
-            let fwd = (c - b).length();
+            let back = (a - b).norm();
+            let fwd = (c - b).norm();
             let cut_in = (0.25 * back).min(max_cut_m);
             let cut_out = (0.25 * fwd).min(max_cut_m);
-            out.push(b + (a - b).normalize_or_zero() * cut_in);
-            out.push(b + (c - b).normalize_or_zero() * cut_out);
+            out.push(b + (a - b).try_normalize(0.0).unwrap_or_default() * cut_in);
+            out.push(b + (c - b).try_normalize(0.0).unwrap_or_default() * cut_out);
         }
         out.push(pts[pts.len() - 1]);
         pts = out;
@@ -193,7 +196,11 @@ pub(crate) fn cut_corners(line: &Polyline, max_cut_m: f64) -> Polyline {
 /// faces, and `b`. The inflated set is a union of voxels, so a check at a
 /// fixed step can step over a voxel whose corner the segment clips; this
 /// one cannot.
-pub(crate) fn voxel_walk(a: DVec3, b: DVec3, voxel_m: f64) -> Vec<(f64, DVec3)> {
+pub(crate) fn voxel_walk(
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    voxel_m: f64,
+) -> Vec<(f64, Vector3<f64>)> {
     let d = b - a;
     let mut cuts = vec![0.0, 1.0];
     for axis in 0..3 {
@@ -228,13 +235,13 @@ pub(crate) const ESCAPE_RADIUS_M: f64 = 1.0;
 /// space; occupied space only in the start's own voxel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Escape {
-    origin: DVec3,
+    origin: Vector3<f64>,
     active: bool,
 }
 
 impl Escape {
     /// The rule for a path starting at `origin` (active when it is blocked).
-    pub(crate) fn from(ck: &mut Checker<'_>, origin: DVec3) -> Self {
+    pub(crate) fn from(ck: &mut Checker<'_>, origin: Vector3<f64>) -> Self {
         Escape {
             origin,
             active: ck.inflated(origin),
@@ -242,12 +249,12 @@ impl Escape {
     }
 
     /// Whether `p`, the next point along the path, is blocked.
-    pub(crate) fn blocked(&mut self, ck: &mut Checker<'_>, p: DVec3) -> bool {
+    pub(crate) fn blocked(&mut self, ck: &mut Checker<'_>, p: Vector3<f64>) -> bool {
         if !ck.inflated(p) {
             self.active = false;
             return false;
         }
-        if !self.active || (p - self.origin).length() > ESCAPE_RADIUS_M {
+        if !self.active || (p - self.origin).norm() > ESCAPE_RADIUS_M {
             return true;
         }
         let map = ck.map;
@@ -256,7 +263,12 @@ impl Escape {
 }
 
 /// Whether the segment `a → b` is free, advancing `escape` along it.
-pub(crate) fn segment_free(ck: &mut Checker<'_>, a: DVec3, b: DVec3, escape: &mut Escape) -> bool {
+pub(crate) fn segment_free(
+    ck: &mut Checker<'_>,
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    escape: &mut Escape,
+) -> bool {
     voxel_walk(a, b, ck.map.voxel_size_m())
         .into_iter()
         .all(|(_, p)| !escape.blocked(ck, p))
@@ -340,8 +352,8 @@ impl AStar {
     pub(crate) fn search(
         &mut self,
         ck: &mut Checker<'_>,
-        start: DVec3,
-        goal: DVec3,
+        start: Vector3<f64>,
+        goal: Vector3<f64>,
         margin_m: f64,
         max_expansions: usize,
     ) -> Result<(Polyline, bool), GuideFailure> {
@@ -352,8 +364,8 @@ impl AStar {
         };
         let (wmin, wmax) = map.window_voxels();
         let margin = (margin_m / map.voxel_size_m()).ceil() as i32;
-        let bmin = (sv.min(gv) - IVec3::splat(margin)).max(wmin);
-        let bmax = (sv.max(gv) + IVec3::splat(margin + 1)).min(wmax);
+        let bmin = sv.inf(&gv).add_scalar(-margin).sup(&wmin);
+        let bmax = sv.sup(&gv).add_scalar(margin + 1).inf(&wmax);
         let dims = bmax - bmin;
         let n = dims.x as usize * dims.y as usize * dims.z as usize;
         if self.stamp.len() < n {
@@ -368,16 +380,16 @@ impl AStar {
             self.generation = 1;
         }
         let generation = self.generation;
-        let index = |v: IVec3| -> u32 {
+        let index = |v: Vector3<i32>| -> u32 {
             let l = v - bmin;
             (l.x + dims.x * (l.y + dims.y * l.z)) as u32
         };
-        let voxel_of_index = |i: u32| -> IVec3 {
+        let voxel_of_index = |i: u32| -> Vector3<i32> {
             let i = i as i32;
-            IVec3::new(i % dims.x, (i / dims.x) % dims.y, i / (dims.x * dims.y)) + bmin
+            Vector3::<i32>::new(i % dims.x, (i / dims.x) % dims.y, i / (dims.x * dims.y)) + bmin
         };
         let escape_sq = (ESCAPE_RADIUS_M / map.voxel_size_m()).powi(2);
-        let h = |v: IVec3| (v - gv).as_dvec3().length();
+        let h = |v: Vector3<i32>| (v - gv).map(f64::from).norm();
         self.heap.clear();
         let (si, gi) = (index(sv), index(gv));
         self.stamp[si as usize] = generation;
@@ -390,8 +402,8 @@ impl AStar {
             for y in -1..=1 {
                 for x in -1..=1 {
                     if (x, y, z) != (0, 0, 0) {
-                        let d = IVec3::new(x, y, z);
-                        neighbours.push((d, d.as_dvec3().length()));
+                        let d = Vector3::<i32>::new(x, y, z);
+                        neighbours.push((d, d.map(f64::from).norm()));
                     }
                 }
             }
@@ -421,7 +433,7 @@ impl AStar {
             let gv_here = self.g[iu];
             for &(d, cost) in &neighbours {
                 let w = v + d;
-                if w.cmplt(bmin).any() || w.cmpge(bmax).any() {
+                if w.any_lt(&bmin) || w.any_ge(&bmax) {
                     continue;
                 }
                 let wi = index(w);
@@ -437,7 +449,8 @@ impl AStar {
                 if self.flags[wu] & BLOCK_KNOWN == 0 {
                     let c = map.voxel_center(w);
                     let blocked = ck.inflated(c)
-                        && ((w - sv).as_dvec3().length_squared() > escape_sq || map.is_occupied(c))
+                        && ((w - sv).map(f64::from).norm_squared() > escape_sq
+                            || map.is_occupied(c))
                         && wi != gi;
                     self.flags[wu] |= BLOCK_KNOWN | if blocked { BLOCKED } else { 0 };
                 }
@@ -471,7 +484,7 @@ impl AStar {
             voxels.push(cur);
         }
         voxels.reverse();
-        let mut points: Vec<DVec3> = voxels
+        let mut points: Vec<Vector3<f64>> = voxels
             .iter()
             .map(|&i| map.voxel_center(voxel_of_index(i)))
             .collect();
@@ -487,7 +500,7 @@ impl AStar {
 
 /// Greedy line-of-sight shortening of a free point path (escape rule at its
 /// start).
-pub(crate) fn shorten(ck: &mut Checker<'_>, points: &[DVec3]) -> Polyline {
+pub(crate) fn shorten(ck: &mut Checker<'_>, points: &[Vector3<f64>]) -> Polyline {
     if points.len() <= 2 {
         return Polyline::new(points.iter().copied());
     }
@@ -518,24 +531,24 @@ pub(crate) fn shorten(ck: &mut Checker<'_>, points: &[DVec3]) -> Polyline {
 /// `toward` (the UAV), so the goal moves to the approach side.
 pub(crate) fn nearest_navigable(
     map: &OccupancyMap,
-    goal: DVec3,
-    toward: DVec3,
+    goal: Vector3<f64>,
+    toward: Vector3<f64>,
     radius_m: f64,
-) -> Option<DVec3> {
+) -> Option<Vector3<f64>> {
     let vox = map.voxel_size_m();
     let r = (radius_m / vox).ceil() as i32;
-    let center = (goal / vox).floor().as_ivec3();
-    let mut best: Option<(f64, DVec3)> = None;
+    let center = (goal / vox).floor().map(|c| c as i32);
+    let mut best: Option<(f64, Vector3<f64>)> = None;
     for z in -r..=r {
         for y in -r..=r {
             for x in -r..=r {
-                let c = map.voxel_center(center + IVec3::new(x, y, z));
-                let d = (c - goal).length();
+                let c = map.voxel_center(center + Vector3::<i32>::new(x, y, z));
+                let d = (c - goal).norm();
                 if d > radius_m || !map.is_navigable(c) {
                     continue;
                 }
                 // Distance first (quantised to a voxel), then approach side.
-                let score = (d / vox).round() * 1e3 + (c - toward).length();
+                let score = (d / vox).round() * 1e3 + (c - toward).norm();
                 if best.is_none_or(|(s, _)| score < s) {
                     best = Some((score, c));
                 }
@@ -551,7 +564,10 @@ const SAMPLE_FRACTION: f64 = 0.5;
 
 /// The last navigable point of `line` before its first blocked or unknown
 /// point, scanning from the start; `None` when none is navigable.
-pub(crate) fn last_navigable_before_blocked(map: &OccupancyMap, line: &Polyline) -> Option<DVec3> {
+pub(crate) fn last_navigable_before_blocked(
+    map: &OccupancyMap,
+    line: &Polyline,
+) -> Option<Vector3<f64>> {
     let step = map.voxel_size_m() * SAMPLE_FRACTION;
     let n = (line.length() / step).ceil().max(1.0) as usize;
     let mut last = None;

@@ -93,7 +93,8 @@ pub use guide::GuideFailure;
 pub use solve::{InitialGuess, SolveFailure, SolveReport};
 pub use trajectory::{Setpoint, Trajectory, TrajectoryKind};
 
-use glam::DVec3;
+use crate::geometry::FloatComponentwise;
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::mission::TrajectoryRequest;
@@ -107,9 +108,9 @@ use trajectory::YawSettings;
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct VehicleState {
     /// Position, m.
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// Velocity, m/s.
-    pub velocity: DVec3,
+    pub velocity: Vector3<f64>,
     /// Heading, rad (ENU, counter-clockwise from east).
     pub yaw_rad: f64,
 }
@@ -201,9 +202,9 @@ pub enum GoalAdjustment {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct GoalResolution {
     /// The goal of the request.
-    pub requested: DVec3,
+    pub requested: Vector3<f64>,
     /// The point planned to.
-    pub planned: DVec3,
+    pub planned: Vector3<f64>,
     /// Where the requested goal lies.
     pub status: GoalStatus,
     /// What was done about it.
@@ -300,13 +301,18 @@ pub struct PlannerCounters {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Target {
     Idle,
-    Goal { goal: DVec3, kind: TrajectoryKind },
-    Land { from: DVec3 },
+    Goal {
+        goal: Vector3<f64>,
+        kind: TrajectoryKind,
+    },
+    Land {
+        from: Vector3<f64>,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
 struct CachedGuide {
-    goal: DVec3,
+    goal: Vector3<f64>,
     line: Polyline,
     complete: bool,
 }
@@ -374,7 +380,7 @@ impl Planner {
     }
 
     /// The current guide path (for drawing and logging).
-    pub fn guide_path(&self) -> Option<&[DVec3]> {
+    pub fn guide_path(&self) -> Option<&[Vector3<f64>]> {
         self.guide.as_ref().map(|g| g.line.points())
     }
 
@@ -414,7 +420,7 @@ impl Planner {
                     return Ok(PlanOutcome::new(PlanAction::Kept));
                 }
                 let (start, yaw, _) = self.start_state(now, state);
-                let goal = DVec3::new(from.x, from.y, self.config.land_height_m);
+                let goal = Vector3::new(from.x, from.y, self.config.land_height_m);
                 let traj = self.vertical(now, &start, yaw, goal, TrajectoryKind::Land);
                 self.active = Some(traj);
                 self.last_plan_at = Some(now);
@@ -470,12 +476,12 @@ impl Planner {
         let p = state.position;
         let goal = match *request {
             TrajectoryRequest::Idle | TrajectoryRequest::Land => p,
-            TrajectoryRequest::TakeOff { altitude_m } => DVec3::new(p.x, p.y, altitude_m),
+            TrajectoryRequest::TakeOff { altitude_m } => Vector3::new(p.x, p.y, altitude_m),
             TrajectoryRequest::Track { goal } => goal,
             TrajectoryRequest::Hover { at } => at,
             TrajectoryRequest::ReturnHome { home } => home,
         };
-        let distance_m = goal.distance(p);
+        let distance_m = goal.metric_distance(&p);
         if distance_m > MAX_GOAL_DISTANCE_M {
             return Err(PlanError::GoalTooFar { distance_m });
         }
@@ -509,8 +515,8 @@ impl Planner {
                     Target::Goal {
                         goal,
                         kind: TrajectoryKind::ReturnHome,
-                    } if same_kind && (goal.truncate() - home.truncate()).length() < 1e-9 => goal,
-                    _ => DVec3::new(
+                    } if same_kind && (goal.xy() - home.xy()).norm() < 1e-9 => goal,
+                    _ => Vector3::new(
                         home.x,
                         home.y,
                         reference
@@ -529,7 +535,7 @@ impl Planner {
                         goal,
                         kind: TrajectoryKind::TakeOff,
                     } if same_kind && (goal.z - altitude_m).abs() < 1e-9 => goal,
-                    _ => DVec3::new(reference.x, reference.y, altitude_m),
+                    _ => Vector3::new(reference.x, reference.y, altitude_m),
                 };
                 Target::Goal {
                     goal: latched,
@@ -550,7 +556,7 @@ impl Planner {
     fn start_state(&self, now: Nanos, state: &VehicleState) -> (Kinematics, f64, bool) {
         if let Some(a) = &self.active {
             let k = a.kinematics(now);
-            if (k.position - state.position).length() <= self.config.max_tracking_error_m {
+            if (k.position - state.position).norm() <= self.config.max_tracking_error_m {
                 return (k, a.sample(now).yaw_rad, true);
             }
         }
@@ -558,7 +564,7 @@ impl Planner {
             Kinematics {
                 position: state.position,
                 velocity: state.velocity,
-                acceleration: DVec3::ZERO,
+                acceleration: Vector3::zeros(),
             },
             state.yaw_rad,
             false,
@@ -570,7 +576,7 @@ impl Planner {
         &self,
         now: Nanos,
         state: &VehicleState,
-        goal: DVec3,
+        goal: Vector3<f64>,
         kind: TrajectoryKind,
         previous: Target,
         new_request: bool,
@@ -588,14 +594,14 @@ impl Planner {
             kind: old_kind,
         } = previous
         {
-            let moved_m = (old - goal).length();
+            let moved_m = (old - goal).norm();
             if old_kind != kind || moved_m > self.config.goal_tolerance_m {
                 return Some(ReplanTrigger::GoalChanged { moved_m });
             }
         } else {
             return Some(ReplanTrigger::NewRequest);
         }
-        let error_m = (active.kinematics(now).position - state.position).length();
+        let error_m = (active.kinematics(now).position - state.position).norm();
         if error_m > self.config.max_tracking_error_m {
             return Some(ReplanTrigger::TrackingError { error_m });
         }
@@ -647,7 +653,7 @@ impl Planner {
         &mut self,
         now: Nanos,
         state: &VehicleState,
-        goal: DVec3,
+        goal: Vector3<f64>,
         kind: TrajectoryKind,
         trigger: ReplanTrigger,
         map: &OccupancyMap,
@@ -718,10 +724,10 @@ impl Planner {
     }
 
     /// Braking to rest along the current velocity at a_max.
-    fn brake(&self, now: Nanos, start: &Kinematics, yaw: f64, goal: DVec3) -> Trajectory {
-        let speed = start.velocity.length();
+    fn brake(&self, now: Nanos, start: &Kinematics, yaw: f64, goal: Vector3<f64>) -> Trajectory {
+        let speed = start.velocity.norm();
         let a = self.config.max_acceleration_m_s2;
-        let dir = start.velocity.normalize_or_zero();
+        let dir = start.velocity.try_normalize(0.0).unwrap_or_default();
         // One knot of coasting (see `profile_control_points`), then a_max.
         let dt = self.config.knot_span_s;
         let stop = start.position + dir * (speed * dt + speed * speed / (2.0 * a));
@@ -736,7 +742,7 @@ impl Planner {
         now: Nanos,
         start: &Kinematics,
         yaw: f64,
-        goal: DVec3,
+        goal: Vector3<f64>,
         kind: TrajectoryKind,
     ) -> Trajectory {
         let path = Polyline::new([start.position, goal]);
@@ -750,11 +756,11 @@ impl Planner {
     fn finish(
         &self,
         start_time: Nanos,
-        q: Vec<DVec3>,
+        q: Vec<Vector3<f64>>,
         dt: f64,
         yaw: f64,
         kind: TrajectoryKind,
-        goal: DVec3,
+        goal: Vector3<f64>,
         reaches_goal: bool,
     ) -> Trajectory {
         // `None` only for non-finite input, which `step` refuses.
@@ -781,7 +787,7 @@ impl Planner {
         now: Nanos,
         start: &Kinematics,
         yaw: f64,
-        goal: DVec3,
+        goal: Vector3<f64>,
         map: &OccupancyMap,
     ) -> Result<(Trajectory, SolveReport), PlanFailure> {
         let traj = self.vertical(now, start, yaw, goal, TrajectoryKind::TakeOff);
@@ -810,8 +816,8 @@ impl Planner {
     fn resolve_goal(
         &self,
         map: &OccupancyMap,
-        goal: DVec3,
-        from: DVec3,
+        goal: Vector3<f64>,
+        from: Vector3<f64>,
     ) -> Result<GoalResolution, PlanFailure> {
         let status = if !map.contains(goal) {
             GoalStatus::OutsideWindow
@@ -834,7 +840,7 @@ impl Planner {
             {
                 res.planned = q;
                 res.adjustment = GoalAdjustment::MovedOutOfObstacle {
-                    moved_m: (q - goal).length(),
+                    moved_m: (q - goal).norm(),
                 };
             } else {
                 let line = Polyline::new([from, goal]);
@@ -842,7 +848,7 @@ impl Planner {
                     .ok_or(PlanFailure::GoalUnreachable)?;
                 res.planned = q;
                 res.adjustment = GoalAdjustment::StoppedShort {
-                    short_by_m: (goal - q).length(),
+                    short_by_m: (goal - q).norm(),
                 };
             }
         }
@@ -856,21 +862,21 @@ impl Planner {
     fn find_guide(
         &mut self,
         map: &OccupancyMap,
-        from: DVec3,
-        velocity: DVec3,
-        goal: DVec3,
+        from: Vector3<f64>,
+        velocity: Vector3<f64>,
+        goal: Vector3<f64>,
     ) -> Result<(Polyline, bool), PlanFailure> {
         self.solver.field.sync(map);
         let margin = self.config.guide_clearance_m;
         if let Some(cached) = &self.guide {
-            if cached.complete && (cached.goal - goal).length() <= self.config.goal_tolerance_m {
+            if cached.complete && (cached.goal - goal).norm() <= self.config.goal_tolerance_m {
                 // Re-anchor the path as first found (never an earlier
                 // re-anchoring, so nothing accumulates) at the vehicle, and
                 // pull it straight where the line of sight allows.
                 let (s, d) = cached.line.project(from);
                 if d < 1.0 {
                     let rest = cached.line.sub(s, cached.line.length());
-                    let pts: Vec<DVec3> = std::iter::once(from)
+                    let pts: Vec<Vector3<f64>> = std::iter::once(from)
                         .chain(rest.points().iter().copied())
                         .collect();
                     let mut ck = guide::Checker::widened(map, &mut self.solver.field, margin);
@@ -894,9 +900,9 @@ impl Planner {
             // velocity when that is free: the guide then starts the way the
             // vehicle is going, which stops it dithering between two sides
             // of an obstacle as the map fills in.
-            let lead = velocity * (velocity.length() / (2.0 * self.config.max_acceleration_m_s2));
+            let lead = velocity * (velocity.norm() / (2.0 * self.config.max_acceleration_m_s2));
             let lead_point = from + lead;
-            let use_lead = lead.length() > map.voxel_size_m() && {
+            let use_lead = lead.norm() > map.voxel_size_m() && {
                 let mut ck = guide::Checker::widened(map, &mut self.solver.field, margin);
                 polyline_free(&mut ck, &Polyline::new([from, lead_point]))
             };
@@ -921,7 +927,7 @@ impl Planner {
             let turns_back = path
                 .points()
                 .get(1)
-                .is_some_and(|&next| (next - lead_point).dot(lead) < 0.0);
+                .is_some_and(|&next| (next - lead_point).dot(&lead) < 0.0);
             if use_lead && turns_back {
                 let mut ck = guide::Checker::widened(map, &mut self.solver.field, margin);
                 let retry = self.astar.search(
@@ -935,7 +941,7 @@ impl Planner {
             } else if use_lead {
                 path = Polyline::new(std::iter::once(from).chain(path.points().iter().copied()));
             }
-            if complete && (inside - goal).length() > 1e-6 {
+            if complete && (inside - goal).norm() > 1e-6 {
                 (
                     Polyline::new(path.points().iter().copied().chain([goal])),
                     true,
@@ -959,7 +965,7 @@ impl Planner {
         start: &Kinematics,
         yaw: f64,
         from_reference: bool,
-        goal: DVec3,
+        goal: Vector3<f64>,
         kind: TrajectoryKind,
         map: &OccupancyMap,
         outcome: &mut PlanOutcome,
@@ -978,7 +984,7 @@ impl Planner {
             let end = guide.last().unwrap_or(start.position);
             resolution.planned = end;
             resolution.adjustment = GoalAdjustment::StoppedShort {
-                short_by_m: (resolution.requested - end).length(),
+                short_by_m: (resolution.requested - end).norm(),
             };
             outcome.goal = Some(resolution);
         }
@@ -994,7 +1000,7 @@ impl Planner {
             // Never come to rest in space nobody has seen.
             let stop = guide::last_navigable_before_blocked(map, &local).unwrap_or(start.position);
             resolution.adjustment = GoalAdjustment::StoppedShort {
-                short_by_m: (resolution.planned - stop).length(),
+                short_by_m: (resolution.planned - stop).norm(),
             };
             let (s, _) = local.project(stop);
             local = local.sub(0.0, s);
@@ -1016,11 +1022,12 @@ impl Planner {
         let nominal = c.max_velocity_m_s * c.nominal_speed_fraction;
         let cruise = nominal;
         // Initial guesses, best first.
-        let mut guesses: Vec<(InitialGuess, Kinematics, Nanos, Vec<DVec3>, f64)> = Vec::new();
+        let mut guesses: Vec<(InitialGuess, Kinematics, Nanos, Vec<Vector3<f64>>, f64)> =
+            Vec::new();
         if let (true, Some(active)) = (from_reference, &self.active) {
-            let same_goal = (active.goal() - resolution.planned).length() <= c.goal_tolerance_m
+            let same_goal = (active.goal() - resolution.planned).norm() <= c.goal_tolerance_m
                 && active.kind() == kind;
-            if same_goal && (active.end_position() - target).length() <= SAME_POINT_M {
+            if same_goal && (active.end_position() - target).norm() <= SAME_POINT_M {
                 let dt = active.spline().knot_span_s();
                 let elapsed = to_secs(now.saturating_sub(active.start())).max(0.0);
                 let j = ((elapsed / dt).floor() as usize)
@@ -1036,7 +1043,7 @@ impl Planner {
                 let dt = active.spline().knot_span_s();
                 let remaining = to_secs(active.end().saturating_sub(now)).max(0.0);
                 let n = (remaining / dt).ceil() as usize;
-                let mut pts: Vec<DVec3> = (0..=n)
+                let mut pts: Vec<Vector3<f64>> = (0..=n)
                     .map(|k| {
                         active
                             .kinematics(now.saturating_add(secs((k as f64 * dt).min(remaining))))
@@ -1053,7 +1060,7 @@ impl Planner {
                         let mut ck = guide::Checker::widened(map, &mut self.solver.field, 0.0);
                         polyline_free(&mut ck, &path)
                     };
-                    if free && path.last().is_some_and(|e| (e - target).length() < 0.5) {
+                    if free && path.last().is_some_and(|e| (e - target).norm() < 0.5) {
                         let q = profile_control_points(&path, start, c.knot_span_s, cruise, accel);
                         let mut q = q;
                         let nq = q.len();
@@ -1108,12 +1115,12 @@ fn yaw_at(active: &Option<Trajectory>, t: Nanos, fallback: f64) -> f64 {
 
 /// `goal` when inside the window, else the point where the segment from
 /// `from` leaves the window (one voxel inside).
-fn clip_into_window(map: &OccupancyMap, from: DVec3, goal: DVec3) -> DVec3 {
+fn clip_into_window(map: &OccupancyMap, from: Vector3<f64>, goal: Vector3<f64>) -> Vector3<f64> {
     if map.contains(goal) {
         return goal;
     }
     let (lo, hi) = map.window_bounds_m();
-    let inset = DVec3::splat(map.voxel_size_m());
+    let inset = Vector3::repeat(map.voxel_size_m());
     let (lo, hi) = (lo + inset, hi - inset);
     let d = goal - from;
     let mut t_max: f64 = 1.0;

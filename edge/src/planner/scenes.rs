@@ -8,7 +8,8 @@
 //! free, or dropped like a real sensor looking at the sky (open space then
 //! stays unknown).
 
-use glam::{DQuat, DVec3, Vec3};
+use crate::geometry::Componentwise;
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::geometry::Pose;
 use crate::occupancy::{OccupancyMap, ScanError, ScanReport};
@@ -20,9 +21,9 @@ pub enum Shape {
     /// Axis-aligned box.
     Box {
         /// Minimum corner.
-        min: DVec3,
+        min: Vector3<f64>,
         /// Maximum corner.
-        max: DVec3,
+        max: Vector3<f64>,
     },
     /// Vertical cylinder from the ground up to `height`.
     Cylinder {
@@ -38,7 +39,7 @@ pub enum Shape {
 }
 
 impl Shape {
-    fn ray(&self, o: DVec3, d: DVec3) -> Option<f64> {
+    fn ray(&self, o: Vector3<f64>, d: Vector3<f64>) -> Option<f64> {
         match *self {
             Shape::Box { min, max } => {
                 let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
@@ -84,9 +85,9 @@ impl Shape {
     }
 
     /// Whether `p` is inside the solid.
-    pub fn contains(&self, p: DVec3) -> bool {
+    pub fn contains(&self, p: Vector3<f64>) -> bool {
         match *self {
-            Shape::Box { min, max } => p.cmpge(min).all() && p.cmple(max).all(),
+            Shape::Box { min, max } => p.all_ge(&min) && p.all_le(&max),
             Shape::Cylinder {
                 x,
                 y,
@@ -166,12 +167,12 @@ impl Scene {
         Scene {
             shapes: vec![
                 Shape::Box {
-                    min: DVec3::new(4.0, -14.0, 0.0),
-                    max: DVec3::new(4.4, 0.8, TALL_M),
+                    min: Vector3::new(4.0, -14.0, 0.0),
+                    max: Vector3::new(4.4, 0.8, TALL_M),
                 },
                 Shape::Box {
-                    min: DVec3::new(4.0, 3.2, 0.0),
-                    max: DVec3::new(4.4, 14.0, TALL_M),
+                    min: Vector3::new(4.0, 3.2, 0.0),
+                    max: Vector3::new(4.4, 14.0, TALL_M),
                 },
             ],
         }
@@ -209,20 +210,20 @@ impl Scene {
         Scene {
             shapes: vec![
                 Shape::Box {
-                    min: DVec3::new(2.0, 1.0, 0.0),
-                    max: DVec3::new(8.0, 1.4, TALL_M),
+                    min: Vector3::new(2.0, 1.0, 0.0),
+                    max: Vector3::new(8.0, 1.4, TALL_M),
                 },
                 Shape::Box {
-                    min: DVec3::new(2.0, -1.4, 0.0),
-                    max: DVec3::new(8.0, -1.0, TALL_M),
+                    min: Vector3::new(2.0, -1.4, 0.0),
+                    max: Vector3::new(8.0, -1.0, TALL_M),
                 },
                 Shape::Box {
-                    min: DVec3::new(2.0, 1.0, 0.0),
-                    max: DVec3::new(2.4, 14.0, TALL_M),
+                    min: Vector3::new(2.0, 1.0, 0.0),
+                    max: Vector3::new(2.4, 14.0, TALL_M),
                 },
                 Shape::Box {
-                    min: DVec3::new(2.0, -14.0, 0.0),
-                    max: DVec3::new(2.4, -1.0, TALL_M),
+                    min: Vector3::new(2.0, -14.0, 0.0),
+                    max: Vector3::new(2.4, -1.0, TALL_M),
                 },
             ],
         }
@@ -233,15 +234,15 @@ impl Scene {
     pub fn goal_behind_obstacle() -> Self {
         Scene {
             shapes: vec![Shape::Box {
-                min: DVec3::new(4.0, -3.0, 0.0),
-                max: DVec3::new(6.0, 3.0, TALL_M),
+                min: Vector3::new(4.0, -3.0, 0.0),
+                max: Vector3::new(6.0, 3.0, TALL_M),
             }],
         }
     }
 
     /// A cluttered 30 m window: 60 random blocks and pillars of 1–7.5 m
     /// height, keeping `keep_clear` (radius 1.5 m) free.
-    pub fn cluttered(seed: u64, keep_clear: &[DVec3]) -> Self {
+    pub fn cluttered(seed: u64, keep_clear: &[Vector3<f64>]) -> Self {
         let mut rng = SplitMix(seed);
         let mut shapes = Vec::new();
         while shapes.len() < 60 {
@@ -250,8 +251,8 @@ impl Scene {
             let shape = if rng.next_unit() < 0.5 {
                 let (sx, sy) = (rng.range(0.3, 2.5), rng.range(0.3, 2.5));
                 Shape::Box {
-                    min: DVec3::new(x, y, 0.0),
-                    max: DVec3::new(x + sx, y + sy, h),
+                    min: Vector3::new(x, y, 0.0),
+                    max: Vector3::new(x + sx, y + sy, h),
                 }
             } else {
                 Shape::Cylinder {
@@ -263,11 +264,11 @@ impl Scene {
             };
             let near = keep_clear.iter().any(|c| {
                 (-2..=2).any(|i| {
-                    let p = *c + DVec3::new(0.0, 0.0, 0.5 * f64::from(i));
+                    let p = *c + Vector3::new(0.0, 0.0, 0.5 * f64::from(i));
                     [0.0, 1.5].iter().any(|&r| {
                         (0..8).any(|k| {
                             let a = f64::from(k) * std::f64::consts::FRAC_PI_4;
-                            shape.contains(p + DVec3::new(r * a.cos(), r * a.sin(), 0.0))
+                            shape.contains(p + Vector3::new(r * a.cos(), r * a.sin(), 0.0))
                         })
                     })
                 })
@@ -280,7 +281,7 @@ impl Scene {
     }
 
     /// Distance along `d` (unit) from `o` to the first surface, ground included.
-    pub fn ray(&self, o: DVec3, d: DVec3) -> Option<f64> {
+    pub fn ray(&self, o: Vector3<f64>, d: Vector3<f64>) -> Option<f64> {
         let mut t = if d.z < -1e-12 {
             -o.z / d.z
         } else {
@@ -295,12 +296,12 @@ impl Scene {
     }
 
     /// Whether `p` is inside a solid or below ground.
-    pub fn is_solid(&self, p: DVec3) -> bool {
+    pub fn is_solid(&self, p: Vector3<f64>) -> bool {
         p.z < 0.0 || self.shapes.iter().any(|s| s.contains(p))
     }
 
     /// The points of a scan from `origin` (LiDAR frame = world orientation).
-    pub fn scan(&self, origin: DVec3, pattern: &ScanPattern) -> Vec<Vec3> {
+    pub fn scan(&self, origin: Vector3<f64>, pattern: &ScanPattern) -> Vec<Vector3<f32>> {
         let step = pattern.step_deg.max(0.1);
         let n_el = ((pattern.max_elevation_deg - pattern.min_elevation_deg) / step).floor() as i32;
         let n_az = (360.0 / step).floor() as i32;
@@ -309,10 +310,12 @@ impl Scene {
             let el = (pattern.min_elevation_deg + f64::from(ie) * step).to_radians();
             for ia in 0..n_az {
                 let az = (f64::from(ia) * step).to_radians();
-                let d = DVec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+                let d = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
                 match self.ray(origin, d) {
-                    Some(t) if t <= NO_HIT_RANGE_M => points.push((d * t).as_vec3()),
-                    _ if pattern.max_range_returns => points.push((d * NO_HIT_RANGE_M).as_vec3()),
+                    Some(t) if t <= NO_HIT_RANGE_M => points.push((d * t).map(|c| c as f32)),
+                    _ if pattern.max_range_returns => {
+                        points.push((d * NO_HIT_RANGE_M).map(|c| c as f32))
+                    }
                     _ => {}
                 }
             }
@@ -324,13 +327,13 @@ impl Scene {
     pub fn insert_scan(
         &self,
         map: &mut OccupancyMap,
-        origin: DVec3,
+        origin: Vector3<f64>,
         pattern: &ScanPattern,
         stamp: Nanos,
     ) -> Result<ScanReport, ScanError> {
         let points = self.scan(origin, pattern);
         // A pure translation is always a valid pose.
-        let pose = Pose::new(origin, DQuat::IDENTITY).unwrap_or(Pose::IDENTITY);
+        let pose = Pose::new(origin, UnitQuaternion::identity()).unwrap_or(Pose::IDENTITY);
         map.insert_scan(&points, &pose, stamp)
     }
 }

@@ -2,9 +2,10 @@
 //! or a velocity profile along a path), L-BFGS on the paper's objective,
 //! time re-allocation, and the collision check that accepts the result.
 
+use crate::geometry::Componentwise;
 use std::ops::Range;
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use super::bspline::{start_control_points, Kinematics, UniformBspline, MIN_CONTROL_POINTS};
 use super::config::PlannerConfig;
@@ -117,15 +118,15 @@ pub(crate) fn profile_control_points(
     dt: f64,
     cruise_m_s: f64,
     accel_m_s2: f64,
-) -> Vec<DVec3> {
+) -> Vec<Vector3<f64>> {
     let tangent = path.tangent_at(0.0);
-    let u0 = start.velocity.dot(tangent).max(0.0);
+    let u0 = start.velocity.dot(&tangent).max(0.0);
     // The first knot continues the start's motion along the path: the
     // acceleration of a B-spline cannot jump, and the fixed start points hold
     // the start's acceleration at t = 0.
     let a0 = start
         .acceleration
-        .dot(tangent)
+        .dot(&tangent)
         .clamp(-accel_m_s2, accel_m_s2);
     let u1 = (u0 + a0 * dt).max(0.0);
     let first = (0.5 * (u0 + u1) * dt).min(path.length());
@@ -144,7 +145,7 @@ pub(crate) fn profile_control_points(
     // target changes nothing (no acceleration spike at the end).
     let segments = ((duration / dt).ceil() as usize + 1).max(MIN_SEGMENTS);
     let target = path.last().unwrap_or(start.position);
-    let mut q: Vec<DVec3> = (0..segments + 3)
+    let mut q: Vec<Vector3<f64>> = (0..segments + 3)
         .map(|i| path.point_at(s_at((i as f64 - 1.0) * dt)))
         .collect();
     let fixed = start_control_points(start, dt);
@@ -223,7 +224,7 @@ pub(crate) struct Solver {
     pub(crate) field: ClearanceField,
     lbfgs: Lbfgs,
     scratch: cost::Scratch,
-    grad: Vec<DVec3>,
+    grad: Vec<Vector3<f64>>,
     x: Vec<f64>,
 }
 
@@ -314,7 +315,7 @@ impl Solver {
         map: &OccupancyMap,
         config: &PlannerConfig,
         start: &Kinematics,
-        mut q: Vec<DVec3>,
+        mut q: Vec<Vector3<f64>>,
         mut dt: f64,
         initial_guess: InitialGuess,
         report_in: Option<SolveReport>,
@@ -391,7 +392,7 @@ impl Solver {
         map: &OccupancyMap,
         config: &PlannerConfig,
         w: &Weights,
-        q: &mut [DVec3],
+        q: &mut [Vector3<f64>],
         free: Range<usize>,
         dt: f64,
         report: &mut SolveReport,
@@ -400,7 +401,7 @@ impl Solver {
         let cap = inflation + w.safe_distance_m;
         let n_free = free.len();
         self.grad.clear();
-        self.grad.resize(q.len(), DVec3::ZERO);
+        self.grad.resize(q.len(), Vector3::zeros());
         if n_free == 0 {
             let Solver {
                 field,
@@ -439,7 +440,7 @@ impl Solver {
         let start = free.start;
         let lbfgs_report = lbfgs.minimize(x, &params, |xv, g| {
             for (k, c) in xv.chunks_exact(3).enumerate() {
-                q[start + k] = DVec3::new(c[0], c[1], c[2]);
+                q[start + k] = Vector3::new(c[0], c[1], c[2]);
             }
             let (j, _) = scratch.total(
                 q,
@@ -456,7 +457,7 @@ impl Solver {
         });
         // The last evaluation may be a rejected trial: write back the result.
         for (k, c) in x.chunks_exact(3).enumerate() {
-            q[start + k] = DVec3::new(c[0], c[1], c[2]);
+            q[start + k] = Vector3::new(c[0], c[1], c[2]);
         }
         let (_, terms) = scratch.total(
             q,

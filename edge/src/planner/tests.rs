@@ -6,14 +6,14 @@ use super::*;
 use crate::mission::TrajectoryRequest;
 use crate::occupancy::{OccupancyConfig, OccupancyMap};
 use crate::time::{secs, Nanos};
-use glam::DVec3;
+use nalgebra::Vector3;
 use proptest::prelude::*;
 
-const START: DVec3 = DVec3::new(0.0, 0.0, 2.0);
+const START: Vector3<f64> = Vector3::new(0.0, 0.0, 2.0);
 const T0: Nanos = 1_000_000_000;
 const CYCLE: Nanos = 20_000_000;
 
-fn map_of(scene: &Scene, viewpoints: &[DVec3]) -> OccupancyMap {
+fn map_of(scene: &Scene, viewpoints: &[Vector3<f64>]) -> OccupancyMap {
     let mut map = OccupancyMap::new(OccupancyConfig::default()).expect("default map config");
     map.recenter(START).expect("finite centre");
     let pattern = ScanPattern::default();
@@ -37,10 +37,10 @@ fn static_planner() -> Planner {
     .expect("valid config")
 }
 
-fn state_at(p: DVec3) -> VehicleState {
+fn state_at(p: Vector3<f64>) -> VehicleState {
     VehicleState {
         position: p,
-        velocity: DVec3::ZERO,
+        velocity: Vector3::zeros(),
         yaw_rad: 0.0,
     }
 }
@@ -50,22 +50,27 @@ struct Flight {
     setpoints: Vec<(Nanos, Setpoint)>,
     outcomes: Vec<PlanOutcome>,
     reached_at: Option<Nanos>,
-    final_position: DVec3,
+    final_position: Vector3<f64>,
 }
 
 /// One flight of [`fly`]: from `start`, executing `request`, until the
 /// vehicle rests at `goal` or `max_s` seconds have passed.
 struct Trip {
-    start: DVec3,
+    start: Vector3<f64>,
     request: TrajectoryRequest,
-    goal: DVec3,
+    goal: Vector3<f64>,
     max_s: f64,
     rescan: Option<ScanPattern>,
 }
 
 impl Trip {
     /// `request` from `start`, resting at `goal`, on the initial map.
-    fn new(start: DVec3, request: TrajectoryRequest, goal: DVec3, max_s: f64) -> Self {
+    fn new(
+        start: Vector3<f64>,
+        request: TrajectoryRequest,
+        goal: Vector3<f64>,
+        max_s: f64,
+    ) -> Self {
         Trip {
             start,
             request,
@@ -76,7 +81,7 @@ impl Trip {
     }
 
     /// Tracking `goal` from [`START`].
-    fn to(goal: DVec3, max_s: f64) -> Self {
+    fn to(goal: Vector3<f64>, max_s: f64) -> Self {
         Trip::new(START, track(goal), goal, max_s)
     }
 
@@ -148,15 +153,15 @@ fn fly(planner: &mut Planner, map: &mut OccupancyMap, scene: &Scene, trip: Trip)
             assert!(!scene.is_solid(sp.position), "inside a solid: {sp:?}");
             let tol = 1.0 + c.limit_tolerance + 1e-6;
             assert!(
-                sp.velocity.length() <= c.max_velocity_m_s * tol,
+                sp.velocity.norm() <= c.max_velocity_m_s * tol,
                 "speed {} at {:.2} s",
-                sp.velocity.length(),
+                sp.velocity.norm(),
                 to_secs(t - t_start)
             );
             assert!(
-                sp.acceleration.length() <= c.max_acceleration_m_s2 * tol,
+                sp.acceleration.norm() <= c.max_acceleration_m_s2 * tol,
                 "acceleration {} at {:.2} s: {out:?}",
-                sp.acceleration.length(),
+                sp.acceleration.norm(),
                 to_secs(t - t_start)
             );
             assert!(sp.yaw_rate.abs() <= c.max_yaw_rate_rad_s + 1e-9);
@@ -168,8 +173,8 @@ fn fly(planner: &mut Planner, map: &mut OccupancyMap, scene: &Scene, trip: Trip)
             };
         }
         if flight.reached_at.is_none()
-            && (state.position - goal).length() < 0.05
-            && state.velocity.length() < 0.05
+            && (state.position - goal).norm() < 0.05
+            && state.velocity.norm() < 0.05
         {
             flight.reached_at = Some(now);
             break;
@@ -180,22 +185,24 @@ fn fly(planner: &mut Planner, map: &mut OccupancyMap, scene: &Scene, trip: Trip)
 }
 
 /// No solid within `r` of `p` (sampled on 26 directions and the centre).
-fn clear_of(scene: &Scene, p: DVec3, r: f64) -> bool {
+fn clear_of(scene: &Scene, p: Vector3<f64>, r: f64) -> bool {
     (-1..=1).all(|x| {
         (-1..=1).all(|y| {
             (-1..=1).all(|z| {
-                let d = DVec3::new(f64::from(x), f64::from(y), f64::from(z)).normalize_or_zero();
+                let d = Vector3::new(f64::from(x), f64::from(y), f64::from(z))
+                    .try_normalize(0.0)
+                    .unwrap_or_default();
                 !scene.shapes.iter().any(|s| s.contains(p + d * r))
             })
         })
     })
 }
 
-fn track(goal: DVec3) -> TrajectoryRequest {
+fn track(goal: Vector3<f64>) -> TrajectoryRequest {
     TrajectoryRequest::Track { goal }
 }
 
-fn assert_reached(flight: &Flight, goal: DVec3) {
+fn assert_reached(flight: &Flight, goal: Vector3<f64>) {
     assert!(
         flight.reached_at.is_some(),
         "did not reach {goal}: ended at {} after {} steps; last outcomes {:?}",
@@ -231,10 +238,10 @@ fn rho_is_cubic_only_for_positive_arguments() {
 
 #[test]
 fn smoothness_on_hand_computed_points() {
-    let x = |v: f64| DVec3::new(v, 0.0, 0.0);
+    let x = |v: f64| Vector3::new(v, 0.0, 0.0);
     // One unit third difference: J_s = 1, gradient 2·(−1, 3, −3, 1).
     let q = [x(0.0), x(0.0), x(0.0), x(1.0)];
-    let mut g = [DVec3::ZERO; 4];
+    let mut g = [Vector3::zeros(); 4];
     assert!((cost::smoothness(&q, &mut g) - 1.0).abs() < 1e-12);
     let expected = [-2.0, 6.0, -6.0, 2.0];
     for (gi, e) in g.iter().zip(expected) {
@@ -244,12 +251,12 @@ fn smoothness_on_hand_computed_points() {
         );
     }
     // Quadratic control points have zero third differences...
-    let quad: Vec<DVec3> = (0..8).map(|i| x(f64::from(i * i))).collect();
-    let mut g = vec![DVec3::ZERO; 8];
+    let quad: Vec<Vector3<f64>> = (0..8).map(|i| x(f64::from(i * i))).collect();
+    let mut g = vec![Vector3::zeros(); 8];
     assert_eq!(cost::smoothness(&quad, &mut g), 0.0);
     // ...cubic ones a constant 6 per difference: 5 differences × 36.
-    let cubic: Vec<DVec3> = (0..8)
-        .map(|i| DVec3::new(0.0, f64::from(i * i * i), 0.0))
+    let cubic: Vec<Vector3<f64>> = (0..8)
+        .map(|i| Vector3::new(0.0, f64::from(i * i * i), 0.0))
         .collect();
     assert!((cost::smoothness(&cubic, &mut g) - 5.0 * 36.0).abs() < 1e-9);
 }
@@ -258,38 +265,38 @@ fn smoothness_on_hand_computed_points() {
 fn collision_on_hand_computed_points() {
     // A plane obstacle: d(p) = p.x, ∇d = +x.
     let q = [
-        DVec3::new(0.2, 0.0, 0.0),  // z = 0.3 → 0.027
-        DVec3::new(0.5, 0.0, 0.0),  // z = 0   → 0
-        DVec3::new(0.8, 0.0, 0.0),  // z < 0   → 0
-        DVec3::new(-0.1, 0.0, 0.0), // z = 0.6 → 0.216
+        Vector3::new(0.2, 0.0, 0.0),  // z = 0.3 → 0.027
+        Vector3::new(0.5, 0.0, 0.0),  // z = 0   → 0
+        Vector3::new(0.8, 0.0, 0.0),  // z < 0   → 0
+        Vector3::new(-0.1, 0.0, 0.0), // z = 0.6 → 0.216
     ];
-    let plane = |p: DVec3| (p.x, DVec3::X);
-    let mut g = [DVec3::ZERO; 4];
+    let plane = |p: Vector3<f64>| (p.x, Vector3::x());
+    let mut g = [Vector3::zeros(); 4];
     let j = cost::collision(&q, 0..4, 0.5, plane, &mut g);
     assert!((j - 0.243).abs() < 1e-12, "{j}");
-    assert!((g[0] - DVec3::new(-3.0 * 0.09, 0.0, 0.0)).length() < 1e-12);
-    assert_eq!(g[1], DVec3::ZERO);
-    assert_eq!(g[2], DVec3::ZERO);
-    assert!((g[3] - DVec3::new(-3.0 * 0.36, 0.0, 0.0)).length() < 1e-12);
+    assert!((g[0] - Vector3::new(-3.0 * 0.09, 0.0, 0.0)).norm() < 1e-12);
+    assert_eq!(g[1], Vector3::zeros());
+    assert_eq!(g[2], Vector3::zeros());
+    assert!((g[3] - Vector3::new(-3.0 * 0.36, 0.0, 0.0)).norm() < 1e-12);
     // Only the free range counts.
-    let mut g = [DVec3::ZERO; 4];
+    let mut g = [Vector3::zeros(); 4];
     let j = cost::collision(&q, 1..3, 0.5, plane, &mut g);
     assert_eq!(j, 0.0);
 }
 
 #[test]
 fn feasibility_on_hand_computed_points() {
-    let x = |v: f64| DVec3::new(v, 0.0, 0.0);
-    let mut g = [DVec3::ZERO; 3];
+    let x = |v: f64| Vector3::new(v, 0.0, 0.0);
+    let mut g = [Vector3::zeros(); 3];
     // v = (2, 2) with v_max = 1: 2 × (4 − 1)²; a = 0.
     let j = cost::feasibility(&[x(0.0), x(2.0), x(4.0)], 1.0, 1.0, 1.0, &mut g);
     assert!((j - 18.0).abs() < 1e-12, "{j}");
     // v = (0, 3), a = 3 with limits 1: (9 − 1)² + (9 − 1)².
-    let mut g = [DVec3::ZERO; 3];
+    let mut g = [Vector3::zeros(); 3];
     let j = cost::feasibility(&[x(0.0), x(0.0), x(3.0)], 1.0, 1.0, 1.0, &mut g);
     assert!((j - 128.0).abs() < 1e-12, "{j}");
     // Within the limits: nothing; dt scales v by 1/dt and a by 1/dt².
-    let mut g = [DVec3::ZERO; 3];
+    let mut g = [Vector3::zeros(); 3];
     let j = cost::feasibility(&[x(0.0), x(0.3), x(0.6)], 0.1, 4.0, 3.0, &mut g);
     assert_eq!(j, 0.0);
     let j = cost::feasibility(&[x(0.0), x(0.5), x(1.0)], 0.1, 4.0, 3.0, &mut g);
@@ -306,8 +313,8 @@ fn gradient_check_map() -> OccupancyMap {
                 height: 9.0,
             },
             Shape::Box {
-                min: DVec3::new(5.0, -2.0, 0.0),
-                max: DVec3::new(5.4, -0.6, 9.0),
+                min: Vector3::new(5.0, -2.0, 0.0),
+                max: Vector3::new(5.4, -0.6, 9.0),
             },
         ],
     };
@@ -330,15 +337,15 @@ fn total_gradient_matches_finite_differences() {
     };
     let cap = inflation + w.safe_distance_m;
     // A wavy line past the obstacles, fast enough to exceed the limits.
-    let q: Vec<DVec3> = (0..14)
+    let q: Vec<Vector3<f64>> = (0..14)
         .map(|i| {
             let s = f64::from(i) * 0.55;
-            DVec3::new(s, 0.4 * (s * 1.3).sin() - 0.5, 2.0 + 0.1 * (s * 2.1).cos())
+            Vector3::new(s, 0.4 * (s * 1.3).sin() - 0.5, 2.0 + 0.1 * (s * 2.1).cos())
         })
         .collect();
     let free = 3..11;
     let dt = 0.12;
-    let mut grad = vec![DVec3::ZERO; q.len()];
+    let mut grad = vec![Vector3::zeros(); q.len()];
     let (j, terms) = cost::total(
         &q,
         free.clone(),
@@ -356,7 +363,7 @@ fn total_gradient_matches_finite_differences() {
         "{terms:?}"
     );
     let h = 1e-6;
-    let mut scratch = vec![DVec3::ZERO; q.len()];
+    let mut scratch = vec![Vector3::zeros(); q.len()];
     for i in free {
         for axis in 0..3 {
             let mut qp = q.clone();
@@ -397,7 +404,7 @@ fn field_distance_matches_the_map_query() {
     let mut rng = SplitMix(5);
     let mut near = 0;
     for _ in 0..3000 {
-        let p = DVec3::new(
+        let p = Vector3::new(
             rng.range(1.0, 7.0),
             rng.range(-3.0, 2.0),
             rng.range(0.0, 4.0),
@@ -414,12 +421,12 @@ fn field_distance_matches_the_map_query() {
     assert!(near > 300, "too few points near obstacles: {near}");
     // A map update (new stamp) drops the cached bins.
     let mut map = map;
-    let before = field.nearest(&map, DVec3::new(8.0, 0.0, 2.0), 1.0);
+    let before = field.nearest(&map, Vector3::new(8.0, 0.0, 2.0), 1.0);
     assert!(before.is_none());
     let wall = Scene {
         shapes: vec![Shape::Box {
-            min: DVec3::new(8.4, -2.0, 0.0),
-            max: DVec3::new(8.8, 2.0, 9.0),
+            min: Vector3::new(8.4, -2.0, 0.0),
+            max: Vector3::new(8.8, 2.0, 9.0),
         }],
     };
     for k in 0..2 {
@@ -427,13 +434,13 @@ fn field_distance_matches_the_map_query() {
             .expect("stamps increase");
     }
     field.sync(&map);
-    let after = field.nearest(&map, DVec3::new(8.0, 0.0, 2.0), 1.0);
+    let after = field.nearest(&map, Vector3::new(8.0, 0.0, 2.0), 1.0);
     assert!(after.is_some_and(|(_, d)| d < 0.6), "{after:?}");
 }
 
 // ----- segment checks -------------------------------------------------------
 
-fn voxel_xy(p: DVec3, voxel_m: f64) -> (i64, i64) {
+fn voxel_xy(p: Vector3<f64>, voxel_m: f64) -> (i64, i64) {
     (
         (p.x / voxel_m).floor() as i64,
         (p.y / voxel_m).floor() as i64,
@@ -444,7 +451,11 @@ fn voxel_xy(p: DVec3, voxel_m: f64) -> (i64, i64) {
 fn the_voxel_walk_visits_a_corner_that_half_voxel_samples_step_over() {
     // The chord crosses y = 0.2 at x = 0.19 and x = 0.2 at y = 0.21: it
     // clips the corner of voxel (0, 1) over 14 mm.
-    let (a, b, voxel) = (DVec3::new(0.1, 0.11, 0.1), DVec3::new(0.3, 0.31, 0.1), 0.2);
+    let (a, b, voxel) = (
+        Vector3::new(0.1, 0.11, 0.1),
+        Vector3::new(0.3, 0.31, 0.1),
+        0.2,
+    );
     let sampled: Vec<(i64, i64)> = (0..=3)
         .map(|k| voxel_xy(a + (b - a) * (f64::from(k) / 3.0), voxel))
         .collect();
@@ -461,7 +472,7 @@ fn the_voxel_walk_steps_one_face_at_a_time_with_rising_fractions() {
     let mut rng = SplitMix(11);
     for _ in 0..200 {
         let mut point = || {
-            DVec3::new(
+            Vector3::new(
                 rng.range(-2.0, 2.0),
                 rng.range(-2.0, 2.0),
                 rng.range(0.0, 2.0),
@@ -474,7 +485,7 @@ fn the_voxel_walk_steps_one_face_at_a_time_with_rising_fractions() {
         for pair in walk.windows(2) {
             assert!(pair[0].0 <= pair[1].0, "{pair:?}");
             let (u, v) = ((pair[0].1 / 0.2).floor(), (pair[1].1 / 0.2).floor());
-            let steps = (u - v).abs().element_sum();
+            let steps = (u - v).abs().sum();
             assert!(steps <= 1.0, "{a} -> {b}: {u} to {v} skips a voxel");
         }
     }
@@ -488,14 +499,14 @@ fn time_reallocation_brings_the_limits_back() {
     let config = PlannerConfig::default();
     let start = Kinematics {
         position: START,
-        velocity: DVec3::ZERO,
-        acceleration: DVec3::ZERO,
+        velocity: Vector3::zeros(),
+        acceleration: Vector3::zeros(),
     };
     // 1.2 m per 0.15 s knot = 8 m/s: twice v_max.
     let dt = 0.15;
-    let goal = START + DVec3::new(14.4, 0.0, 0.0);
-    let mut q: Vec<DVec3> = (0..15)
-        .map(|i| START + DVec3::new(1.2 * f64::from(i), 0.0, 0.0))
+    let goal = START + Vector3::new(14.4, 0.0, 0.0);
+    let mut q: Vec<Vector3<f64>> = (0..15)
+        .map(|i| START + Vector3::new(1.2 * f64::from(i), 0.0, 0.0))
         .collect();
     q[..3].copy_from_slice(&bspline::start_control_points(&start, dt));
     let n = q.len();
@@ -512,9 +523,9 @@ fn time_reallocation_brings_the_limits_back() {
     assert!(ratio <= 1.0 + config.limit_tolerance, "{ratio} {report:?}");
     // Still starts at rest at the start and ends at rest at the goal.
     let s0 = spline.evaluate(0.0);
-    assert!((s0.position - START).length() < 1e-9 && s0.velocity.length() < 1e-9);
+    assert!((s0.position - START).norm() < 1e-9 && s0.velocity.norm() < 1e-9);
     let e = spline.evaluate(spline.duration_s());
-    assert!((e.position - goal).length() < 1e-9 && e.velocity.length() < 1e-9);
+    assert!((e.position - goal).norm() < 1e-9 && e.velocity.norm() < 1e-9);
 }
 
 // ----- flights on synthetic maps --------------------------------------------
@@ -522,8 +533,8 @@ fn time_reallocation_brings_the_limits_back() {
 #[test]
 fn wall_with_a_gap() {
     let scene = Scene::wall_with_gap();
-    let mut map = map_of(&scene, &[START, DVec3::new(8.0, 0.0, 2.0)]);
-    let goal = DVec3::new(8.0, 0.0, 2.0);
+    let mut map = map_of(&scene, &[START, Vector3::new(8.0, 0.0, 2.0)]);
+    let goal = Vector3::new(8.0, 0.0, 2.0);
     let mut planner = static_planner();
     let flight = fly(&mut planner, &mut map, &scene, Trip::to(goal, 20.0));
     assert_reached(&flight, goal);
@@ -544,9 +555,13 @@ fn wall_with_a_gap() {
 fn pillar_forest() {
     for seed in [1, 2, 3] {
         let scene = Scene::pillar_forest(seed);
-        let views = [START, DVec3::new(6.0, 0.0, 2.0), DVec3::new(13.0, 0.0, 2.0)];
+        let views = [
+            START,
+            Vector3::new(6.0, 0.0, 2.0),
+            Vector3::new(13.0, 0.0, 2.0),
+        ];
         let mut map = map_of(&scene, &views);
-        let goal = DVec3::new(13.0, 0.0, 2.0);
+        let goal = Vector3::new(13.0, 0.0, 2.0);
         if !map.is_navigable(goal) {
             continue;
         }
@@ -559,9 +574,13 @@ fn pillar_forest() {
 #[test]
 fn narrow_corridor() {
     let scene = Scene::narrow_corridor();
-    let views = [START, DVec3::new(5.0, 0.0, 2.0), DVec3::new(11.0, 3.0, 2.0)];
+    let views = [
+        START,
+        Vector3::new(5.0, 0.0, 2.0),
+        Vector3::new(11.0, 3.0, 2.0),
+    ];
     let mut map = map_of(&scene, &views);
-    let goal = DVec3::new(11.0, 3.0, 2.0);
+    let goal = Vector3::new(11.0, 3.0, 2.0);
     let mut planner = static_planner();
     let flight = fly(&mut planner, &mut map, &scene, Trip::to(goal, 25.0));
     assert_reached(&flight, goal);
@@ -585,7 +604,7 @@ fn goal_behind_an_obstacle_with_live_scans() {
     scene
         .insert_scan(&mut map, START, &pattern, 0)
         .expect("first scan");
-    let goal = DVec3::new(9.0, 0.0, 2.0);
+    let goal = Vector3::new(9.0, 0.0, 2.0);
     assert_ne!(map.state(goal), VoxelState::Free, "the goal starts hidden");
     let mut planner = Planner::new(PlannerConfig::default()).expect("valid");
     let flight = fly(
@@ -604,7 +623,7 @@ fn replans_when_an_obstacle_appears_ahead() {
     for report_update in [true, false] {
         let open = Scene::default();
         let mut map = map_of(&open, &[START]);
-        let goal = DVec3::new(12.0, 0.0, 2.0);
+        let goal = Vector3::new(12.0, 0.0, 2.0);
         let mut planner = static_planner();
         let mut state = state_at(START);
         let mut now = T0;
@@ -626,8 +645,8 @@ fn replans_when_an_obstacle_appears_ahead() {
         let x0 = state.position.x + 3.0;
         let block = Scene {
             shapes: vec![Shape::Box {
-                min: DVec3::new(x0, -1.5, 0.0),
-                max: DVec3::new(x0 + 0.6, 1.5, 9.0),
+                min: Vector3::new(x0, -1.5, 0.0),
+                max: Vector3::new(x0 + 0.6, 1.5, 9.0),
             }],
         };
         for k in 0..2 {
@@ -679,12 +698,12 @@ fn goal_inside_an_obstacle_moves_to_the_nearest_free_point() {
     // Seen from all four sides, so its inside is sealed by observed faces.
     let views = [
         START,
-        DVec3::new(9.0, 0.0, 2.0),
-        DVec3::new(5.0, 6.0, 2.0),
-        DVec3::new(5.0, -6.0, 2.0),
+        Vector3::new(9.0, 0.0, 2.0),
+        Vector3::new(5.0, 6.0, 2.0),
+        Vector3::new(5.0, -6.0, 2.0),
     ];
     let map = map_of(&scene, &views);
-    let goal = DVec3::new(4.1, 0.0, 2.0); // just inside the block's front face
+    let goal = Vector3::new(4.1, 0.0, 2.0); // just inside the block's front face
     let mut planner = static_planner();
     let out = planner
         .step(T0, &state_at(START), &track(goal), &map, false)
@@ -699,10 +718,10 @@ fn goal_inside_an_obstacle_moves_to_the_nearest_free_point() {
     assert!(map.is_navigable(g.planned));
     assert!(g.planned.x < 4.0, "moved to the approach side: {g:?}");
     let end = planner.active().expect("active").end_position();
-    assert!((end - g.planned).length() < 1e-9);
+    assert!((end - g.planned).norm() < 1e-9);
 
     // Deep inside (no navigable point within 1.5 m): stop short on the way.
-    let deep = DVec3::new(5.0, 0.0, 2.0);
+    let deep = Vector3::new(5.0, 0.0, 2.0);
     let mut planner = static_planner();
     let out = planner
         .step(T0, &state_at(START), &track(deep), &map, false)
@@ -725,8 +744,8 @@ fn goal_in_unknown_space_stops_at_the_last_known_free_point() {
     // No max-range returns: open space beyond the walls stays unknown.
     let scene = Scene {
         shapes: vec![Shape::Box {
-            min: DVec3::new(-10.0, -10.0, 0.0),
-            max: DVec3::new(10.0, 10.0, 0.2),
+            min: Vector3::new(-10.0, -10.0, 0.0),
+            max: Vector3::new(10.0, 10.0, 0.2),
         }],
     };
     let pattern = ScanPattern {
@@ -739,7 +758,7 @@ fn goal_in_unknown_space_stops_at_the_last_known_free_point() {
         .insert_scan(&mut map, START, &pattern, 0)
         .expect("scan");
     // Upward rays see nothing: above ~4.5 m nothing is known.
-    let goal = DVec3::new(1.0, 0.0, 6.5);
+    let goal = Vector3::new(1.0, 0.0, 6.5);
     assert_eq!(map.state(goal), VoxelState::Unknown);
     let mut planner = static_planner();
     let out = planner
@@ -764,13 +783,13 @@ fn goal_in_unknown_space_stops_at_the_last_known_free_point() {
 fn bad_input_is_refused_and_keeps_the_trajectory() {
     let map = map_of(&Scene::default(), &[START]);
     let mut planner = static_planner();
-    let goal = DVec3::new(5.0, 0.0, 2.0);
+    let goal = Vector3::new(5.0, 0.0, 2.0);
     planner
         .step(T0, &state_at(START), &track(goal), &map, false)
         .expect("valid");
     let before = planner.active().expect("active").clone();
     let nan_state = VehicleState {
-        position: DVec3::new(f64::NAN, 0.0, 2.0),
+        position: Vector3::new(f64::NAN, 0.0, 2.0),
         ..state_at(START)
     };
     assert_eq!(
@@ -781,7 +800,7 @@ fn bad_input_is_refused_and_keeps_the_trajectory() {
         planner.step(
             T0 + CYCLE,
             &state_at(START),
-            &track(DVec3::splat(f64::INFINITY)),
+            &track(Vector3::repeat(f64::INFINITY)),
             &map,
             true
         ),
@@ -811,7 +830,7 @@ fn bad_input_is_refused_and_keeps_the_trajectory() {
     let far = planner.step(
         T0 + CYCLE,
         &state_at(START),
-        &track(DVec3::new(1e9, 0.0, 2.0)),
+        &track(Vector3::new(1e9, 0.0, 2.0)),
         &map,
         true,
     );
@@ -825,7 +844,7 @@ fn bad_input_is_refused_and_keeps_the_trajectory() {
     );
     assert!(matches!(high, Err(PlanError::GoalTooFar { .. })));
     // Just inside the bound is accepted as input.
-    let edge = DVec3::new(START.x + MAX_GOAL_DISTANCE_M - 1.0, START.y, START.z);
+    let edge = Vector3::new(START.x + MAX_GOAL_DISTANCE_M - 1.0, START.y, START.z);
     assert!(planner
         .step(T0 + CYCLE, &state_at(START), &track(edge), &map, true)
         .is_ok());
@@ -835,25 +854,25 @@ fn bad_input_is_refused_and_keeps_the_trajectory() {
 #[test]
 fn no_collision_free_plan_brakes_to_hover() {
     // The UAV is boxed in a 1.2 m room: all of it is inflated, nowhere to go.
-    let wall = |min: DVec3, max: DVec3| Shape::Box { min, max };
+    let wall = |min: Vector3<f64>, max: Vector3<f64>| Shape::Box { min, max };
     let (i, o) = (0.6, 0.9);
     let room = Scene {
         shapes: vec![
-            wall(DVec3::new(-o, -o, 0.0), DVec3::new(o, -i, TALL)),
-            wall(DVec3::new(-o, i, 0.0), DVec3::new(o, o, TALL)),
-            wall(DVec3::new(-o, -o, 0.0), DVec3::new(-i, o, TALL)),
-            wall(DVec3::new(i, -o, 0.0), DVec3::new(o, o, TALL)),
-            wall(DVec3::new(-o, -o, 2.6), DVec3::new(o, o, 2.9)),
+            wall(Vector3::new(-o, -o, 0.0), Vector3::new(o, -i, TALL)),
+            wall(Vector3::new(-o, i, 0.0), Vector3::new(o, o, TALL)),
+            wall(Vector3::new(-o, -o, 0.0), Vector3::new(-i, o, TALL)),
+            wall(Vector3::new(i, -o, 0.0), Vector3::new(o, o, TALL)),
+            wall(Vector3::new(-o, -o, 2.6), Vector3::new(o, o, 2.9)),
         ],
     };
     let map = map_of(&room, &[START]);
     let mut planner = static_planner();
     let moving = VehicleState {
         position: START,
-        velocity: DVec3::new(0.6, 0.0, 0.0),
+        velocity: Vector3::new(0.6, 0.0, 0.0),
         yaw_rad: 0.0,
     };
-    let goal = DVec3::new(8.0, 0.0, 2.0);
+    let goal = Vector3::new(8.0, 0.0, 2.0);
     let out = planner
         .step(T0, &moving, &track(goal), &map, false)
         .expect("valid");
@@ -864,12 +883,12 @@ fn no_collision_free_plan_brakes_to_hover() {
     let mut t = T0;
     while t <= traj.end() + secs(0.5) {
         let sp = traj.sample(t);
-        assert!(sp.acceleration.length() <= a_max * 1.05, "{sp:?}");
+        assert!(sp.acceleration.norm() <= a_max * 1.05, "{sp:?}");
         assert!(sp.velocity.x >= -1e-9, "never reverses: {sp:?}");
         t += 10_000_000;
     }
     let end = traj.sample(traj.end());
-    assert!(end.velocity.length() < 1e-9);
+    assert!(end.velocity.norm() < 1e-9);
     // One knot coasting (0.6 m/s × 0.15 s) + v²/(2 a_max) = 0.15 m.
     assert!((end.position.x - 0.15).abs() < 0.01, "{end:?}");
     // It keeps retrying, and keeps hovering.
@@ -892,7 +911,7 @@ const TALL: f64 = super::scenes::TALL_M;
 fn stale_map_brakes() {
     let map = map_of(&Scene::default(), &[START]); // stamps 0 and 1 ns
     let mut planner = Planner::new(PlannerConfig::default()).expect("valid");
-    let goal = DVec3::new(5.0, 0.0, 2.0);
+    let goal = Vector3::new(5.0, 0.0, 2.0);
     let out = planner
         .step(secs(0.1), &state_at(START), &track(goal), &map, false)
         .expect("valid");
@@ -925,12 +944,12 @@ fn stale_map_brakes() {
 #[test]
 fn hover_take_off_land_and_return_home_requests() {
     let scene = Scene::default();
-    let ground = DVec3::new(0.0, 0.0, 0.1);
+    let ground = Vector3::new(0.0, 0.0, 0.1);
     let views = [
         START,
-        DVec3::new(0.0, 0.0, 0.5),
-        DVec3::new(0.0, 0.0, 3.0),
-        DVec3::new(3.0, 1.0, 3.0),
+        Vector3::new(0.0, 0.0, 0.5),
+        Vector3::new(0.0, 0.0, 3.0),
+        Vector3::new(3.0, 1.0, 3.0),
     ];
     let mut map = map_of(&scene, &views);
     assert!(
@@ -939,7 +958,7 @@ fn hover_take_off_land_and_return_home_requests() {
     );
     let mut planner = static_planner();
     // Take-off: straight up to 2.5 m from inside the ground's inflation.
-    let climb = DVec3::new(0.0, 0.0, 2.5);
+    let climb = Vector3::new(0.0, 0.0, 2.5);
     let f = fly(
         &mut planner,
         &mut map,
@@ -964,10 +983,10 @@ fn hover_take_off_land_and_return_home_requests() {
     assert!(f
         .setpoints
         .iter()
-        .all(|(_, s)| s.position.truncate().length() < 0.05));
+        .all(|(_, s)| s.position.xy().norm() < 0.05));
     // Hover somewhere else, then return home (home at the ground: flies at
     // home.z + 2.5 m), then land.
-    let at = DVec3::new(3.0, 1.0, 3.0);
+    let at = Vector3::new(3.0, 1.0, 3.0);
     let f = fly(
         &mut planner,
         &mut map,
@@ -975,8 +994,8 @@ fn hover_take_off_land_and_return_home_requests() {
         Trip::new(climb, TrajectoryRequest::Hover { at }, at, 10.0),
     );
     assert_reached(&f, at);
-    let home = DVec3::new(0.0, 0.0, 0.0);
-    let rth = DVec3::new(0.0, 0.0, 3.0); // max(3.0, 0 + 2.5)
+    let home = Vector3::new(0.0, 0.0, 0.0);
+    let rth = Vector3::new(0.0, 0.0, 3.0); // max(3.0, 0 + 2.5)
     let f = fly(
         &mut planner,
         &mut map,
@@ -984,7 +1003,7 @@ fn hover_take_off_land_and_return_home_requests() {
         Trip::new(at, TrajectoryRequest::ReturnHome { home }, rth, 10.0),
     );
     assert_reached(&f, rth);
-    let touchdown = DVec3::new(0.0, 0.0, 0.0);
+    let touchdown = Vector3::new(0.0, 0.0, 0.0);
     let mut state = state_at(rth);
     let mut now = T0 + secs(100.0);
     let out = planner
@@ -1002,7 +1021,7 @@ fn hover_take_off_land_and_return_home_requests() {
         state.position = sp.position;
     }
     assert!(
-        (state.position - touchdown).length() < 1e-6,
+        (state.position - touchdown).norm() < 1e-6,
         "{}",
         state.position
     );
@@ -1025,7 +1044,7 @@ fn yaw_points_at_the_goal_within_the_rate_limit() {
     })
     .expect("valid");
     // Goal to the north-west; facing east.
-    let goal = DVec3::new(-3.0, 3.0, 2.0);
+    let goal = Vector3::new(-3.0, 3.0, 2.0);
     planner
         .step(T0, &state_at(START), &track(goal), &map, false)
         .expect("valid");
@@ -1045,8 +1064,8 @@ fn yaw_points_at_the_goal_within_the_rate_limit() {
 #[test]
 fn warm_start_reuses_the_previous_spline_and_is_deterministic() {
     let scene = Scene::wall_with_gap();
-    let map = map_of(&scene, &[START, DVec3::new(8.0, 0.0, 2.0)]);
-    let goal = DVec3::new(5.5, 2.0, 2.0);
+    let map = map_of(&scene, &[START, Vector3::new(8.0, 0.0, 2.0)]);
+    let goal = Vector3::new(5.5, 2.0, 2.0);
     let run = || {
         let mut planner = static_planner();
         let first = planner
@@ -1086,8 +1105,8 @@ proptest! {
     fn no_setpoint_lies_in_an_inflated_voxel(seed in 0u64..1_000_000, gx in 4.0f64..12.0, gy in -10.0f64..10.0, gz in 1.0f64..5.0) {
         let start = START;
         let scene = Scene::cluttered(seed, &[start]);
-        let map = map_of(&scene, &[start, DVec3::new(gx, gy, gz)]);
-        let goal = DVec3::new(gx, gy, gz);
+        let map = map_of(&scene, &[start, Vector3::new(gx, gy, gz)]);
+        let goal = Vector3::new(gx, gy, gz);
         prop_assume!(!map.is_inflated_occupied(start));
         let mut planner = static_planner();
         let mut state = state_at(start);

@@ -3,7 +3,7 @@
 
 use std::f64::consts::{PI, TAU};
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use super::bspline::{Kinematics, UniformBspline};
 use super::config::YawMode;
@@ -13,11 +13,11 @@ use crate::time::{secs, to_secs, Nanos};
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Setpoint {
     /// Position, m.
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// Velocity, m/s.
-    pub velocity: DVec3,
+    pub velocity: Vector3<f64>,
     /// Acceleration (feed-forward), m/s².
-    pub acceleration: DVec3,
+    pub acceleration: Vector3<f64>,
     /// Heading, rad, counter-clockwise from east, in (−π, π].
     pub yaw_rad: f64,
     /// Heading rate, rad/s.
@@ -67,7 +67,7 @@ pub(crate) struct YawSettings {
 }
 
 impl YawProfile {
-    fn plan(spline: &UniformBspline, start_yaw: f64, goal: DVec3, s: &YawSettings) -> Self {
+    fn plan(spline: &UniformBspline, start_yaw: f64, goal: Vector3<f64>, s: &YawSettings) -> Self {
         let period_s = spline.knot_span_s();
         let max_step = s.max_rate_rad_s * period_s;
         let main = (spline.duration_s() / period_s).ceil() as usize;
@@ -85,14 +85,14 @@ impl YawProfile {
             let kin = spline.evaluate(k as f64 * period_s);
             match s.mode {
                 YawMode::AlongMotion => {
-                    let v = kin.velocity.truncate();
-                    if v.length() > s.min_speed_m_s {
+                    let v = kin.velocity.xy();
+                    if v.norm() > s.min_speed_m_s {
                         desired = v.y.atan2(v.x);
                     }
                 }
                 YawMode::AtGoal => {
-                    let d = (goal - kin.position).truncate();
-                    if d.length() > 0.5 {
+                    let d = (goal - kin.position).xy();
+                    if d.norm() > 0.5 {
                         desired = d.y.atan2(d.x);
                     }
                 }
@@ -127,7 +127,7 @@ impl YawProfile {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Meta {
     pub(crate) kind: TrajectoryKind,
-    pub(crate) goal: DVec3,
+    pub(crate) goal: Vector3<f64>,
     pub(crate) reaches_goal: bool,
     pub(crate) planned_at: Nanos,
 }
@@ -139,7 +139,7 @@ pub struct Trajectory {
     start: Nanos,
     yaw: YawProfile,
     kind: TrajectoryKind,
-    goal: DVec3,
+    goal: Vector3<f64>,
     reaches_goal: bool,
     planned_at: Nanos,
 }
@@ -201,7 +201,7 @@ impl Trajectory {
     }
 
     /// The end point (the local target).
-    pub fn end_position(&self) -> DVec3 {
+    pub fn end_position(&self) -> Vector3<f64> {
         self.spline.evaluate(self.spline.duration_s()).position
     }
 
@@ -211,7 +211,7 @@ impl Trajectory {
     }
 
     /// The (adjusted) goal of the request it serves.
-    pub fn goal(&self) -> DVec3 {
+    pub fn goal(&self) -> Vector3<f64> {
         self.goal
     }
 
@@ -242,8 +242,8 @@ mod tests {
     #[test]
     fn yaw_turns_towards_motion_within_the_rate_limit() {
         // Straight line along +y at ~2 m/s; start facing east.
-        let pts: Vec<DVec3> = (0..20)
-            .map(|i| DVec3::new(0.0, 0.3 * i as f64, 2.0))
+        let pts: Vec<Vector3<f64>> = (0..20)
+            .map(|i| Vector3::new(0.0, 0.3 * i as f64, 2.0))
             .collect();
         let spline = UniformBspline::new(pts, 0.15).expect("valid");
         let settings = YawSettings {
@@ -253,7 +253,7 @@ mod tests {
         };
         let meta = Meta {
             kind: TrajectoryKind::Track,
-            goal: DVec3::ZERO,
+            goal: Vector3::zeros(),
             reaches_goal: true,
             planned_at: 0,
         };

@@ -29,7 +29,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use super::address::ConnectionAddress;
 use super::command::Command;
@@ -160,9 +160,9 @@ impl Px4Link {
     /// Validates and streams a setpoint; on error the last valid one stays.
     pub fn update_setpoint(
         &self,
-        position_enu: DVec3,
-        velocity_enu: DVec3,
-        acceleration_enu: DVec3,
+        position_enu: Vector3<f64>,
+        velocity_enu: Vector3<f64>,
+        acceleration_enu: Vector3<f64>,
         yaw_rad: f64,
     ) -> Result<(), SetpointError> {
         self.with_session(|s, now| {

@@ -36,11 +36,11 @@
 
 use std::collections::VecDeque;
 
-use glam::DVec3;
 use mavlink::dialects::common::{
     MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, COMMAND_ACK_DATA, HEARTBEAT_DATA,
 };
 use mavlink::{MavHeader, Message};
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use super::command::{ack_meaning, AbortReason, AckMeaning, Command, CommandOutcome};
@@ -456,9 +456,9 @@ impl OffboardSession {
     pub fn update_setpoint(
         &mut self,
         now: Nanos,
-        position_enu: DVec3,
-        velocity_enu: DVec3,
-        acceleration_enu: DVec3,
+        position_enu: Vector3<f64>,
+        velocity_enu: Vector3<f64>,
+        acceleration_enu: Vector3<f64>,
         yaw_rad: f64,
     ) -> Result<(), SetpointError> {
         match Setpoint::new(position_enu, velocity_enu, acceleration_enu, yaw_rad) {

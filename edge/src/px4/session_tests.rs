@@ -1,12 +1,12 @@
 //! Ordering, retry, denial, gating and link-loss rules of the sans-I/O
 //! session, driven with virtual time.
 
-use glam::DVec3;
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType,
     ATTITUDE_QUATERNION_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
 };
 use mavlink::MavHeader;
+use nalgebra::Vector3;
 
 use super::command::{AbortReason, Command, CommandOutcome, Denial};
 use super::config::Px4Config;
@@ -64,7 +64,7 @@ fn ack(command: MavCmd, result: MavResult) -> MavMessage {
 }
 
 fn hold() -> Setpoint {
-    Setpoint::hold(DVec3::new(0.0, 0.0, 2.0), 0.0).unwrap()
+    Setpoint::hold(Vector3::new(0.0, 0.0, 2.0), 0.0).unwrap()
 }
 
 /// A connected session at t = 0.
@@ -616,14 +616,20 @@ fn armed_and_mode_changes_are_events() {
 #[test]
 fn nan_setpoint_is_refused_and_the_last_safe_one_streams() {
     let mut s = connected();
-    s.update_setpoint(0, DVec3::new(1.0, 2.0, 3.0), DVec3::ZERO, DVec3::ZERO, 0.0)
-        .unwrap();
+    s.update_setpoint(
+        0,
+        Vector3::new(1.0, 2.0, 3.0),
+        Vector3::zeros(),
+        Vector3::zeros(),
+        0.0,
+    )
+    .unwrap();
     assert_eq!(
         s.update_setpoint(
             10 * MS,
-            DVec3::new(f64::NAN, 2.0, 3.0),
-            DVec3::ZERO,
-            DVec3::ZERO,
+            Vector3::new(f64::NAN, 2.0, 3.0),
+            Vector3::zeros(),
+            Vector3::zeros(),
             0.0
         ),
         Err(SetpointError::NonFinite(SetpointField::Position))
@@ -642,9 +648,9 @@ fn nan_setpoint_is_refused_and_the_last_safe_one_streams() {
 fn stale_setpoint_holds_position_without_feed_forward() {
     let mut s = connected();
     let moving = Setpoint::new(
-        DVec3::new(1.0, 0.0, 2.0),
-        DVec3::new(2.0, 0.0, 0.0),
-        DVec3::new(0.5, 0.0, 0.0),
+        Vector3::new(1.0, 0.0, 2.0),
+        Vector3::new(2.0, 0.0, 0.0),
+        Vector3::new(0.5, 0.0, 0.0),
         0.0,
     )
     .unwrap();
@@ -695,8 +701,8 @@ fn vehicle_state_is_converted_to_enu() {
         }),
     );
     let state = s.vehicle_state().unwrap();
-    assert_eq!(state.position_enu, DVec3::new(5.0, 10.0, 3.0));
-    assert_eq!(state.velocity_enu, DVec3::new(2.0, 1.0, 0.5));
+    assert_eq!(state.position_enu, Vector3::new(5.0, 10.0, 3.0));
+    assert_eq!(state.velocity_enu, Vector3::new(2.0, 1.0, 0.5));
     let yaw_enu = state.world_from_body.yaw_rad();
     assert!((yaw_enu - (std::f64::consts::FRAC_PI_2 - yaw_ned)).abs() < 1e-6);
     assert_eq!(state.stamp, 20 * MS);

@@ -27,10 +27,10 @@
 //! Frame `MAV_FRAME_LOCAL_NED` (1): PX4's local origin, x north, y east,
 //! z down. Conversion from ENU happens here and nowhere else.
 
-use glam::DVec3;
 use mavlink::dialects::common::{
     MavFrame, MavMessage, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use super::frames::{ned_from_enu, ned_yaw_from_enu};
@@ -65,9 +65,9 @@ pub enum SetpointError {
 /// a `Setpoint` can always be put on the wire.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Setpoint {
-    position_enu: DVec3,
-    velocity_enu: DVec3,
-    acceleration_enu: DVec3,
+    position_enu: Vector3<f64>,
+    velocity_enu: Vector3<f64>,
+    acceleration_enu: Vector3<f64>,
     yaw_rad: f64,
 }
 
@@ -75,7 +75,7 @@ fn finite_as_f32(v: f64) -> bool {
     (v as f32).is_finite()
 }
 
-fn check(v: DVec3, field: SetpointField) -> Result<DVec3, SetpointError> {
+fn check(v: Vector3<f64>, field: SetpointField) -> Result<Vector3<f64>, SetpointError> {
     if finite_as_f32(v.x) && finite_as_f32(v.y) && finite_as_f32(v.z) {
         Ok(v)
     } else {
@@ -87,9 +87,9 @@ impl Setpoint {
     /// A full position/velocity/acceleration/yaw setpoint. Refuses anything
     /// that is not finite once narrowed to `f32`.
     pub fn new(
-        position_enu: DVec3,
-        velocity_enu: DVec3,
-        acceleration_enu: DVec3,
+        position_enu: Vector3<f64>,
+        velocity_enu: Vector3<f64>,
+        acceleration_enu: Vector3<f64>,
         yaw_rad: f64,
     ) -> Result<Self, SetpointError> {
         if !finite_as_f32(yaw_rad) {
@@ -104,32 +104,32 @@ impl Setpoint {
     }
 
     /// Hold still at `position_enu` facing `yaw_rad` (zero feed-forward).
-    pub fn hold(position_enu: DVec3, yaw_rad: f64) -> Result<Self, SetpointError> {
-        Setpoint::new(position_enu, DVec3::ZERO, DVec3::ZERO, yaw_rad)
+    pub fn hold(position_enu: Vector3<f64>, yaw_rad: f64) -> Result<Self, SetpointError> {
+        Setpoint::new(position_enu, Vector3::zeros(), Vector3::zeros(), yaw_rad)
     }
 
     /// The same position and yaw with the feed-forward terms zeroed: what
     /// the session streams once the planner's setpoint has gone stale.
     pub fn held(&self) -> Setpoint {
         Setpoint {
-            velocity_enu: DVec3::ZERO,
-            acceleration_enu: DVec3::ZERO,
+            velocity_enu: Vector3::zeros(),
+            acceleration_enu: Vector3::zeros(),
             ..*self
         }
     }
 
     /// Target position, world ENU (m).
-    pub fn position_enu(&self) -> DVec3 {
+    pub fn position_enu(&self) -> Vector3<f64> {
         self.position_enu
     }
 
     /// Velocity feed-forward, world ENU (m/s).
-    pub fn velocity_enu(&self) -> DVec3 {
+    pub fn velocity_enu(&self) -> Vector3<f64> {
         self.velocity_enu
     }
 
     /// Acceleration feed-forward, world ENU (m/s²).
-    pub fn acceleration_enu(&self) -> DVec3 {
+    pub fn acceleration_enu(&self) -> Vector3<f64> {
         self.acceleration_enu
     }
 
@@ -182,8 +182,8 @@ mod tests {
 
     #[test]
     fn refuses_non_finite_components() {
-        let ok = DVec3::new(1.0, 2.0, 3.0);
-        let nan = DVec3::new(0.0, f64::NAN, 0.0);
+        let ok = Vector3::new(1.0, 2.0, 3.0);
+        let nan = Vector3::new(0.0, f64::NAN, 0.0);
         assert_eq!(
             Setpoint::new(nan, ok, ok, 0.0),
             Err(SetpointError::NonFinite(SetpointField::Position))
@@ -193,7 +193,7 @@ mod tests {
             Err(SetpointError::NonFinite(SetpointField::Velocity))
         );
         assert_eq!(
-            Setpoint::new(ok, ok, DVec3::splat(f64::INFINITY), 0.0),
+            Setpoint::new(ok, ok, Vector3::repeat(f64::INFINITY), 0.0),
             Err(SetpointError::NonFinite(SetpointField::Acceleration))
         );
         assert_eq!(
@@ -202,7 +202,7 @@ mod tests {
         );
         // Finite as f64 but infinite as f32.
         assert_eq!(
-            Setpoint::new(DVec3::new(1e300, 0.0, 0.0), ok, ok, 0.0),
+            Setpoint::new(Vector3::new(1e300, 0.0, 0.0), ok, ok, 0.0),
             Err(SetpointError::NonFinite(SetpointField::Position))
         );
     }
@@ -211,9 +211,9 @@ mod tests {
     fn encodes_in_local_ned() {
         // 5 m east, 10 m north, 3 m up, flying north at 2 m/s, facing north.
         let sp = Setpoint::new(
-            DVec3::new(5.0, 10.0, 3.0),
-            DVec3::new(0.0, 2.0, 0.5),
-            DVec3::new(0.1, 0.0, -0.2),
+            Vector3::new(5.0, 10.0, 3.0),
+            Vector3::new(0.0, 2.0, 0.5),
+            Vector3::new(0.1, 0.0, -0.2),
             FRAC_PI_2,
         )
         .unwrap();
@@ -234,11 +234,11 @@ mod tests {
 
     #[test]
     fn held_zeroes_feed_forward_only() {
-        let sp = Setpoint::new(DVec3::ONE, DVec3::X, DVec3::Y, 0.5).unwrap();
+        let sp = Setpoint::new(Vector3::repeat(1.0), Vector3::x(), Vector3::y(), 0.5).unwrap();
         let held = sp.held();
-        assert_eq!(held.position_enu(), DVec3::ONE);
+        assert_eq!(held.position_enu(), Vector3::repeat(1.0));
         assert_eq!(held.yaw_rad(), 0.5);
-        assert_eq!(held.velocity_enu(), DVec3::ZERO);
-        assert_eq!(held.acceleration_enu(), DVec3::ZERO);
+        assert_eq!(held.velocity_enu(), Vector3::zeros());
+        assert_eq!(held.acceleration_enu(), Vector3::zeros());
     }
 }

@@ -18,11 +18,12 @@
 //! message, never the autopilot's `time_boot_ms`: clocks of different
 //! machines are not compared.
 
-use glam::{DQuat, DVec3};
+use crate::geometry::FloatComponentwise;
 use mavlink::dialects::common::{
     MavFrame, MavModeFlag, ATTITUDE_QUATERNION_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
     ODOMETRY_DATA,
 };
+use nalgebra::{UnitQuaternion, Vector3};
 
 use super::frames::{enu_flu_from_ned_frd, enu_from_ned, quat_from_wxyz};
 use super::mode::FlightMode;
@@ -33,9 +34,9 @@ use crate::time::Nanos;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleState {
     /// Position in the world frame (ENU, m).
-    pub position_enu: DVec3,
+    pub position_enu: Vector3<f64>,
     /// Velocity in the world frame (ENU, m/s).
-    pub velocity_enu: DVec3,
+    pub velocity_enu: Vector3<f64>,
     /// Body FLU pose in the world frame (translation = `position_enu`).
     pub world_from_body: Pose,
     /// Motors armed.
@@ -77,34 +78,36 @@ pub fn decode_heartbeat(heartbeat: &HEARTBEAT_DATA) -> (bool, FlightMode) {
     (armed, mode)
 }
 
-fn finite_vec(x: f32, y: f32, z: f32) -> Option<DVec3> {
-    let v = DVec3::new(f64::from(x), f64::from(y), f64::from(z));
+fn finite_vec(x: f32, y: f32, z: f32) -> Option<Vector3<f64>> {
+    let v = Vector3::new(f64::from(x), f64::from(y), f64::from(z));
     v.is_finite().then_some(v)
 }
 
 /// `enu_from_flu` from a MAVLink `[w, x, y, z]` `ned_from_frd` quaternion.
-fn attitude_enu(q_wxyz: [f32; 4]) -> Result<DQuat, TelemetryRejection> {
+fn attitude_enu(q_wxyz: [f32; 4]) -> Result<UnitQuaternion<f64>, TelemetryRejection> {
     let q = quat_from_wxyz(q_wxyz);
-    if !q.is_finite() {
+    if !q.coords.is_finite() {
         return Err(TelemetryRejection::NonFinite);
     }
-    if (q.length() - 1.0).abs() > UNIT_QUATERNION_TOLERANCE {
+    if (q.norm() - 1.0).abs() > UNIT_QUATERNION_TOLERANCE {
         return Err(TelemetryRejection::NonUnitQuaternion);
     }
-    Ok(enu_flu_from_ned_frd(q.normalize()))
+    Ok(enu_flu_from_ned_frd(UnitQuaternion::from_quaternion(q)))
 }
 
 /// Position and velocity (ENU) from `LOCAL_POSITION_NED`.
 pub fn decode_local_position(
     m: &LOCAL_POSITION_NED_DATA,
-) -> Result<(DVec3, DVec3), TelemetryRejection> {
+) -> Result<(Vector3<f64>, Vector3<f64>), TelemetryRejection> {
     let p = finite_vec(m.x, m.y, m.z).ok_or(TelemetryRejection::NonFinite)?;
     let v = finite_vec(m.vx, m.vy, m.vz).ok_or(TelemetryRejection::NonFinite)?;
     Ok((enu_from_ned(p), enu_from_ned(v)))
 }
 
 /// `enu_from_flu` attitude from `ATTITUDE_QUATERNION`.
-pub fn decode_attitude(m: &ATTITUDE_QUATERNION_DATA) -> Result<DQuat, TelemetryRejection> {
+pub fn decode_attitude(
+    m: &ATTITUDE_QUATERNION_DATA,
+) -> Result<UnitQuaternion<f64>, TelemetryRejection> {
     attitude_enu([m.q1, m.q2, m.q3, m.q4])
 }
 
@@ -112,11 +115,11 @@ pub fn decode_attitude(m: &ATTITUDE_QUATERNION_DATA) -> Result<DQuat, TelemetryR
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OdometryEnu {
     /// Position, world ENU.
-    pub position_enu: DVec3,
+    pub position_enu: Vector3<f64>,
     /// `enu_from_flu`.
-    pub attitude: DQuat,
+    pub attitude: UnitQuaternion<f64>,
     /// Velocity, world ENU, when the message has one.
-    pub velocity_enu: Option<DVec3>,
+    pub velocity_enu: Option<Vector3<f64>>,
 }
 
 /// Pose and velocity from `ODOMETRY` (see the module table for frames).
@@ -125,12 +128,14 @@ pub fn decode_odometry(m: &ODOMETRY_DATA) -> Result<OdometryEnu, TelemetryReject
         return Err(TelemetryRejection::UnsupportedFrame);
     }
     let p = finite_vec(m.x, m.y, m.z).ok_or(TelemetryRejection::NonFinite)?;
-    let ned_from_frd = quat_from_wxyz(m.q);
     let attitude = attitude_enu(m.q)?;
     let velocity_ned = match m.child_frame_id {
         MavFrame::MAV_FRAME_LOCAL_NED => finite_vec(m.vx, m.vy, m.vz),
         MavFrame::MAV_FRAME_BODY_FRD => {
-            finite_vec(m.vx, m.vy, m.vz).map(|v_frd| ned_from_frd.normalize() * v_frd)
+            finite_vec(m.vx, m.vy, m.vz).map(|v_frd| {
+                // attitude_enu checked the quaternion: finite, unit within tolerance.
+                UnitQuaternion::from_quaternion(quat_from_wxyz(m.q)) * v_frd
+            })
         }
         _ => return Err(TelemetryRejection::UnsupportedFrame),
     };
@@ -146,9 +151,9 @@ pub fn decode_odometry(m: &ODOMETRY_DATA) -> Result<OdometryEnu, TelemetryReject
 pub(crate) struct StateTracker {
     armed: Option<bool>,
     mode: Option<FlightMode>,
-    position_enu: Option<DVec3>,
-    velocity_enu: Option<DVec3>,
-    attitude: Option<DQuat>,
+    position_enu: Option<Vector3<f64>>,
+    velocity_enu: Option<Vector3<f64>>,
+    attitude: Option<UnitQuaternion<f64>>,
     stamp: Option<Nanos>,
 }
 
@@ -281,8 +286,8 @@ mod tests {
             vz: -0.5,
         };
         let (p, v) = decode_local_position(&m).unwrap();
-        assert_eq!(p, DVec3::new(5.0, 10.0, 3.0));
-        assert_eq!(v, DVec3::new(2.0, 1.0, 0.5));
+        assert_eq!(p, Vector3::new(5.0, 10.0, 3.0));
+        assert_eq!(v, Vector3::new(2.0, 1.0, 0.5));
         let bad = LOCAL_POSITION_NED_DATA { x: f32::NAN, ..m };
         assert_eq!(
             decode_local_position(&bad),
@@ -297,7 +302,7 @@ mod tests {
             ..Default::default()
         };
         let q = decode_attitude(&m).unwrap();
-        let pose = Pose::new(DVec3::ZERO, q).unwrap();
+        let pose = Pose::new(Vector3::zeros(), q).unwrap();
         assert!((pose.yaw_rad() - FRAC_PI_2).abs() < 1e-9);
         let zero = ATTITUDE_QUATERNION_DATA::default();
         assert_eq!(
@@ -309,7 +314,7 @@ mod tests {
     #[test]
     fn odometry_rotates_body_velocity() {
         // Facing east (NED yaw +π/2), flying forward at 3 m/s in body FRD.
-        let q = DQuat::from_rotation_z(FRAC_PI_2);
+        let q = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2);
         let m = ODOMETRY_DATA {
             x: 1.0,
             y: 2.0,
@@ -321,9 +326,9 @@ mod tests {
             ..Default::default()
         };
         let odo = decode_odometry(&m).unwrap();
-        assert_eq!(odo.position_enu, DVec3::new(2.0, 1.0, 4.0));
+        assert_eq!(odo.position_enu, Vector3::new(2.0, 1.0, 4.0));
         let v = odo.velocity_enu.unwrap();
-        assert!((v - DVec3::new(3.0, 0.0, 0.0)).length() < 1e-6, "{v}");
+        assert!((v - Vector3::new(3.0, 0.0, 0.0)).norm() < 1e-6, "{v}");
         let nan_velocity = ODOMETRY_DATA {
             vx: f32::NAN,
             ..m.clone()
@@ -359,7 +364,7 @@ mod tests {
         };
         tracker.on_attitude(&att, 7).unwrap();
         let state = tracker.state().unwrap();
-        assert_eq!(state.position_enu, DVec3::new(0.0, 1.0, 0.0));
+        assert_eq!(state.position_enu, Vector3::new(0.0, 1.0, 0.0));
         assert_eq!(state.world_from_body.translation(), state.position_enu);
         assert_eq!(state.stamp, 7);
         assert!(!state.armed);

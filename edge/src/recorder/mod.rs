@@ -44,6 +44,7 @@ pub mod foxglove;
 #[cfg(test)]
 mod tests;
 
+use crate::geometry::Componentwise;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
@@ -51,7 +52,7 @@ use std::path::Path;
 
 use base64::Engine;
 use fly0_proto::Grounding;
-use glam::DVec3;
+use nalgebra::Vector3;
 use serde::Serialize;
 use serde_json::{json, Value};
 use thiserror::Error;
@@ -432,7 +433,11 @@ impl<W: Write + Seek> Recorder<W> {
     }
 
     /// The trajectory planned at `stamp`, as sampled points in `world`.
-    pub fn trajectory(&mut self, stamp: Nanos, points: &[DVec3]) -> Result<(), RecorderError> {
+    pub fn trajectory(
+        &mut self,
+        stamp: Nanos,
+        points: &[Vector3<f64>],
+    ) -> Result<(), RecorderError> {
         let timestamp = self.time(stamp)?;
         let line = fg::LinePrimitive {
             kind: fg::LINE_STRIP,
@@ -461,12 +466,12 @@ impl<W: Write + Seek> Recorder<W> {
     pub fn map(
         &mut self,
         stamp: Nanos,
-        points: impl IntoIterator<Item = DVec3>,
+        points: impl IntoIterator<Item = Vector3<f64>>,
     ) -> Result<(), RecorderError> {
         let timestamp = self.time(stamp)?;
         let mut data = Vec::new();
         for p in points {
-            for c in p.as_vec3().to_array() {
+            for c in p.map(|c| c as f32).to_array() {
                 data.extend_from_slice(&c.to_le_bytes());
             }
         }
@@ -667,11 +672,11 @@ fn describe(outcome: &UpdateOutcome) -> String {
     }
 }
 
-fn xyz(p: DVec3) -> [f64; 3] {
+fn xyz(p: Vector3<f64>) -> [f64; 3] {
     p.to_array()
 }
 
-fn vector(p: DVec3) -> fg::Vector3 {
+fn vector(p: Vector3<f64>) -> fg::Vector3 {
     fg::Vector3 {
         x: p.x,
         y: p.y,
@@ -681,7 +686,7 @@ fn vector(p: DVec3) -> fg::Vector3 {
 
 fn identity() -> fg::Pose {
     fg::Pose {
-        position: vector(DVec3::ZERO),
+        position: vector(Vector3::zeros()),
         orientation: fg::Quaternion {
             x: 0.0,
             y: 0.0,
@@ -692,25 +697,20 @@ fn identity() -> fg::Pose {
 }
 
 fn to_pose(pose: &Pose) -> fg::Pose {
-    let q = pose.rotation();
+    let [x, y, z, w] = pose.rotation_xyzw();
     fg::Pose {
         position: vector(pose.translation()),
-        orientation: fg::Quaternion {
-            x: q.x,
-            y: q.y,
-            z: q.z,
-            w: q.w,
-        },
+        orientation: fg::Quaternion { x, y, z, w },
     }
 }
 
-fn sphere(centre: DVec3, diameter: f64, color: fg::Color) -> fg::SpherePrimitive {
+fn sphere(centre: Vector3<f64>, diameter: f64, color: fg::Color) -> fg::SpherePrimitive {
     fg::SpherePrimitive {
         pose: fg::Pose {
             position: vector(centre),
             ..identity()
         },
-        size: vector(DVec3::splat(diameter)),
+        size: vector(Vector3::repeat(diameter)),
         color,
     }
 }

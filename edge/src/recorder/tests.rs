@@ -3,7 +3,7 @@ use std::io::{self, Cursor, Seek, SeekFrom, Write};
 use std::rc::Rc;
 
 use fly0_proto::{Grounding, ImageSize};
-use glam::{DQuat, DVec3};
+use nalgebra::{UnitQuaternion, Vector3};
 use serde_json::Value;
 
 use super::*;
@@ -105,10 +105,10 @@ fn report() -> UpdateReport {
         }),
         regrounding_requested: false,
         lifted: Vec::new(),
-        raw_target: Some(DVec3::new(10.0, 2.0, 1.5)),
-        goal: Some(Projected::Free(DVec3::new(10.0, 2.25, 1.5))),
+        raw_target: Some(Vector3::new(10.0, 2.0, 1.5)),
+        goal: Some(Projected::Free(Vector3::new(10.0, 2.25, 1.5))),
         anchor: Some(Anchor {
-            position: DVec3::new(9.8, 2.1, 1.5),
+            position: Vector3::new(9.8, 2.1, 1.5),
             refreshed_at: 3 * S,
         }),
     }
@@ -119,16 +119,26 @@ fn every_topic_has_its_schema_and_reads_back() {
     let sink = SharedSink::default();
     let mut rec = Recorder::new(sink.clone(), RecorderConfig::default()).expect("valid");
     let jpeg = fly0_proto::jpeg::header_only_jpeg_for_tests(896, 896);
-    let pose = Pose::new(DVec3::new(1.0, 2.0, 3.0), DQuat::from_rotation_z(0.5)).expect("unit");
+    let pose = Pose::new(
+        Vector3::new(1.0, 2.0, 3.0),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.5),
+    )
+    .expect("unit");
     rec.grounding_image(S, &jpeg).expect("write");
     rec.grounding(S, &grounding(100.0), Some(&grounding(300.0)))
         .expect("write");
     rec.outcome(S, &report()).expect("write");
-    rec.trajectory(S, &[DVec3::ZERO, DVec3::X, DVec3::new(2.0, 1.0, 0.0)])
-        .expect("write");
+    rec.trajectory(
+        S,
+        &[Vector3::zeros(), Vector3::x(), Vector3::new(2.0, 1.0, 0.0)],
+    )
+    .expect("write");
     rec.pose(S, &pose).expect("write");
-    rec.map(S, [DVec3::new(1.0, 2.0, 3.0), DVec3::new(-1.0, 0.5, 2.0)])
-        .expect("write");
+    rec.map(
+        S,
+        [Vector3::new(1.0, 2.0, 3.0), Vector3::new(-1.0, 0.5, 2.0)],
+    )
+    .expect("write");
     rec.transition(&Transition {
         at: S,
         from: Mode::Tracking,
@@ -251,7 +261,8 @@ fn chunks_close_by_stamp_and_a_cut_file_reads_up_to_the_last_flush() {
     let mut flushed_messages = 0;
     // 10 Hz poses for 3.05 s: flushes at 0.0, 1.0, 2.0 and 3.0 s.
     for k in 0..=30 {
-        let pose = Pose::new(DVec3::new(k as f64, 0.0, 1.0), DQuat::IDENTITY).expect("unit");
+        let pose =
+            Pose::new(Vector3::new(k as f64, 0.0, 1.0), UnitQuaternion::identity()).expect("unit");
         let before = rec.counters().flushes;
         rec.pose(k * S / 10, &pose).expect("write");
         if rec.counters().flushes > before {
@@ -262,7 +273,8 @@ fn chunks_close_by_stamp_and_a_cut_file_reads_up_to_the_last_flush() {
     assert_eq!(flushed_messages, 31);
     // Five more within the period: not yet flushed.
     for k in 31..36 {
-        let pose = Pose::new(DVec3::new(k as f64, 0.0, 1.0), DQuat::IDENTITY).expect("unit");
+        let pose =
+            Pose::new(Vector3::new(k as f64, 0.0, 1.0), UnitQuaternion::identity()).expect("unit");
         rec.pose(k * S / 10, &pose).expect("write");
     }
     assert_eq!(rec.counters().flushes, 4);

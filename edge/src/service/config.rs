@@ -17,10 +17,11 @@
 //! failsafe = "land"
 //! ```
 
+use crate::geometry::Componentwise;
 use std::path::{Path, PathBuf};
 
 use fly0_proto::keys::KeyId;
-use glam::DVec3;
+use nalgebra::{UnitQuaternion, Vector3};
 use serde::Deserialize;
 use thiserror::Error;
 
@@ -396,7 +397,7 @@ impl ServiceConfig {
         let p = &self.pilot;
         let mount = |field, xyz: [f64; 3]| {
             if xyz.iter().all(|v| v.is_finite()) {
-                Ok(DVec3::from_array(xyz))
+                Ok(Vector3::from(xyz))
             } else {
                 Err(ServiceConfigError::Invalid {
                     field,
@@ -417,7 +418,7 @@ impl ServiceConfig {
             planner: self.planner.clone(),
             body_from_camera: forward_camera_mount(camera)
                 .map_err(invalid_mount("pilot.camera_position_m"))?,
-            body_from_lidar: Pose::new(lidar, glam::DQuat::IDENTITY)
+            body_from_lidar: Pose::new(lidar, UnitQuaternion::identity())
                 .map_err(invalid_mount("pilot.lidar_position_m"))?,
             query_budget_ms: p.query_budget_ms,
             link_allowance_ms: p.link_allowance_ms,
@@ -537,7 +538,7 @@ mod tests {
         assert_eq!(s.pilot.query_budget_ms, 1500);
         assert_eq!(
             s.pilot.body_from_lidar.translation(),
-            DVec3::new(0.0, 0.0, 0.1)
+            Vector3::new(0.0, 0.0, 0.1)
         );
         assert_eq!(s.pilot.core.mission.takeoff_altitude_m, 4.0);
         assert_eq!(s.pilot.planner.max_velocity_m_s, 2.0);
@@ -625,7 +626,8 @@ mod tests {
         assert_eq!(s.config.zenoh.connect, vec!["tcp/127.0.0.1:7448"]);
         assert_eq!(s.config.px4, Px4Config::default());
         let expected = PilotConfig {
-            body_from_lidar: Pose::new(DVec3::new(0.0, 0.0, 0.1), glam::DQuat::IDENTITY).unwrap(),
+            body_from_lidar: Pose::new(Vector3::new(0.0, 0.0, 0.1), UnitQuaternion::identity())
+                .unwrap(),
             ..PilotConfig::default()
         };
         assert_eq!(s.pilot, expected);

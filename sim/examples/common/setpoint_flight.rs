@@ -8,7 +8,7 @@ use fly0_edge::time::{secs, Nanos};
 use fly0_sim::scene::generate::generate;
 use fly0_sim::scene::{Scene, SceneKind};
 use fly0_sim::world::{World, WorldConfig};
-use glam::DVec3;
+use nalgebra::Vector3;
 
 /// The flight's scene.
 pub fn campus() -> Scene {
@@ -25,7 +25,7 @@ pub fn fly_30s(
     let mut world = World::new(scene, config);
     let mut session = OffboardSession::new(Px4Config::default()).expect("session");
     let mut encoder = Encoder::new(1, 191);
-    let goal = DVec3::new(0.0, 4.0, 4.0);
+    let goal = Vector3::new(0.0, 4.0, 4.0);
     let mut flying = false;
     while world.now() < secs(30.0) {
         let now = world.now();

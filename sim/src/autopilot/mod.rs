@@ -55,6 +55,7 @@
 
 pub mod udp;
 
+use fly0_edge::geometry::Componentwise;
 use std::f64::consts::FRAC_PI_2;
 
 use fly0_edge::px4::frames::{
@@ -63,7 +64,6 @@ use fly0_edge::px4::frames::{
 use fly0_edge::px4::wire::{decode, Encoder};
 use fly0_edge::px4::{AutoSubMode, FlightMode, PositionSubMode};
 use fly0_edge::time::{secs, Nanos};
-use glam::{DQuat, DVec3};
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavEstimatorType, MavFrame, MavLandedState, MavMessage, MavModeFlag,
     MavProtocolCapability, MavResult, MavState, MavType, MavVtolState, ATTITUDE_QUATERNION_DATA,
@@ -71,6 +71,7 @@ use mavlink::dialects::common::{
     LOCAL_POSITION_NED_DATA, ODOMETRY_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use mavlink::MavHeader;
+use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::vehicle::{Demand, PositionTarget};
 
@@ -143,20 +144,20 @@ impl Default for AutopilotConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleView {
     /// Position (m).
-    pub position: DVec3,
+    pub position: Vector3<f64>,
     /// Velocity (m/s).
-    pub velocity: DVec3,
+    pub velocity: Vector3<f64>,
     /// `world_from_body` rotation (FLU).
-    pub attitude: DQuat,
+    pub attitude: UnitQuaternion<f64>,
     /// Body rates (rad/s, FLU).
-    pub angular_rate: DVec3,
+    pub angular_rate: Vector3<f64>,
     /// On the ground.
     pub landed: bool,
 }
 
 impl VehicleView {
     fn yaw(&self) -> f64 {
-        let f = self.attitude * DVec3::X;
+        let f = self.attitude * Vector3::x();
         f.y.atan2(f.x)
     }
 }
@@ -241,8 +242,8 @@ pub struct Autopilot {
     boot: Option<Nanos>,
     mode: Mode,
     armed: bool,
-    home: DVec3,
-    hold_point: DVec3,
+    home: Vector3<f64>,
+    hold_point: Vector3<f64>,
     hold_yaw: f64,
     takeoff_alt: f64,
     landed_since: Option<Nanos>,
@@ -265,7 +266,7 @@ fn result_of(ok: bool, refusal: MavResult) -> MavResult {
 
 impl Autopilot {
     /// A disarmed autopilot in POSCTL with home at `home` (ENU).
-    pub fn new(config: AutopilotConfig, home: DVec3) -> Self {
+    pub fn new(config: AutopilotConfig, home: Vector3<f64>) -> Self {
         Autopilot {
             encoder: Encoder::new(config.system_id, config.component_id),
             config,
@@ -303,7 +304,7 @@ impl Autopilot {
     }
 
     /// Home (ENU, estimator frame).
-    pub fn home(&self) -> DVec3 {
+    pub fn home(&self) -> Vector3<f64> {
         self.home
     }
 
@@ -564,7 +565,7 @@ impl Autopilot {
     fn start_takeoff(&mut self, altitude_m: f64, view: &VehicleView) {
         self.mode = Mode::Takeoff;
         self.takeoff_alt = self.home.z + altitude_m;
-        self.hold_point = DVec3::new(view.position.x, view.position.y, self.takeoff_alt);
+        self.hold_point = Vector3::new(view.position.x, view.position.y, self.takeoff_alt);
         self.hold_yaw = view.yaw();
     }
 
@@ -667,13 +668,13 @@ impl Autopilot {
                             self.mode = Mode::Rtl(RtlPhase::Return);
                         }
                         Demand::Track(PositionTarget::hold(
-                            DVec3::new(self.hold_point.x, self.hold_point.y, alt),
+                            Vector3::new(self.hold_point.x, self.hold_point.y, alt),
                             self.hold_yaw,
                         ))
                     }
                     RtlPhase::Return => {
-                        let goal = DVec3::new(self.home.x, self.home.y, alt);
-                        if (goal - here).truncate().length() < 0.5 {
+                        let goal = Vector3::new(self.home.x, self.home.y, alt);
+                        if (goal - here).xy().norm() < 0.5 {
                             self.mode = Mode::Rtl(RtlPhase::Descend);
                         }
                         let mut t = PositionTarget::hold(goal, self.hold_yaw);
@@ -690,9 +691,9 @@ impl Autopilot {
         }
     }
 
-    fn descend_target(&self, over: DVec3) -> PositionTarget {
-        let mut t = PositionTarget::hold(DVec3::new(over.x, over.y, f64::NAN), self.hold_yaw);
-        t.velocity = DVec3::new(f64::NAN, f64::NAN, -self.config.land_speed_mps);
+    fn descend_target(&self, over: Vector3<f64>) -> PositionTarget {
+        let mut t = PositionTarget::hold(Vector3::new(over.x, over.y, f64::NAN), self.hold_yaw);
+        t.velocity = Vector3::new(f64::NAN, f64::NAN, -self.config.land_speed_mps);
         t
     }
 
@@ -819,9 +820,9 @@ pub fn parse_setpoint(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Option<Position
         }
     };
     let read = || -> Result<_, ()> {
-        let pos = DVec3::new(pick(0, m.x)?, pick(1, m.y)?, pick(2, m.z)?);
-        let vel = DVec3::new(pick(3, m.vx)?, pick(4, m.vy)?, pick(5, m.vz)?);
-        let acc = DVec3::new(pick(6, m.afx)?, pick(7, m.afy)?, pick(8, m.afz)?);
+        let pos = Vector3::new(pick(0, m.x)?, pick(1, m.y)?, pick(2, m.z)?);
+        let vel = Vector3::new(pick(3, m.vx)?, pick(4, m.vy)?, pick(5, m.vz)?);
+        let acc = Vector3::new(pick(6, m.afx)?, pick(7, m.afy)?, pick(8, m.afz)?);
         let yaw = pick(10, m.yaw)?;
         let yaw_rate = pick(11, m.yaw_rate)?;
         Ok((pos, vel, acc, yaw, yaw_rate))

@@ -8,17 +8,17 @@ const STEP: Nanos = 4_000_000;
 
 fn ground() -> VehicleView {
     VehicleView {
-        position: DVec3::ZERO,
-        velocity: DVec3::ZERO,
-        attitude: DQuat::IDENTITY,
-        angular_rate: DVec3::ZERO,
+        position: Vector3::zeros(),
+        velocity: Vector3::zeros(),
+        attitude: UnitQuaternion::identity(),
+        angular_rate: Vector3::zeros(),
         landed: true,
     }
 }
 
 fn airborne(z: f64) -> VehicleView {
     VehicleView {
-        position: DVec3::new(0.0, 0.0, z),
+        position: Vector3::new(0.0, 0.0, z),
         landed: false,
         ..ground()
     }
@@ -99,7 +99,7 @@ fn offboard_params() -> [f32; 7] {
 
 #[test]
 fn heartbeat_and_telemetry_rates() {
-    let mut ap = Autopilot::new(AutopilotConfig::default(), DVec3::ZERO);
+    let mut ap = Autopilot::new(AutopilotConfig::default(), Vector3::zeros());
     let mut all = Vec::new();
     for i in 0..250 {
         let (out, demand) = ap.poll(i * STEP, &ground());
@@ -131,7 +131,7 @@ fn heartbeat_and_telemetry_rates() {
 
 #[test]
 fn offboard_needs_a_second_of_setpoints() {
-    let mut ap = Autopilot::new(AutopilotConfig::default(), DVec3::ZERO);
+    let mut ap = Autopilot::new(AutopilotConfig::default(), Vector3::zeros());
     let mut gcs = Gcs::new();
     let view = ground();
     ap.handle_datagram(
@@ -193,8 +193,8 @@ fn offboard_needs_a_second_of_setpoints() {
     );
     match demand {
         Demand::Track(target) => {
-            assert_eq!(target.position, DVec3::new(0.0, 0.0, 3.0));
-            assert!(target.velocity.is_nan());
+            assert_eq!(target.position, Vector3::new(0.0, 0.0, 3.0));
+            assert!(target.velocity.iter().any(|c| c.is_nan()));
         }
         Demand::Idle => panic!("armed offboard should track"),
     }
@@ -241,7 +241,7 @@ fn offboard_needs_a_second_of_setpoints() {
 
 #[test]
 fn type_mask_is_honoured_and_bad_setpoints_refused() {
-    let mut ap = Autopilot::new(AutopilotConfig::default(), DVec3::ZERO);
+    let mut ap = Autopilot::new(AutopilotConfig::default(), Vector3::zeros());
     let mut gcs = Gcs::new();
     let view = ground();
     // Velocity only (positions, accelerations, yaw rate ignored: 0x0DC7 | yaw? ).
@@ -250,16 +250,16 @@ fn type_mask_is_honoured_and_bad_setpoints_refused() {
     ap.handle_datagram(0, &bytes, &view);
     assert_eq!(ap.counters().setpoints, 1);
     let target = ap.stream.map(|s| s.target).expect("stored");
-    assert!(target.position.is_nan());
-    assert_eq!(target.velocity, DVec3::ZERO);
-    assert!(target.acceleration.is_nan());
+    assert!(target.position.iter().any(|c| c.is_nan()));
+    assert_eq!(target.velocity, Vector3::zeros());
+    assert!(target.acceleration.iter().any(|c| c.is_nan()));
     // NaN in a used field: refused, the previous one stays.
     let bytes = gcs.setpoint([f32::NAN, 2.0, 3.0], 0x0DF8);
     ap.handle_datagram(1, &bytes, &view);
     assert_eq!(ap.counters().setpoints_refused, 1);
     assert!(ap
         .stream
-        .map(|s| s.target.position.is_nan())
+        .map(|s| s.target.position.iter().any(|c| c.is_nan()))
         .unwrap_or(false));
     // NaN in an ignored field is fine.
     let bytes = gcs.setpoint([f32::NAN, 2.0, 3.0], 0x0DF9);
@@ -272,13 +272,13 @@ fn type_mask_is_honoured_and_bad_setpoints_refused() {
     // Position NED (1, 2, -3) is ENU (2, 1, 3); yaw 0 (north) is ENU π/2.
     ap.handle_datagram(5, &gcs.setpoint([1.0, 2.0, -3.0], 0x0800), &view);
     let t = ap.stream.map(|s| s.target).expect("stored");
-    assert_eq!(t.position, DVec3::new(2.0, 1.0, 3.0));
+    assert_eq!(t.position, Vector3::new(2.0, 1.0, 3.0));
     assert!((t.yaw_rad.unwrap_or(0.0) - FRAC_PI_2).abs() < 1e-9);
 }
 
 #[test]
 fn takeoff_land_rtl_and_refusals() {
-    let mut ap = Autopilot::new(AutopilotConfig::default(), DVec3::ZERO);
+    let mut ap = Autopilot::new(AutopilotConfig::default(), Vector3::zeros());
     let mut gcs = Gcs::new();
     let view = ground();
     let nan7 = [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, f32::NAN];
@@ -397,7 +397,7 @@ fn takeoff_land_rtl_and_refusals() {
 
 #[test]
 fn commands_in_the_wrong_mode_are_refused() {
-    let mut ap = Autopilot::new(AutopilotConfig::default(), DVec3::ZERO);
+    let mut ap = Autopilot::new(AutopilotConfig::default(), Vector3::zeros());
     let mut gcs = Gcs::new();
     let view = ground();
     let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
@@ -462,7 +462,7 @@ proptest! {
     /// Arbitrary bytes never panic the autopilot.
     #[test]
     fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
-        let mut ap = Autopilot::new(AutopilotConfig::default(), DVec3::ZERO);
+        let mut ap = Autopilot::new(AutopilotConfig::default(), Vector3::zeros());
         ap.handle_datagram(0, &bytes, &ground());
         let _ = ap.poll(1, &ground());
     }
@@ -471,7 +471,7 @@ proptest! {
     /// give a target with no infinite component.
     #[test]
     fn arbitrary_setpoints_are_safe(x in any::<f32>(), y in any::<f32>(), z in any::<f32>(), mask in any::<u16>()) {
-        let mut ap = Autopilot::new(AutopilotConfig::default(), DVec3::ZERO);
+        let mut ap = Autopilot::new(AutopilotConfig::default(), Vector3::zeros());
         let mut gcs = Gcs::new();
         ap.handle_datagram(0, &gcs.setpoint([x, y, z], mask), &ground());
         if let Some(s) = ap.stream {

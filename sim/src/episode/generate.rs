@@ -14,12 +14,13 @@
 //! in the scene, the only car of its colour, or (ambiguous-repeated type) the
 //! instance of a repeated class nearest to a landmark that is itself unique.
 
+use fly0_edge::geometry::Componentwise;
 use std::collections::BTreeMap;
 
 use fly0_edge::clause::Instruction;
 use fly0_edge::mission::MissionConfig;
 use fly0_proto::Relation;
-use glam::{DVec2, DVec3};
+use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
 use thiserror::Error;
 
@@ -240,9 +241,9 @@ impl SceneCtx {
         self.scene.objects.get(index)
     }
 
-    fn centre(&self, index: usize) -> DVec3 {
+    fn centre(&self, index: usize) -> Vector3<f64> {
         self.object(index)
-            .map_or(DVec3::ZERO, |o| reference_point(o, self.truth.band()))
+            .map_or(Vector3::zeros(), |o| reference_point(o, self.truth.band()))
     }
 
     fn snapshot(&self) -> Snapshot<'_> {
@@ -250,7 +251,7 @@ impl SceneCtx {
     }
 }
 
-fn horizontal(a: DVec3, b: DVec3) -> f64 {
+fn horizontal(a: Vector3<f64>, b: Vector3<f64>) -> f64 {
     (a.x - b.x).hypot(a.y - b.y)
 }
 
@@ -305,7 +306,7 @@ fn head_of(np: &str) -> String {
     np.strip_prefix("the ").unwrap_or(np).to_owned()
 }
 
-fn to_array(p: DVec3) -> [f64; 3] {
+fn to_array(p: Vector3<f64>) -> [f64; 3] {
     p.to_array()
 }
 
@@ -316,8 +317,8 @@ fn round_to(v: f64, per_unit: f64) -> f64 {
     (v * per_unit).round() / per_unit
 }
 
-fn round_point(p: DVec3) -> DVec3 {
-    DVec3::new(
+fn round_point(p: Vector3<f64>) -> Vector3<f64> {
+    Vector3::new(
         round_to(p.x, 100.0),
         round_to(p.y, 100.0),
         round_to(p.z, 100.0),
@@ -337,19 +338,19 @@ impl<'c> Generator<'c> {
         }
     }
 
-    fn sample_start(&self, rng: &mut Rng) -> Draw<DVec3> {
+    fn sample_start(&self, rng: &mut Rng) -> Draw<Vector3<f64>> {
         let [ex, ey] = self.ctx.scene.extent_m;
         let inset = 8.0;
         for _ in 0..50 {
             let x = round_to(rng.range(-0.5 * ex + inset, 0.5 * ex - inset), 100.0);
             let y = round_to(rng.range(-0.5 * ey + inset, 0.5 * ey - inset), 100.0);
-            let ground = DVec3::new(x, y, 0.0);
-            let top = ground + DVec3::Z * self.ctx.takeoff_m;
+            let ground = Vector3::new(x, y, 0.0);
+            let top = ground + Vector3::z() * self.ctx.takeoff_m;
             // The climb starts a little above the ground: the ball would
             // otherwise touch ground cover on the way up.
             if sphere_trace(
                 self.ctx.truth.world(),
-                ground + DVec3::Z * 0.3,
+                ground + Vector3::z() * 0.3,
                 top,
                 START_CLEARANCE_M,
             ) {
@@ -360,7 +361,7 @@ impl<'c> Generator<'c> {
     }
 
     /// Objects of `pool` seen from `from` (at least two rays) within range.
-    fn visible_from(&self, from: DVec3, pool: &[usize], min_distance_m: f64) -> Vec<usize> {
+    fn visible_from(&self, from: Vector3<f64>, pool: &[usize], min_distance_m: f64) -> Vec<usize> {
         pool.iter()
             .copied()
             .filter(|&i| {
@@ -415,7 +416,7 @@ impl<'c> Generator<'c> {
         relation: Relation,
         referent: usize,
         second: Option<usize>,
-        viewpoint: DVec3,
+        viewpoint: Vector3<f64>,
         frame_yaw: f64,
         np: String,
         head: String,
@@ -472,7 +473,13 @@ impl<'c> Generator<'c> {
     }
 
     /// A heading that puts `target` in view, off-axis by up to `jitter_deg`.
-    fn facing(&self, rng: &mut Rng, v0: DVec3, target: DVec3, jitter_deg: f64) -> Draw<f64> {
+    fn facing(
+        &self,
+        rng: &mut Rng,
+        v0: Vector3<f64>,
+        target: Vector3<f64>,
+        jitter_deg: f64,
+    ) -> Draw<f64> {
         let yaw = round_to(
             (bearing(v0, target) + rng.range(-jitter_deg, jitter_deg).to_radians()).to_degrees(),
             10.0,
@@ -488,7 +495,7 @@ impl<'c> Generator<'c> {
     fn single(
         &self,
         rng: &mut Rng,
-        v0: DVec3,
+        v0: Vector3<f64>,
         relations: &[Relation],
         visibility: Visibility,
     ) -> Draw<Draft> {
@@ -513,7 +520,7 @@ impl<'c> Generator<'c> {
         })
     }
 
-    fn object_direction(&self, rng: &mut Rng, v0: DVec3) -> Draw<Draft> {
+    fn object_direction(&self, rng: &mut Rng, v0: Vector3<f64>) -> Draw<Draft> {
         let pool = self.visible_from(v0, &self.nameable_for(Relation::None), 0.0);
         let referent = draw(rng, &pool).ok_or(Reject::NoReferent)?;
         let direction = draw(
@@ -552,7 +559,7 @@ impl<'c> Generator<'c> {
         })
     }
 
-    fn between(&self, rng: &mut Rng, v0: DVec3) -> Draw<Draft> {
+    fn between(&self, rng: &mut Rng, v0: Vector3<f64>) -> Draw<Draft> {
         let pool = self.visible_from(v0, &self.nameable_for(Relation::Between), 0.0);
         let first = draw(rng, &pool).ok_or(Reject::NoReferent)?;
         let c1 = self.ctx.centre(first);
@@ -591,7 +598,7 @@ impl<'c> Generator<'c> {
         })
     }
 
-    fn object_relation(&self, rng: &mut Rng, v0: DVec3, relation: Relation) -> Draw<Draft> {
+    fn object_relation(&self, rng: &mut Rng, v0: Vector3<f64>, relation: Relation) -> Draw<Draft> {
         if relation == Relation::Between {
             self.between(rng, v0)
         } else {
@@ -599,7 +606,7 @@ impl<'c> Generator<'c> {
         }
     }
 
-    fn multi_step(&self, rng: &mut Rng, v0: DVec3) -> Draw<Draft> {
+    fn multi_step(&self, rng: &mut Rng, v0: Vector3<f64>) -> Draw<Draft> {
         const STEP_RELATIONS: [Relation; 10] = [
             Relation::None,
             Relation::None,
@@ -618,7 +625,7 @@ impl<'c> Generator<'c> {
             let Some(previous) = draft.clauses.last() else {
                 return Err(Reject::NoReferent);
             };
-            let viewpoint = DVec3::from_array(previous.truth.endpoint_m);
+            let viewpoint = Vector3::from(previous.truth.endpoint_m);
             let same = rng.chance(0.25);
             let (referent, relation, np, head) = if same {
                 let referent = previous.truth.referent;
@@ -654,8 +661,7 @@ impl<'c> Generator<'c> {
             let clause = self.clause(
                 rng, relation, referent, None, viewpoint, frame_yaw, np, head,
             )?;
-            if horizontal(DVec3::from_array(clause.truth.endpoint_m), viewpoint) < MIN_CLAUSE_HOP_M
-            {
+            if horizontal(Vector3::from(clause.truth.endpoint_m), viewpoint) < MIN_CLAUSE_HOP_M {
                 return Err(Reject::TooClose);
             }
             draft.clauses.push(clause);
@@ -663,7 +669,7 @@ impl<'c> Generator<'c> {
         Ok(draft)
     }
 
-    fn ambiguous(&self, rng: &mut Rng, v0: DVec3) -> Draw<Draft> {
+    fn ambiguous(&self, rng: &mut Rng, v0: Vector3<f64>) -> Draw<Draft> {
         let snapshot = &self.snapshot;
         // Repeated static classes that are worth naming.
         let repeated: Vec<usize> = self
@@ -762,7 +768,7 @@ impl<'c> Generator<'c> {
     fn landmark_for(
         &self,
         rng: &mut Rng,
-        v0: DVec3,
+        v0: Vector3<f64>,
         target: usize,
         twins: &[usize],
     ) -> Draw<(usize, LandmarkSide)> {
@@ -793,10 +799,12 @@ impl<'c> Generator<'c> {
             .collect();
         let l = draw(rng, &candidates).ok_or(Reject::NoReferent)?;
         let lc = self.ctx.centre(l);
-        let forward = DVec2::new(lc.x - v0.x, lc.y - v0.y).normalize_or_zero();
-        let left = forward.perp();
-        let rel = DVec2::new(t.x - lc.x, t.y - lc.y);
-        let (lat, dep) = (rel.dot(left), rel.dot(forward));
+        let forward = Vector2::new(lc.x - v0.x, lc.y - v0.y)
+            .try_normalize(0.0)
+            .unwrap_or_default();
+        let left = Vector2::new(-forward.y, forward.x);
+        let rel = Vector2::new(t.x - lc.x, t.y - lc.y);
+        let (lat, dep) = (rel.dot(&left), rel.dot(&forward));
         let side = if lat.abs() >= 1.5 * dep.abs() {
             if lat > 0.0 {
                 LandmarkSide::Left
@@ -815,7 +823,7 @@ impl<'c> Generator<'c> {
         Ok((l, side))
     }
 
-    fn invisible(&self, rng: &mut Rng, v0: DVec3, visibility: Visibility) -> Draw<Draft> {
+    fn invisible(&self, rng: &mut Rng, v0: Vector3<f64>, visibility: Visibility) -> Draw<Draft> {
         if visibility == Visibility::OutsideViewAtStart {
             self.single(
                 rng,
@@ -852,7 +860,7 @@ impl<'c> Generator<'c> {
 
     /// Whether the target is hidden along `path` for at least
     /// [`MIN_HIDDEN_SAMPLES`] consecutive metres, the last metres excepted.
-    fn hidden_en_route(&self, path: &[DVec3], referent: usize) -> bool {
+    fn hidden_en_route(&self, path: &[Vector3<f64>], referent: usize) -> bool {
         let Some(o) = self.ctx.object(referent) else {
             return false;
         };
@@ -876,16 +884,16 @@ impl<'c> Generator<'c> {
 }
 
 /// The point at arc length `s` of a polyline.
-fn point_along(path: &[DVec3], s: f64) -> DVec3 {
+fn point_along(path: &[Vector3<f64>], s: f64) -> Vector3<f64> {
     let mut left = s.max(0.0);
     for w in path.windows(2) {
-        let len = (w[1] - w[0]).length();
+        let len = (w[1] - w[0]).norm();
         if left <= len && len > 0.0 {
             return w[0] + (w[1] - w[0]) * (left / len);
         }
         left -= len;
     }
-    path.last().copied().unwrap_or(DVec3::ZERO)
+    path.last().copied().unwrap_or(Vector3::zeros())
 }
 
 /// Checks the parser reads what the ground truth says: as many clauses, each
@@ -957,7 +965,7 @@ fn attempt(
     let ty = spec.ty;
     let g = Generator::new(ctx);
     let start = g.sample_start(rng)?;
-    let v0 = start + DVec3::Z * ctx.takeoff_m;
+    let v0 = start + Vector3::z() * ctx.takeoff_m;
     let mut draft = match ty {
         InstructionType::ObjectOnly => g.single(rng, v0, &[Relation::None], Visibility::Visible)?,
         InstructionType::ObjectDirection => g.object_direction(rng, v0)?,
@@ -969,7 +977,7 @@ fn attempt(
     let goal = draft
         .clauses
         .last()
-        .map(|c| DVec3::from_array(c.truth.endpoint_m))
+        .map(|c| Vector3::from(c.truth.endpoint_m))
         .ok_or(Reject::NoReferent)?;
     if horizontal(goal, start) < MIN_GOAL_DISTANCE_M {
         return Err(Reject::TooClose);
@@ -979,7 +987,7 @@ fn attempt(
     let mut from = v0;
     let mut first_leg = Vec::new();
     for (i, c) in draft.clauses.iter().enumerate() {
-        let to = DVec3::from_array(c.truth.endpoint_m);
+        let to = Vector3::from(c.truth.endpoint_m);
         let path = reach.shortest_path(from, to).ok_or(Reject::Unreachable)?;
         reference_m += path_length(&path);
         if i == 0 {

@@ -12,10 +12,11 @@
 //! Distances are queried lazily and cached per node, so one scene's grid is
 //! shared by every search in it.
 
+use fly0_edge::geometry::FloatComponentwise;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use super::{ENDPOINT_MARGIN_M, VEHICLE_RADIUS_M};
 use crate::collision::CollisionWorld;
@@ -45,7 +46,7 @@ const RELAX_PASSES: usize = 30;
 /// The lazily evaluated grid of one scene.
 pub struct Reach<'a> {
     world: &'a CollisionWorld,
-    origin: DVec3,
+    origin: Vector3<f64>,
     dims: [usize; 3],
     band: (f64, f64),
     /// Distance of each node to the nearest obstacle; NaN until queried.
@@ -86,8 +87,8 @@ impl PartialOrd for Open {
 }
 
 /// Length of a polyline (m).
-pub fn path_length(points: &[DVec3]) -> f64 {
-    points.windows(2).map(|w| (w[1] - w[0]).length()).sum()
+pub fn path_length(points: &[Vector3<f64>]) -> f64 {
+    points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
 }
 
 impl<'a> Reach<'a> {
@@ -105,7 +106,7 @@ impl<'a> Reach<'a> {
         let len = dims[0].saturating_mul(dims[1]).saturating_mul(dims[2]);
         Reach {
             world,
-            origin: DVec3::new(-half_x, -half_y, band.0),
+            origin: Vector3::new(-half_x, -half_y, band.0),
             dims,
             band,
             dist: vec![f32::NAN; len],
@@ -123,9 +124,9 @@ impl<'a> Reach<'a> {
         (i, j, k)
     }
 
-    fn position(&self, node: usize) -> DVec3 {
+    fn position(&self, node: usize) -> Vector3<f64> {
         let (i, j, k) = self.coords(node);
-        self.origin + GRID_M * DVec3::new(i as f64, j as f64, k as f64)
+        self.origin + GRID_M * Vector3::new(i as f64, j as f64, k as f64)
     }
 
     fn node_dist(&mut self, node: usize) -> f64 {
@@ -148,8 +149,8 @@ impl<'a> Reach<'a> {
 
     /// Whether the vehicle can fly the straight segment `a`–`b`: both ends in
     /// the band and every point [`PATH_CLEARANCE_M`] from obstacles.
-    pub fn segment_free(&self, a: DVec3, b: DVec3) -> bool {
-        let in_band = |p: DVec3| p.z >= self.band.0 - 1e-9 && p.z <= self.band.1 + 1e-9;
+    pub fn segment_free(&self, a: Vector3<f64>, b: Vector3<f64>) -> bool {
+        let in_band = |p: Vector3<f64>| p.z >= self.band.0 - 1e-9 && p.z <= self.band.1 + 1e-9;
         if !(a.is_finite() && b.is_finite() && in_band(a) && in_band(b)) {
             return false;
         }
@@ -158,13 +159,13 @@ impl<'a> Reach<'a> {
 
     fn edge_free(&mut self, a: usize, b: usize) -> bool {
         let (pa, pb) = (self.position(a), self.position(b));
-        let half = 0.5 * (pb - pa).length();
+        let half = 0.5 * (pb - pa).norm();
         let bound = self.node_dist(a).min(self.node_dist(b)) - half;
         bound >= PATH_CLEARANCE_M || sphere_trace(self.world, pa, pb, PATH_CLEARANCE_M)
     }
 
     /// Free nodes near `p` that `p` sees in a straight line, nearest first.
-    fn snap(&mut self, p: DVec3) -> Option<usize> {
+    fn snap(&mut self, p: Vector3<f64>) -> Option<usize> {
         let rel = (p - self.origin) / GRID_M;
         let base = [rel.x.floor(), rel.y.floor(), rel.z.floor()];
         let mut candidates = Vec::new();
@@ -182,7 +183,7 @@ impl<'a> Reach<'a> {
                         .all(|(v, n)| *v >= 0.0 && *v < n as f64);
                     if inside {
                         let node = self.index(c[0] as usize, c[1] as usize, c[2] as usize);
-                        candidates.push((node, (self.position(node) - p).length()));
+                        candidates.push((node, (self.position(node) - p).norm()));
                     }
                 }
             }
@@ -222,7 +223,11 @@ impl<'a> Reach<'a> {
     /// The shortest collision-free path from `from` to `to` (both in the
     /// band), as a taut polyline from `from` to `to`; `None` when `to` cannot
     /// be reached.
-    pub fn shortest_path(&mut self, from: DVec3, to: DVec3) -> Option<Vec<DVec3>> {
+    pub fn shortest_path(
+        &mut self,
+        from: Vector3<f64>,
+        to: Vector3<f64>,
+    ) -> Option<Vec<Vector3<f64>>> {
         if self.segment_free(from, to) {
             return Some(vec![from, to]);
         }
@@ -236,7 +241,7 @@ impl<'a> Reach<'a> {
         let mut open = BinaryHeap::new();
         *g.get_mut(start)? = 0.0;
         open.push(Open {
-            f: (self.position(start) - goal_pos).length(),
+            f: (self.position(start) - goal_pos).norm(),
             node: start,
         });
         let mut reached = false;
@@ -255,12 +260,12 @@ impl<'a> Reach<'a> {
                     continue;
                 }
                 let there = self.position(next);
-                let cost = g[node] + (there - here).length();
+                let cost = g[node] + (there - here).norm();
                 if cost < g[next] && self.edge_free(node, next) {
                     g[next] = cost;
                     parent[next] = node;
                     open.push(Open {
-                        f: cost + (there - goal_pos).length(),
+                        f: cost + (there - goal_pos).norm(),
                         node: next,
                     });
                 }
@@ -288,7 +293,7 @@ impl<'a> Reach<'a> {
     /// midpoint of its neighbours as far as its two segments stay free. The
     /// shortcut's vertices are grid nodes; this pulls them onto the
     /// obstacles' clearance boundary, where the true shortest path bends.
-    fn relax(&self, points: &mut [DVec3]) {
+    fn relax(&self, points: &mut [Vector3<f64>]) {
         for _ in 0..RELAX_PASSES {
             let mut moved = false;
             for i in 1..points.len().saturating_sub(1) {
@@ -298,7 +303,7 @@ impl<'a> Reach<'a> {
                 while t > 1.0 / 256.0 {
                     let p = here + (mid - here) * t;
                     t *= 0.5;
-                    if (p - here).length() < 1e-3 {
+                    if (p - here).norm() < 1e-3 {
                         break;
                     }
                     if self.segment_free(prev, p) && self.segment_free(p, next) {
@@ -316,7 +321,7 @@ impl<'a> Reach<'a> {
 
     /// Greedy string pulling: from each kept point, jump to the farthest
     /// later point it sees.
-    fn shortcut(&self, points: &[DVec3]) -> Vec<DVec3> {
+    fn shortcut(&self, points: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
         let Some(&first) = points.first() else {
             return Vec::new();
         };
@@ -340,12 +345,17 @@ impl<'a> Reach<'a> {
 /// sample, and so within half a [`MIN_STEP_M`] (2.5 cm) of it everywhere
 /// between: with [`PATH_CLEARANCE_M`] the body then stays 0.525 m from
 /// obstacles, outside the near-miss distance.
-pub fn sphere_trace(world: &CollisionWorld, a: DVec3, b: DVec3, clearance: f64) -> bool {
-    let len = (b - a).length();
+pub fn sphere_trace(
+    world: &CollisionWorld,
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    clearance: f64,
+) -> bool {
+    let len = (b - a).norm();
     let dir = if len > 0.0 {
         (b - a) / len
     } else {
-        DVec3::ZERO
+        Vector3::zeros()
     };
     let mut t = 0.0;
     loop {

@@ -5,7 +5,7 @@ use std::sync::OnceLock;
 
 use fly0_edge::clause::Instruction;
 use fly0_proto::Relation;
-use glam::{DVec2, DVec3};
+use nalgebra::{Vector2, Vector3};
 use proptest::prelude::*;
 
 use super::generate::{generate, type_schedule, GenerateOptions, GenerateStats};
@@ -59,12 +59,12 @@ fn every_endpoint_is_free_and_reachable_and_the_reference_is_consistent() {
         e.validate_against(&scene).expect("indices");
         let truth = Truth::new(&scene);
         let mut reach = Reach::new(truth.world(), scene.extent_m, truth.band());
-        let start = DVec3::from_array(e.start.position_m);
-        let mut from = start + DVec3::Z * takeoff;
+        let start = Vector3::from(e.start.position_m);
+        let mut from = start + Vector3::z() * takeoff;
         let mut length = takeoff;
         let mut straight = takeoff;
         for c in &e.clauses {
-            let p = DVec3::from_array(c.endpoint_m);
+            let p = Vector3::from(c.endpoint_m);
             assert!(truth.is_free(p), "{}: endpoint {p} not free", e.id);
             let clearance = truth.world().clearance(p, VEHICLE_RADIUS_M, 0.0).obstacle_m;
             assert!(clearance >= ENDPOINT_MARGIN_M, "{}: {clearance}", e.id);
@@ -73,13 +73,13 @@ fn every_endpoint_is_free_and_reachable_and_the_reference_is_consistent() {
                 assert!(reach.segment_free(w[0], w[1]), "{}: path blocked", e.id);
             }
             length += path_length(&path);
-            straight += (p - from).length();
+            straight += (p - from).norm();
             from = p;
         }
         assert!((length - e.reference_path_m).abs() < 0.02, "{}", e.id);
         assert!(e.reference_path_m >= straight - 0.02, "{}", e.id);
-        let goal = DVec3::from_array(e.goal_m().expect("goal"));
-        assert!(DVec2::new(goal.x - start.x, goal.y - start.y).length() >= 10.0);
+        let goal = Vector3::from(e.goal_m().expect("goal"));
+        assert!(Vector2::new(goal.x - start.x, goal.y - start.y).norm() >= 10.0);
         assert!(e.time_budget_s >= 30.0 + e.reference_path_m);
     }
 }
@@ -158,11 +158,11 @@ fn ambiguous_targets_have_a_visible_twin_and_a_unique_description() {
             Some(l) => {
                 let lo = &scene.objects[l];
                 let d = |o: &SceneObject| {
-                    DVec2::new(
+                    Vector2::new(
                         o.position_m[0] - lo.position_m[0],
                         o.position_m[1] - lo.position_m[1],
                     )
-                    .length()
+                    .norm()
                 };
                 let nearest_twin = twins.iter().map(|o| d(o)).fold(f64::INFINITY, f64::min);
                 assert!(nearest_twin >= d(target) + 1.9, "{}", e.id);
@@ -409,8 +409,8 @@ fn scene(objects: Vec<SceneObject>) -> Scene {
     }
 }
 
-fn close(a: DVec3, b: DVec3, tol: f64) -> bool {
-    (a - b).length() <= tol
+fn close(a: Vector3<f64>, b: Vector3<f64>, tol: f64) -> bool {
+    (a - b).norm() <= tol
 }
 
 #[test]
@@ -424,37 +424,40 @@ fn relation_endpoints_follow_the_offset_table() {
         SceneObject::new(Class::Grass, [0.0, -20.0, 0.0], 0.0, [10.0, 10.0, 0.03]),
     ]);
     let truth = Truth::new(&s);
-    let view = DVec3::new(0.0, 0.0, 2.5);
+    let view = Vector3::new(0.0, 0.0, 2.5);
     let end = |r: Relation, i: usize, second: Option<usize>, yaw: f64| {
         truth.endpoint(&s, r, i, second, view, yaw)
     };
     // Statue centre (10, 0, 1.5); its west face at x = 9.
     let front = end(Relation::Front, 0, None, 0.0).unwrap();
-    assert!(close(front, DVec3::new(7.0, 0.0, 1.5), 0.13), "{front}");
+    assert!(close(front, Vector3::new(7.0, 0.0, 1.5), 0.13), "{front}");
     let near = end(Relation::Near, 0, None, 0.0).unwrap();
-    assert!(close(near, DVec3::new(7.5, 0.0, 1.5), 0.13), "{near}");
+    assert!(close(near, Vector3::new(7.5, 0.0, 1.5), 0.13), "{near}");
     let behind = end(Relation::Behind, 0, None, 0.0).unwrap();
-    assert!(close(behind, DVec3::new(13.0, 0.0, 1.5), 0.13), "{behind}");
+    assert!(
+        close(behind, Vector3::new(13.0, 0.0, 1.5), 0.13),
+        "{behind}"
+    );
     // Facing east, left is north.
     let left = end(Relation::Left, 0, None, 0.0).unwrap();
-    assert!(close(left, DVec3::new(10.0, 3.0, 1.5), 0.13), "{left}");
+    assert!(close(left, Vector3::new(10.0, 3.0, 1.5), 0.13), "{left}");
     let right = end(Relation::Right, 0, None, 0.0).unwrap();
-    assert!(close(right, DVec3::new(10.0, -3.0, 1.5), 0.13), "{right}");
+    assert!(close(right, Vector3::new(10.0, -3.0, 1.5), 0.13), "{right}");
     // Facing north from the same place, "left" is west of it.
     let left_north = end(Relation::Left, 0, None, std::f64::consts::FRAC_PI_2).unwrap();
     assert!(
-        close(left_north, DVec3::new(7.0, 0.0, 1.5), 0.13),
+        close(left_north, Vector3::new(7.0, 0.0, 1.5), 0.13),
         "{left_north}"
     );
     let above = end(Relation::Above, 0, None, 0.0).unwrap();
-    assert!(close(above, DVec3::new(10.0, 0.0, 4.5), 0.13), "{above}");
+    assert!(close(above, Vector3::new(10.0, 0.0, 4.5), 0.13), "{above}");
     // The ring of `around` starts on the visible side, 2.5 m out.
     let around = end(Relation::Around, 0, None, 0.0).unwrap();
-    assert!(close(around, DVec3::new(6.5, 0.0, 1.5), 0.13), "{around}");
+    assert!(close(around, Vector3::new(6.5, 0.0, 1.5), 0.13), "{around}");
     // Between the statue (10, 0) and the bench (10, 10): (10, 5).
     let between = end(Relation::Between, 0, Some(1), 0.0).unwrap();
     assert!(
-        close(between, DVec3::new(10.0, 5.0, 1.25), 0.13),
+        close(between, Vector3::new(10.0, 5.0, 1.25), 0.13),
         "{between}"
     );
     // Object only: the visible side, pushed out to the endpoint clearance.
@@ -463,14 +466,17 @@ fn relation_endpoints_follow_the_offset_table() {
     // Through the gate: the middle of its opening; below: under the beam.
     let inside = end(Relation::Inside, 2, None, 0.0).unwrap();
     assert!(
-        close(inside, DVec3::new(-15.0, 0.0, 1.76), 0.13),
+        close(inside, Vector3::new(-15.0, 0.0, 1.76), 0.13),
         "{inside}"
     );
     let below = end(Relation::Below, 2, None, 0.0).unwrap();
-    assert!(close(below, DVec3::new(-15.0, 0.0, 2.52), 0.13), "{below}");
+    assert!(
+        close(below, Vector3::new(-15.0, 0.0, 2.52), 0.13),
+        "{below}"
+    );
     // A lawn's middle, at the band floor.
     let lawn = end(Relation::Inside, 3, None, 0.0).unwrap();
-    assert!(close(lawn, DVec3::new(0.0, -20.0, 1.0), 0.13), "{lawn}");
+    assert!(close(lawn, Vector3::new(0.0, -20.0, 1.0), 0.13), "{lawn}");
     for p in [
         front, near, behind, left, right, above, around, between, plain, inside, below, lawn,
     ] {
@@ -506,8 +512,8 @@ fn reference_path_goes_round_a_wall_and_not_through_a_closed_yard() {
     let s = scene(vec![wall]);
     let truth = Truth::new(&s);
     let mut reach = Reach::new(truth.world(), s.extent_m, truth.band());
-    let a = DVec3::new(-5.0, 0.0, 2.5);
-    let b = DVec3::new(5.0, 0.0, 2.5);
+    let a = Vector3::new(-5.0, 0.0, 2.5);
+    let b = Vector3::new(5.0, 0.0, 2.5);
     let path = reach.shortest_path(a, b).expect("around the wall");
     // Round the end at y = ±10 keeping 0.8 m from the corners: about
     // 2·√(3.93² + 10.57²) + 2.13 ≈ 24.7 m; the grid leaves a few percent.
@@ -522,7 +528,9 @@ fn reference_path_goes_round_a_wall_and_not_through_a_closed_yard() {
         }
     }
     // A straight line is returned as is.
-    let open = reach.shortest_path(a, DVec3::new(-5.0, 20.0, 3.0)).unwrap();
+    let open = reach
+        .shortest_path(a, Vector3::new(-5.0, 20.0, 3.0))
+        .unwrap();
     assert_eq!(open.len(), 2);
     // A yard closed on four sides by walls above the band.
     let walls = vec![
@@ -534,9 +542,9 @@ fn reference_path_goes_round_a_wall_and_not_through_a_closed_yard() {
     let s = scene(walls);
     let truth = Truth::new(&s);
     let mut reach = Reach::new(truth.world(), s.extent_m, truth.band());
-    assert!(truth.is_free(DVec3::new(0.0, 0.0, 3.0)));
+    assert!(truth.is_free(Vector3::new(0.0, 0.0, 3.0)));
     assert_eq!(
-        reach.shortest_path(DVec3::new(20.0, 0.0, 3.0), DVec3::new(0.0, 0.0, 3.0)),
+        reach.shortest_path(Vector3::new(20.0, 0.0, 3.0), Vector3::new(0.0, 0.0, 3.0)),
         None
     );
 }

@@ -28,10 +28,11 @@
 //! the altitude band. Moving objects are left out of every free-space check:
 //! they are somewhere else a moment later.
 
+use fly0_edge::geometry::FloatComponentwise;
 use fly0_edge::goal::{raw_target, GoalConfig, RawTarget, RelationFrame};
 use fly0_edge::projection::{FreeSpace, Projector};
 use fly0_proto::Relation;
-use glam::{DVec2, DVec3};
+use nalgebra::{Rotation2, Vector2, Vector3};
 use thiserror::Error;
 
 use super::{ENDPOINT_MARGIN_M, VEHICLE_RADIUS_M};
@@ -97,18 +98,18 @@ pub struct EndpointSpace<'a> {
 }
 
 impl FreeSpace for EndpointSpace<'_> {
-    fn is_navigable(&self, p_world: DVec3) -> bool {
+    fn is_navigable(&self, p_world: Vector3<f64>) -> bool {
         endpoint_free(self.world, self.band, p_world)
     }
 
     /// The truth knows the whole scene.
-    fn is_observed(&self, _: DVec3) -> bool {
+    fn is_observed(&self, _: Vector3<f64>) -> bool {
         true
     }
 }
 
 /// Whether `p` may be an endpoint (see [`EndpointSpace`]).
-pub fn endpoint_free(world: &CollisionWorld, band: (f64, f64), p: DVec3) -> bool {
+pub fn endpoint_free(world: &CollisionWorld, band: (f64, f64), p: Vector3<f64>) -> bool {
     p.is_finite()
         && p.z >= band.0 - 1e-9
         && p.z <= band.1 + 1e-9
@@ -129,20 +130,20 @@ fn is_round(class: Class) -> bool {
 }
 
 /// Footprint centre of an object at its mid-height, clamped to the band.
-pub fn reference_point(o: &SceneObject, band: (f64, f64)) -> DVec3 {
+pub fn reference_point(o: &SceneObject, band: (f64, f64)) -> Vector3<f64> {
     let z = o.position_m[2] + 0.5 * o.size_m[2];
-    DVec3::new(o.position_m[0], o.position_m[1], z.clamp(band.0, band.1))
+    Vector3::new(o.position_m[0], o.position_m[1], z.clamp(band.0, band.1))
 }
 
 /// Distance from the footprint centre to its edge along the horizontal unit
 /// direction `dir`.
-pub fn side_extent(o: &SceneObject, dir: DVec2) -> f64 {
+pub fn side_extent(o: &SceneObject, dir: Vector2<f64>) -> f64 {
     let (hx, hy) = (0.5 * o.size_m[0], 0.5 * o.size_m[1]);
     if is_round(o.class) {
         return hx.min(hy);
     }
     let yaw = o.yaw_deg.to_radians();
-    let local = DVec2::from_angle(-yaw).rotate(dir);
+    let local = Rotation2::new(-yaw) * dir;
     let tx = if local.x.abs() > 1e-12 {
         hx / local.x.abs()
     } else {
@@ -221,7 +222,7 @@ impl Truth {
     }
 
     /// Whether `p` may be an endpoint.
-    pub fn is_free(&self, p: DVec3) -> bool {
+    pub fn is_free(&self, p: Vector3<f64>) -> bool {
         endpoint_free(&self.world, self.band, p)
     }
 
@@ -234,17 +235,17 @@ impl Truth {
         relation: Relation,
         referent: usize,
         second: Option<usize>,
-        viewpoint: DVec3,
+        viewpoint: Vector3<f64>,
         frame_yaw_rad: f64,
-    ) -> Result<DVec3, TruthError> {
+    ) -> Result<Vector3<f64>, TruthError> {
         let o = scene
             .objects
             .get(referent)
             .ok_or(TruthError::NoSuchObject(referent))?;
         let centre = reference_point(o, self.band);
         let frame = RelationFrame::freeze(viewpoint, frame_yaw_rad, centre);
-        let side = |dir: DVec3| {
-            let d2 = DVec2::new(dir.x, dir.y);
+        let side = |dir: Vector3<f64>| {
+            let d2 = Vector2::new(dir.x, dir.y);
             centre + dir * side_extent(o, d2)
         };
         let not_applicable = TruthError::NotApplicable {
@@ -273,7 +274,7 @@ impl Truth {
                         z_m: top + self.goal.above_m,
                     });
                 }
-                DVec3::new(centre.x, centre.y, top)
+                Vector3::new(centre.x, centre.y, top)
             }
             Relation::Below => {
                 let under = underside_z(o).ok_or(not_applicable)?;
@@ -282,15 +283,15 @@ impl Truth {
                         z_m: under - self.goal.below_m,
                     });
                 }
-                DVec3::new(centre.x, centre.y, under)
+                Vector3::new(centre.x, centre.y, under)
             }
             Relation::Inside => match (o.class, underside_z(o)) {
-                (Class::Gate, Some(beam)) => DVec3::new(
+                (Class::Gate, Some(beam)) => Vector3::new(
                     centre.x,
                     centre.y,
                     (0.5 * beam).clamp(self.band.0, self.band.1),
                 ),
-                _ => DVec3::new(centre.x, centre.y, self.band.0),
+                _ => Vector3::new(centre.x, centre.y, self.band.0),
             },
             Relation::Between => {
                 let other_index =
@@ -321,10 +322,10 @@ impl Truth {
             RawTarget::Ring(candidates) => candidates
                 .iter()
                 .copied()
-                .min_by(|a, b| (*a - goal).length().total_cmp(&(*b - goal).length()))
+                .min_by(|a, b| (*a - goal).norm().total_cmp(&(*b - goal).norm()))
                 .unwrap_or(goal),
         };
-        if (goal - wanted).length() > MAX_PROJECTION_SHIFT_M {
+        if (goal - wanted).norm() > MAX_PROJECTION_SHIFT_M {
             return Err(TruthError::NoFreeEndpoint);
         }
         Ok(goal)

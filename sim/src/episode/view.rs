@@ -2,7 +2,7 @@
 //! points of it, through the sensors' tracer) and whether it lies in the
 //! camera's field of view.
 
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use crate::scene::{object_id, SceneObject};
 use crate::trace::Snapshot;
@@ -21,32 +21,37 @@ pub const MAX_RANGE_M: f64 = 35.0;
 /// Points of an object that rays aim at: its centre at a quarter, half and
 /// three quarters of its height, and the sides of its footprint at half
 /// height, as seen from `from`.
-fn aim_points(o: &SceneObject, from: DVec3) -> Vec<DVec3> {
-    let base = DVec3::from_array(o.position_m);
+fn aim_points(o: &SceneObject, from: Vector3<f64>) -> Vec<Vector3<f64>> {
+    let base = Vector3::from(o.position_m);
     let h = o.size_m[2];
     let to = base - from;
-    let side = DVec3::new(-to.y, to.x, 0.0)
-        .try_normalize()
-        .unwrap_or(DVec3::X);
+    let side = Vector3::new(-to.y, to.x, 0.0)
+        .try_normalize(0.0)
+        .unwrap_or(Vector3::x());
     let half_width = 0.3 * o.size_m[0].min(o.size_m[1]);
     vec![
-        base + DVec3::Z * (0.5 * h),
-        base + DVec3::Z * (0.25 * h),
-        base + DVec3::Z * (0.75 * h),
-        base + DVec3::Z * (0.5 * h) + side * half_width,
-        base + DVec3::Z * (0.5 * h) - side * half_width,
+        base + Vector3::z() * (0.5 * h),
+        base + Vector3::z() * (0.25 * h),
+        base + Vector3::z() * (0.75 * h),
+        base + Vector3::z() * (0.5 * h) + side * half_width,
+        base + Vector3::z() * (0.5 * h) - side * half_width,
     ]
 }
 
 /// How many of the aim points of object `index` the first surface hit from
 /// `from` belongs to (0 = hidden), within [`MAX_RANGE_M`].
-pub fn visible_rays(snapshot: &Snapshot<'_>, from: DVec3, index: usize, o: &SceneObject) -> usize {
+pub fn visible_rays(
+    snapshot: &Snapshot<'_>,
+    from: Vector3<f64>,
+    index: usize,
+    o: &SceneObject,
+) -> usize {
     let id = object_id(index);
     aim_points(o, from)
         .into_iter()
         .filter(|p| {
             let d = *p - from;
-            let len = d.length();
+            let len = d.norm();
             len > 1e-6
                 && len <= MAX_RANGE_M
                 && snapshot
@@ -57,7 +62,7 @@ pub fn visible_rays(snapshot: &Snapshot<'_>, from: DVec3, index: usize, o: &Scen
 }
 
 /// Bearing of `to` seen from `from` (rad, CCW from east).
-pub fn bearing(from: DVec3, to: DVec3) -> f64 {
+pub fn bearing(from: Vector3<f64>, to: Vector3<f64>) -> f64 {
     (to.y - from.y).atan2(to.x - from.x)
 }
 
@@ -73,7 +78,7 @@ pub fn wrap(angle: f64) -> f64 {
 
 /// Whether `to` is inside the field of view (less the margin) of a level
 /// camera at `from` facing `yaw_rad`, horizontally and vertically.
-pub fn in_view(from: DVec3, yaw_rad: f64, to: DVec3) -> bool {
+pub fn in_view(from: Vector3<f64>, yaw_rad: f64, to: Vector3<f64>) -> bool {
     let limit = (HALF_FOV_DEG - FOV_MARGIN_DEG).to_radians();
     let d = to - from;
     let horizontal = d.x.hypot(d.y);

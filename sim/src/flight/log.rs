@@ -2,6 +2,7 @@
 //! believed and did, enough for every episode metric and for checking that
 //! two runs of the same seed decided the same.
 
+use fly0_edge::geometry::Componentwise;
 use std::collections::BTreeMap;
 
 use fly0_edge::mission::{Mode, Transition};

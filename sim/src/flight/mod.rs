@@ -38,6 +38,7 @@ pub use log::{EndReason, FlightLog, LogSample};
 pub use model::LockstepModel;
 pub use tape::{Tape, TapeError, TapeInput, TapeOutput, TapeStep};
 
+use fly0_edge::geometry::Componentwise;
 use std::sync::Arc;
 
 use fly0_cloud::{Config as CloudConfig, Grounder, Metrics};
@@ -47,7 +48,7 @@ use fly0_edge::time::{secs, Nanos};
 use fly0_proto::cloud_to_edge::GroundingReply;
 use fly0_proto::edge_to_cloud::GroundingQuery;
 use fly0_proto::keys::KeyId;
-use glam::DVec3;
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::mllm::SimMllm;
@@ -78,7 +79,7 @@ pub struct FlightSpec {
     /// The world.
     pub scene: Scene,
     /// Start on the ground (ENU, m).
-    pub start_position_m: DVec3,
+    pub start_position_m: Vector3<f64>,
     /// Start heading (rad, ENU).
     pub start_yaw_rad: f64,
     /// The operator's instruction.

@@ -22,7 +22,7 @@ fn yard() -> Scene {
 fn spec(instruction: &str, seed: u64) -> FlightSpec {
     FlightSpec {
         scene: yard(),
-        start_position_m: DVec3::ZERO,
+        start_position_m: Vector3::zeros(),
         start_yaw_rad: std::f64::consts::FRAC_PI_2,
         instruction: instruction.into(),
         time_budget_s: 60.0,
@@ -50,11 +50,11 @@ fn the_system_flies_to_the_front_of_the_car() {
         log.transitions
     );
     let last = log.samples.last().unwrap().position_m;
-    let end = DVec3::from_array(last);
+    let end = Vector3::from(last);
     // The car's near side is at y = 14 − 0.95; "front" stands 2 m off it.
-    let expected = DVec3::new(0.0, 14.0 - 0.95 - 2.0, end.z);
+    let expected = Vector3::new(0.0, 14.0 - 0.95 - 2.0, end.z);
     assert!(
-        (end - expected).truncate().length() < 2.5,
+        (end - expected).xy().norm() < 2.5,
         "ended at {end}, expected near {expected}"
     );
     assert!(log.min_clearance_m > 0.25, "{}", log.min_clearance_m);

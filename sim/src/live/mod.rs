@@ -26,7 +26,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use fly0_edge::flight_loop::status::ServiceStatus;
 use fly0_edge::mission::Mode;
 use fly0_proto::keys::{self, KeyId};
-use glam::DVec3;
+use nalgebra::Vector3;
 use thiserror::Error;
 use zenoh::Wait as _;
 
@@ -157,9 +157,9 @@ impl Progress {
     /// the edge's frame.
     pub fn anchor_distance_m(&self) -> Option<f64> {
         let s = self.status.as_ref()?;
-        let anchor = DVec3::from_array(s.pilot.as_ref()?.anchor_m?);
-        let at = DVec3::from_array(s.vehicle.as_ref()?.position_m);
-        Some(anchor.distance(at))
+        let anchor = Vector3::from(s.pilot.as_ref()?.anchor_m?);
+        let at = Vector3::from(s.vehicle.as_ref()?.position_m);
+        Some(anchor.metric_distance(&at))
     }
 }
 
@@ -240,7 +240,7 @@ pub fn episode_for(instruction: &str) -> Result<Episode, LiveError> {
         episode.relations.truncate(1);
         episode.instruction_type = crate::episode::InstructionType::ObjectRelation;
         episode.reference_path_m = episode.goal_m().map_or(0.0, |g| {
-            DVec3::from_array(g).distance(DVec3::from_array(episode.start.position_m))
+            Vector3::from(g).metric_distance(&Vector3::from(episode.start.position_m))
         });
     }
     episode.instruction = instruction.to_owned();

@@ -18,6 +18,7 @@
 //! `wall_unix_nanos` lets a reader in another process (the live demo) put
 //! its own wall-clock observations on the world's virtual time axis.
 
+use fly0_edge::geometry::Componentwise;
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};

@@ -34,8 +34,9 @@
 //! * **clauses reached**: clause endpoints passed within the success radius,
 //!   in order (diagnostic; not part of success).
 
+use fly0_edge::geometry::FloatComponentwise;
 use fly0_proto::Relation;
-use glam::DVec3;
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::{
@@ -115,8 +116,8 @@ fn seconds(nanos: i64) -> f64 {
     nanos as f64 / 1e9
 }
 
-fn finite3(p: [f64; 3], field: impl FnOnce() -> String) -> Result<DVec3> {
-    let v = DVec3::from_array(p);
+fn finite3(p: [f64; 3], field: impl FnOnce() -> String) -> Result<Vector3<f64>> {
+    let v = Vector3::from(p);
     if v.is_finite() {
         Ok(v)
     } else {
@@ -136,21 +137,21 @@ pub fn percentile(values: &[f64], q: f64) -> Option<f64> {
 }
 
 /// RMS of `6 · p[t_i..t_i+3]` over the samples (see the module doc).
-pub fn jerk_rms(times_s: &[f64], positions: &[DVec3]) -> Option<f64> {
+pub fn jerk_rms(times_s: &[f64], positions: &[Vector3<f64>]) -> Option<f64> {
     let n = times_s.len().min(positions.len());
     if n < 4 {
         return None;
     }
-    let first: Vec<DVec3> = (0..n - 1)
+    let first: Vec<Vector3<f64>> = (0..n - 1)
         .map(|i| (positions[i + 1] - positions[i]) / (times_s[i + 1] - times_s[i]))
         .collect();
-    let second: Vec<DVec3> = (0..n - 2)
+    let second: Vec<Vector3<f64>> = (0..n - 2)
         .map(|i| (first[i + 1] - first[i]) / (times_s[i + 2] - times_s[i]))
         .collect();
     let sum: f64 = (0..n - 3)
         .map(|i| {
             let third = (second[i + 1] - second[i]) / (times_s[i + 3] - times_s[i]);
-            (6.0 * third).length_squared()
+            (6.0 * third).norm_squared()
         })
         .sum();
     Some((sum / (n - 3) as f64).sqrt())
@@ -187,7 +188,7 @@ fn false_locks(episode: &Episode, record: &FlightRecord) -> Result<(u32, f64)> {
         let wrong = match a.anchor_m {
             Some(p) => {
                 let p = finite3(p, || format!("anchors[{i}].anchor_m"))?;
-                (p - DVec3::from_array(truth.endpoint_m)).length() > FALSE_LOCK_DISTANCE_M
+                (p - Vector3::from(truth.endpoint_m)).norm() > FALSE_LOCK_DISTANCE_M
             }
             None => false,
         };
@@ -245,14 +246,14 @@ pub fn evaluate(episode: &Episode, record: &FlightRecord) -> Result<EpisodeMetri
     }
     let duration_s = seconds(record.end_t_nanos.saturating_sub(first.t_nanos));
     let final_position = positions.last().copied().unwrap_or(goal);
-    let navigation_error_m = (final_position - goal).length();
+    let navigation_error_m = (final_position - goal).norm();
     let collision = record.collided || min_clearance <= 0.0;
     let safety_abort = record.safety_abort || min_clearance < SAFETY_CLEARANCE_M;
     let timed_out = record.timed_out || duration_s > episode.time_budget_s;
     let safe = !collision && !safety_abort && !timed_out;
     let success = safe && navigation_error_m < episode.success_radius_m;
     let success_2m = safe && navigation_error_m < STRICT_RADIUS_M;
-    let path_length_m: f64 = positions.windows(2).map(|w| (w[1] - w[0]).length()).sum();
+    let path_length_m: f64 = positions.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
     let reference = episode.reference_path_m;
     let spl = if !success {
         0.0
@@ -272,7 +273,7 @@ pub fn evaluate(episode: &Episode, record: &FlightRecord) -> Result<EpisodeMetri
         let Some(c) = episode.clauses.get(clauses_reached) else {
             break;
         };
-        if (*p - DVec3::from_array(c.endpoint_m)).length() < episode.success_radius_m {
+        if (*p - Vector3::from(c.endpoint_m)).norm() < episode.success_radius_m {
             clauses_reached += 1;
         }
     }

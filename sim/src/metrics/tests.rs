@@ -1,7 +1,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use fly0_edge::geometry::Componentwise;
 use fly0_proto::Relation;
-use glam::DVec3;
+use nalgebra::Vector3;
 use proptest::prelude::*;
 
 use super::episode::{jerk_rms, percentile};
@@ -60,8 +61,8 @@ fn fly(corners: &[[f64; 3]], speed: f64, clearance: f64) -> FlightRecord {
         clearance_m: clearance,
     });
     for w in corners.windows(2) {
-        let (a, b) = (DVec3::from_array(w[0]), DVec3::from_array(w[1]));
-        let n = ((b - a).length() / speed * 10.0).round().max(1.0) as usize;
+        let (a, b) = (Vector3::from(w[0]), Vector3::from(w[1]));
+        let n = ((b - a).norm() / speed * 10.0).round().max(1.0) as usize;
         for k in 1..=n {
             t += step;
             samples.push(TruthSample {
@@ -288,21 +289,21 @@ fn false_lock_is_judged_against_the_active_clause() {
 fn jerk_is_exact_for_cubic_motion_and_zero_for_constant_velocity() {
     // x = 0.5 t³: jerk 3 m/s³ everywhere, at uneven sample times.
     let times = [0.0, 0.1, 0.25, 0.3, 0.55, 0.6, 0.9];
-    let cubic: Vec<DVec3> = times
+    let cubic: Vec<Vector3<f64>> = times
         .iter()
-        .map(|t| DVec3::new(0.5 * t * t * t, 0.0, 0.0))
+        .map(|t| Vector3::new(0.5 * t * t * t, 0.0, 0.0))
         .collect();
     assert!((jerk_rms(&times, &cubic).unwrap() - 3.0).abs() < 1e-6);
-    let line: Vec<DVec3> = times
+    let line: Vec<Vector3<f64>> = times
         .iter()
-        .map(|t| DVec3::new(2.0 * t, 1.0, 0.0))
+        .map(|t| Vector3::new(2.0 * t, 1.0, 0.0))
         .collect();
     assert!(jerk_rms(&times, &line).unwrap().abs() < 1e-9);
     assert_eq!(jerk_rms(&times[..3], &line[..3]), None);
     // A velocity step of 1 m/s at 10 Hz: jerk samples ±100, 0 → hand RMS.
     let t: Vec<f64> = (0..6).map(|i| i as f64 * 0.1).collect();
     let x = [0.0, 0.0, 0.0, 0.1, 0.2, 0.3];
-    let p: Vec<DVec3> = x.iter().map(|x| DVec3::new(*x, 0.0, 0.0)).collect();
+    let p: Vec<Vector3<f64>> = x.iter().map(|x| Vector3::new(*x, 0.0, 0.0)).collect();
     // Third differences: [0,0,0.1,0.1,0.1] → Δ³ = [0.1, -0.1, 0] → /0.001.
     let want = ((100.0f64.powi(2) + 100.0f64.powi(2)) / 3.0).sqrt();
     assert!((jerk_rms(&t, &p).unwrap() - want).abs() < 1e-6);
@@ -492,16 +493,16 @@ fn flying_the_reference_path_scores_a_perfect_episode() {
         let scene = e.scene.load(std::path::Path::new(".")).unwrap();
         let truth = Truth::new(&scene);
         let mut reach = Reach::new(truth.world(), scene.extent_m, truth.band());
-        let start = DVec3::from_array(e.start.position_m);
-        let mut path = vec![start, start + DVec3::Z * takeoff];
+        let start = Vector3::from(e.start.position_m);
+        let mut path = vec![start, start + Vector3::z() * takeoff];
         for c in &e.clauses {
             let from = *path.last().unwrap();
             let leg = reach
-                .shortest_path(from, DVec3::from_array(c.endpoint_m))
+                .shortest_path(from, Vector3::from(c.endpoint_m))
                 .unwrap();
             path.extend_from_slice(&leg[1..]);
         }
-        let total: f64 = path.windows(2).map(|w| (w[1] - w[0]).length()).sum();
+        let total: f64 = path.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
         let step_m = 2.0 / 50.0;
         let n = (total / step_m).ceil() as usize;
         let samples: Vec<TruthSample> = (0..=n)
@@ -510,7 +511,7 @@ fn flying_the_reference_path_scores_a_perfect_episode() {
                 let mut left = s;
                 let mut p = *path.last().unwrap();
                 for w in path.windows(2) {
-                    let len = (w[1] - w[0]).length();
+                    let len = (w[1] - w[0]).norm();
                     if left <= len && len > 0.0 {
                         p = w[0] + (w[1] - w[0]) * (left / len);
                         break;

@@ -16,7 +16,7 @@
 
 use fly0_edge::geometry::Pose;
 use fly0_proto::{parse_grounding, ImageSize, Relation};
-use glam::DVec3;
+use nalgebra::Vector3;
 use serde_json::{json, Value};
 use thiserror::Error;
 
@@ -213,11 +213,11 @@ pub fn case_for(
     let extent = sx.max(sy).max(sz);
     let distance = rng.range(1.6, 3.2) * extent + rng.range(3.0, 7.0);
     let bearing = rng.range(-std::f64::consts::PI, std::f64::consts::PI);
-    let target = DVec3::new(object.position_m[0], object.position_m[1], 0.0);
-    let eye = target + DVec3::new(bearing.cos(), bearing.sin(), 0.0) * distance;
+    let target = Vector3::new(object.position_m[0], object.position_m[1], 0.0);
+    let eye = target + Vector3::new(bearing.cos(), bearing.sin(), 0.0) * distance;
     let z = (sz * 0.5 + rng.range(0.5, 2.5)).clamp(1.5, 8.0);
     let yaw = (target - eye).y.atan2((target - eye).x) + rng.range(-0.25, 0.25);
-    let body = Pose::from_position_yaw(DVec3::new(eye.x, eye.y, z), yaw)
+    let body = Pose::from_position_yaw(Vector3::new(eye.x, eye.y, z), yaw)
         .map_err(|e| CalibrateError::Pose(e.to_string()))?;
     let frame = render(camera, &tracer.at(0.0), &body, 0);
     let id = object_id(index);

@@ -5,7 +5,7 @@
 use fly0_cloud::profile::{CoordinateProfile, QwenResize};
 use fly0_edge::geometry::Pose;
 use fly0_proto::{ImageSize, Relation};
-use glam::DVec3;
+use nalgebra::Vector3;
 
 use super::answer::{invalid_text, json_text, pick, to_convention, Invalid, Raw};
 use super::calibrate::{answer_text, request_body, truth_box};
@@ -40,7 +40,7 @@ fn frame_and_jpeg(scene: &Scene) -> (RgbdFrame, Vec<u8>) {
         threads: 2,
         ..CameraConfig::default()
     };
-    let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 2.0), 0.0).unwrap();
+    let body = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 2.0), 0.0).unwrap();
     let frame = render(&camera, &tracer.at(0.0), &body, 0);
     let jpeg = encode_jpeg(frame.width, frame.height, &frame.rgb, 85).unwrap();
     (frame, jpeg)

@@ -16,7 +16,7 @@
 //!   both sides, building rows, lamp posts and street trees; people and
 //!   bicycles move on either side of the take-off area, not through it.
 
-use glam::DVec2;
+use nalgebra::Vector2;
 use thiserror::Error;
 
 use super::{Class, Motion, Scene, SceneKind, SceneObject};
@@ -52,8 +52,8 @@ struct Placer {
     rng: Rng,
     objects: Vec<SceneObject>,
     /// Footprint discs of placed obstacles.
-    taken: Vec<(DVec2, f64)>,
-    half_extent: DVec2,
+    taken: Vec<(Vector2<f64>, f64)>,
+    half_extent: Vector2<f64>,
 }
 
 impl Placer {
@@ -62,7 +62,7 @@ impl Placer {
             rng: Rng::stream(seed, 1),
             objects: Vec::new(),
             taken: Vec::new(),
-            half_extent: DVec2::new(extent[0], extent[1]) * 0.5,
+            half_extent: Vector2::new(extent[0], extent[1]) * 0.5,
         }
     }
 
@@ -75,7 +75,7 @@ impl Placer {
     fn place(
         &mut self,
         class: Class,
-        at: DVec2,
+        at: Vector2<f64>,
         yaw_deg: f64,
         size: [f64; 3],
         margin: f64,
@@ -87,25 +87,25 @@ impl Placer {
             size,
         );
         let r = obj.footprint_radius();
-        let p = DVec2::new(obj.position_m[0], obj.position_m[1]);
+        let p = Vector2::new(obj.position_m[0], obj.position_m[1]);
         if p.x.abs() > self.half_extent.x || p.y.abs() > self.half_extent.y {
             return None;
         }
         if class == Class::Fence {
             // Long and thin: its footprint disc would block everything
             // around it. Only the take-off disc is checked, exactly.
-            let half = obj.local_to_world_xy(DVec2::new(obj.size_m[0] * 0.5, 0.0)) - p;
+            let half = obj.local_to_world_xy(Vector2::new(obj.size_m[0] * 0.5, 0.0)) - p;
             if segment_distance_to_origin(p - half, p + half) < CLEAR_RADIUS_M {
                 return None;
             }
         } else if !class.is_ground_cover() {
-            if p.length() < CLEAR_RADIUS_M + r {
+            if p.norm() < CLEAR_RADIUS_M + r {
                 return None;
             }
             if self
                 .taken
                 .iter()
-                .any(|(c, cr)| (*c - p).length() < cr + r + margin)
+                .any(|(c, cr)| (*c - p).norm() < cr + r + margin)
             {
                 return None;
             }
@@ -117,10 +117,17 @@ impl Placer {
 
     /// Places `count` objects at random points of a rectangle, with random
     /// heading and size jitter; gives up on a point after 30 tries.
-    fn scatter(&mut self, class: Class, count: usize, lo: DVec2, hi: DVec2, jitter: f64) {
+    fn scatter(
+        &mut self,
+        class: Class,
+        count: usize,
+        lo: Vector2<f64>,
+        hi: Vector2<f64>,
+        jitter: f64,
+    ) {
         for _ in 0..count {
             for _ in 0..30 {
-                let at = DVec2::new(self.rng.range(lo.x, hi.x), self.rng.range(lo.y, hi.y));
+                let at = Vector2::new(self.rng.range(lo.x, hi.x), self.rng.range(lo.y, hi.y));
                 let yaw = self.rng.range(-180.0, 180.0);
                 let size = self.jitter(class.default_size(), jitter);
                 if self.place(class, at, yaw, size, 0.5).is_some() {
@@ -131,8 +138,16 @@ impl Placer {
     }
 
     /// Places objects every `step` metres along a segment.
-    fn row(&mut self, class: Class, from: DVec2, to: DVec2, step: f64, yaw_deg: f64, jitter: f64) {
-        let len = (to - from).length();
+    fn row(
+        &mut self,
+        class: Class,
+        from: Vector2<f64>,
+        to: Vector2<f64>,
+        step: f64,
+        yaw_deg: f64,
+        jitter: f64,
+    ) {
+        let len = (to - from).norm();
         let n = (len / step).floor() as usize;
         for i in 0..=n {
             let f = if n == 0 { 0.0 } else { i as f64 / n as f64 };
@@ -141,7 +156,7 @@ impl Placer {
         }
     }
 
-    fn ground(&mut self, class: Class, center: DVec2, size_xy: [f64; 2], yaw_deg: f64) {
+    fn ground(&mut self, class: Class, center: Vector2<f64>, size_xy: [f64; 2], yaw_deg: f64) {
         let h = class.default_size()[2];
         self.place(class, center, yaw_deg, [size_xy[0], size_xy[1], h], 0.0);
     }
@@ -154,11 +169,11 @@ impl Placer {
 
     /// Gives the object a back-and-forth path unless the path passes the
     /// take-off disc.
-    fn set_motion(&mut self, index: Option<usize>, waypoints: &[DVec2], speed_mps: f64) {
+    fn set_motion(&mut self, index: Option<usize>, waypoints: &[Vector2<f64>], speed_mps: f64) {
         let Some(o) = index.and_then(|i| self.objects.get_mut(i)) else {
             return;
         };
-        let mut prev = DVec2::new(o.position_m[0], o.position_m[1]);
+        let mut prev = Vector2::new(o.position_m[0], o.position_m[1]);
         for w in waypoints {
             if segment_distance_to_origin(prev, *w) < CLEAR_RADIUS_M + 1.0 {
                 return;
@@ -180,27 +195,28 @@ impl Placer {
         CAR_COLORS[if i >= CAR_COLORS.len() { 0 } else { i }]
     }
 
-    fn walker(&mut self, class: Class, from: DVec2, to: DVec2, speed: f64) {
+    fn walker(&mut self, class: Class, from: Vector2<f64>, to: Vector2<f64>, speed: f64) {
         let size = self.jitter(class.default_size(), 0.08);
-        let yaw = (to - from).to_angle().to_degrees();
+        let d = to - from;
+        let yaw = d.y.atan2(d.x).to_degrees();
         let idx = self.place(class, from, yaw, size, 0.3);
         self.set_motion(idx, &[to], speed);
     }
 }
 
-fn segment_distance_to_origin(a: DVec2, b: DVec2) -> f64 {
+fn segment_distance_to_origin(a: Vector2<f64>, b: Vector2<f64>) -> f64 {
     let ab = b - a;
-    let len2 = ab.length_squared();
+    let len2 = ab.norm_squared();
     let t = if len2 > 0.0 {
-        (-a.dot(ab) / len2).clamp(0.0, 1.0)
+        (-a.dot(&ab) / len2).clamp(0.0, 1.0)
     } else {
         0.0
     };
-    (a + ab * t).length()
+    (a + ab * t).norm()
 }
 
-fn v(x: f64, y: f64) -> DVec2 {
-    DVec2::new(x, y)
+fn v(x: f64, y: f64) -> Vector2<f64> {
+    Vector2::new(x, y)
 }
 
 /// Generates a scene of `kind` from `seed`.
@@ -236,7 +252,7 @@ fn campus(seed: u64) -> Vec<SceneObject> {
     p.place(Class::Fountain, v(0.0, 18.0), 0.0, [5.0, 5.0, 2.5], 1.0);
     for i in 0..6 {
         let a = i as f64 * 60.0 + 30.0;
-        let dir = DVec2::from_angle(a.to_radians());
+        let dir = Vector2::new(a.to_radians().cos(), a.to_radians().sin());
         p.place(
             Class::Bench,
             v(0.0, 18.0) + dir * 6.0,
@@ -609,8 +625,8 @@ mod tests {
                 assert!(movers >= 3, "{kind:?} seed {seed}: {movers} movers");
                 for o in &scene.objects {
                     if !o.class.is_ground_cover() && o.class != Class::Fence {
-                        let p = DVec2::new(o.position_m[0], o.position_m[1]);
-                        assert!(p.length() >= CLEAR_RADIUS_M, "{kind:?}: {o:?} on take-off");
+                        let p = Vector2::new(o.position_m[0], o.position_m[1]);
+                        assert!(p.norm() >= CLEAR_RADIUS_M, "{kind:?}: {o:?} on take-off");
                     }
                 }
             }

@@ -14,7 +14,7 @@
 pub mod file;
 pub mod generate;
 
-use glam::{DVec2, DVec3};
+use nalgebra::{Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{rotate_z, Primitive};
@@ -251,7 +251,7 @@ fn scale_color(c: [u8; 3], f: f64) -> [u8; 3] {
     c.map(|v| (f64::from(v) * f).round().clamp(0.0, 255.0) as u8)
 }
 
-fn cuboid(center: DVec3, size: DVec3, color: [u8; 3]) -> Part {
+fn cuboid(center: Vector3<f64>, size: Vector3<f64>, color: [u8; 3]) -> Part {
     Part {
         primitive: Primitive::Box {
             center,
@@ -265,7 +265,7 @@ fn cuboid(center: DVec3, size: DVec3, color: [u8; 3]) -> Part {
 fn cylinder(x: f64, y: f64, z: f64, radius: f64, height: f64, color: [u8; 3]) -> Part {
     Part {
         primitive: Primitive::Cylinder {
-            base: DVec3::new(x, y, z),
+            base: Vector3::new(x, y, z),
             radius,
             height,
         },
@@ -273,7 +273,7 @@ fn cylinder(x: f64, y: f64, z: f64, radius: f64, height: f64, color: [u8; 3]) ->
     }
 }
 
-fn sphere(center: DVec3, radius: f64, color: [u8; 3]) -> Part {
+fn sphere(center: Vector3<f64>, radius: f64, color: [u8; 3]) -> Part {
     Part {
         primitive: Primitive::Sphere { center, radius },
         color,
@@ -313,20 +313,20 @@ impl SceneObject {
                         trunk_h,
                         [101, 67, 33],
                     ),
-                    sphere(DVec3::new(0.0, 0.0, sz - crown_r), crown_r, c),
+                    sphere(Vector3::new(0.0, 0.0, sz - crown_r), crown_r, c),
                 ]
             }
             Class::Bush => {
                 let r = (small * 0.5).min(sz);
-                vec![sphere(DVec3::new(0.0, 0.0, sz - r), r, c)]
+                vec![sphere(Vector3::new(0.0, 0.0, sz - r), r, c)]
             }
             Class::LampPost => {
                 let head_h = 0.2f64.min(sz * 0.1);
                 vec![
                     cylinder(0.0, 0.0, 0.0, 0.06, sz - head_h, c),
                     cuboid(
-                        DVec3::new(0.0, 0.0, sz - head_h * 0.5),
-                        DVec3::new(sx, sy, head_h),
+                        Vector3::new(0.0, 0.0, sz - head_h * 0.5),
+                        Vector3::new(sx, sy, head_h),
                         [250, 240, 200],
                     ),
                 ]
@@ -344,8 +344,8 @@ impl SceneObject {
                         Class::LampPost.default_color(),
                     ),
                     cuboid(
-                        DVec3::new(0.0, 0.0, sz - plate_h * 0.5),
-                        DVec3::new(sx.min(0.05), sy, plate_h),
+                        Vector3::new(0.0, 0.0, sz - plate_h * 0.5),
+                        Vector3::new(sx.min(0.05), sy, plate_h),
                         c,
                     ),
                 ]
@@ -353,20 +353,24 @@ impl SceneObject {
             Class::Bench => {
                 let seat_z = sz * 0.5;
                 vec![
-                    cuboid(DVec3::new(0.0, 0.0, seat_z), DVec3::new(sx, sy, 0.08), c),
                     cuboid(
-                        DVec3::new(0.0, -sy * 0.45, seat_z + (sz - seat_z) * 0.5),
-                        DVec3::new(sx, 0.06, sz - seat_z),
+                        Vector3::new(0.0, 0.0, seat_z),
+                        Vector3::new(sx, sy, 0.08),
                         c,
                     ),
                     cuboid(
-                        DVec3::new(-sx * 0.45, 0.0, seat_z * 0.5),
-                        DVec3::new(0.06, sy, seat_z),
+                        Vector3::new(0.0, -sy * 0.45, seat_z + (sz - seat_z) * 0.5),
+                        Vector3::new(sx, 0.06, sz - seat_z),
+                        c,
+                    ),
+                    cuboid(
+                        Vector3::new(-sx * 0.45, 0.0, seat_z * 0.5),
+                        Vector3::new(0.06, sy, seat_z),
                         dark,
                     ),
                     cuboid(
-                        DVec3::new(sx * 0.45, 0.0, seat_z * 0.5),
-                        DVec3::new(0.06, sy, seat_z),
+                        Vector3::new(sx * 0.45, 0.0, seat_z * 0.5),
+                        Vector3::new(0.06, sy, seat_z),
                         dark,
                     ),
                 ]
@@ -376,32 +380,32 @@ impl SceneObject {
                 let body_h = sz * 0.4;
                 let mut parts = vec![
                     cuboid(
-                        DVec3::new(0.0, 0.0, wheel_h * 0.5 + body_h * 0.5),
-                        DVec3::new(sx, sy, body_h),
+                        Vector3::new(0.0, 0.0, wheel_h * 0.5 + body_h * 0.5),
+                        Vector3::new(sx, sy, body_h),
                         c,
                     ),
                     cuboid(
-                        DVec3::new(
+                        Vector3::new(
                             -sx * 0.05,
                             0.0,
                             wheel_h * 0.5 + body_h + (sz - wheel_h * 0.5 - body_h) * 0.5,
                         ),
-                        DVec3::new(sx * 0.55, sy * 0.9, sz - wheel_h * 0.5 - body_h),
+                        Vector3::new(sx * 0.55, sy * 0.9, sz - wheel_h * 0.5 - body_h),
                         scale_color(c, 0.8),
                     ),
                 ];
                 for (fx, fy) in [(0.32, 0.42), (0.32, -0.42), (-0.32, 0.42), (-0.32, -0.42)] {
                     parts.push(cuboid(
-                        DVec3::new(sx * fx, sy * fy, wheel_h * 0.5),
-                        DVec3::new(wheel_h, sy * 0.16, wheel_h),
+                        Vector3::new(sx * fx, sy * fy, wheel_h * 0.5),
+                        Vector3::new(wheel_h, sy * 0.16, wheel_h),
                         [25, 25, 25],
                     ));
                 }
                 parts
             }
             Class::Building => vec![cuboid(
-                DVec3::new(0.0, 0.0, sz * 0.5),
-                DVec3::new(sx, sy, sz),
+                Vector3::new(0.0, 0.0, sz * 0.5),
+                Vector3::new(sx, sy, sz),
                 c,
             )],
             Class::Gate => {
@@ -409,25 +413,25 @@ impl SceneObject {
                 let beam_h = (sz * 0.12).max(0.2);
                 vec![
                     cuboid(
-                        DVec3::new(0.0, sy * 0.5 - pillar * 0.5, sz * 0.5),
-                        DVec3::new(sx, pillar, sz),
+                        Vector3::new(0.0, sy * 0.5 - pillar * 0.5, sz * 0.5),
+                        Vector3::new(sx, pillar, sz),
                         c,
                     ),
                     cuboid(
-                        DVec3::new(0.0, -sy * 0.5 + pillar * 0.5, sz * 0.5),
-                        DVec3::new(sx, pillar, sz),
+                        Vector3::new(0.0, -sy * 0.5 + pillar * 0.5, sz * 0.5),
+                        Vector3::new(sx, pillar, sz),
                         c,
                     ),
                     cuboid(
-                        DVec3::new(0.0, 0.0, sz - beam_h * 0.5),
-                        DVec3::new(sx, sy, beam_h),
+                        Vector3::new(0.0, 0.0, sz - beam_h * 0.5),
+                        Vector3::new(sx, sy, beam_h),
                         scale_color(c, 0.8),
                     ),
                 ]
             }
             Class::Road | Class::Grass => vec![cuboid(
-                DVec3::new(0.0, 0.0, sz * 0.5),
-                DVec3::new(sx, sy, sz),
+                Vector3::new(0.0, 0.0, sz * 0.5),
+                Vector3::new(sx, sy, sz),
                 c,
             )],
             Class::Fountain => {
@@ -436,7 +440,7 @@ impl SceneObject {
                 vec![
                     cylinder(0.0, 0.0, 0.0, small * 0.5, basin_h, [180, 180, 175]),
                     cylinder(0.0, 0.0, 0.0, (small * 0.08).max(0.15), sz - top_r, c),
-                    sphere(DVec3::new(0.0, 0.0, sz - top_r), top_r, c),
+                    sphere(Vector3::new(0.0, 0.0, sz - top_r), top_r, c),
                 ]
             }
             Class::Statue => {
@@ -444,8 +448,8 @@ impl SceneObject {
                 let head_r = (small * 0.15).max(0.1);
                 vec![
                     cuboid(
-                        DVec3::new(0.0, 0.0, ped_h * 0.5),
-                        DVec3::new(sx, sy, ped_h),
+                        Vector3::new(0.0, 0.0, ped_h * 0.5),
+                        Vector3::new(sx, sy, ped_h),
                         [150, 150, 150],
                     ),
                     cylinder(
@@ -456,7 +460,7 @@ impl SceneObject {
                         (sz - ped_h - 2.0 * head_r).max(0.01),
                         c,
                     ),
-                    sphere(DVec3::new(0.0, 0.0, sz - head_r), head_r, c),
+                    sphere(Vector3::new(0.0, 0.0, sz - head_r), head_r, c),
                 ]
             }
             Class::Bin => vec![cylinder(0.0, 0.0, 0.0, small * 0.5, sz, c)],
@@ -469,8 +473,8 @@ impl SceneObject {
                 }
                 for z in [sz * 0.45, sz * 0.92] {
                     parts.push(cuboid(
-                        DVec3::new(0.0, 0.0, z),
-                        DVec3::new(sx, sy.min(0.05), 0.06),
+                        Vector3::new(0.0, 0.0, z),
+                        Vector3::new(sx, sy.min(0.05), 0.06),
                         c,
                     ));
                 }
@@ -480,18 +484,18 @@ impl SceneObject {
                 let wheel = (sz * 0.62).min(sx * 0.4);
                 vec![
                     cuboid(
-                        DVec3::new(sx * 0.5 - wheel * 0.5, 0.0, wheel * 0.5),
-                        DVec3::new(wheel, 0.04, wheel),
+                        Vector3::new(sx * 0.5 - wheel * 0.5, 0.0, wheel * 0.5),
+                        Vector3::new(wheel, 0.04, wheel),
                         [30, 30, 30],
                     ),
                     cuboid(
-                        DVec3::new(-sx * 0.5 + wheel * 0.5, 0.0, wheel * 0.5),
-                        DVec3::new(wheel, 0.04, wheel),
+                        Vector3::new(-sx * 0.5 + wheel * 0.5, 0.0, wheel * 0.5),
+                        Vector3::new(wheel, 0.04, wheel),
                         [30, 30, 30],
                     ),
                     cuboid(
-                        DVec3::new(0.0, 0.0, wheel * 0.85),
-                        DVec3::new(sx - wheel, 0.05, 0.05),
+                        Vector3::new(0.0, 0.0, wheel * 0.85),
+                        Vector3::new(sx - wheel, 0.05, 0.05),
                         c,
                     ),
                     cylinder(
@@ -503,8 +507,8 @@ impl SceneObject {
                         c,
                     ),
                     cuboid(
-                        DVec3::new(sx * 0.5 - wheel * 0.5, 0.0, sz - 0.02),
-                        DVec3::new(0.04, sy, 0.04),
+                        Vector3::new(sx * 0.5 - wheel * 0.5, 0.0, sz - 0.02),
+                        Vector3::new(0.04, sy, 0.04),
                         c,
                     ),
                 ]
@@ -513,7 +517,7 @@ impl SceneObject {
                 let head_r = 0.11f64.min(sz * 0.08);
                 vec![
                     cylinder(0.0, 0.0, 0.0, small * 0.5, (sz - 2.0 * head_r).max(0.01), c),
-                    sphere(DVec3::new(0.0, 0.0, sz - head_r), head_r, [224, 172, 140]),
+                    sphere(Vector3::new(0.0, 0.0, sz - head_r), head_r, [224, 172, 140]),
                 ]
             }
         }
@@ -521,15 +525,15 @@ impl SceneObject {
 
     /// Where the object's base centre is and which way it faces at `t_s`
     /// seconds of scene time (static objects: always their position).
-    pub fn pose_at(&self, t_s: f64) -> (DVec3, f64) {
-        let base = DVec3::from_array(self.position_m);
+    pub fn pose_at(&self, t_s: f64) -> (Vector3<f64>, f64) {
+        let base = Vector3::from(self.position_m);
         let yaw = self.yaw_deg.to_radians();
         let Some(motion) = &self.motion else {
             return (base, yaw);
         };
-        let mut points = vec![DVec2::new(base.x, base.y)];
-        points.extend(motion.waypoints_m.iter().map(|p| DVec2::from_array(*p)));
-        let lengths: Vec<f64> = points.windows(2).map(|w| (w[1] - w[0]).length()).collect();
+        let mut points = vec![Vector2::new(base.x, base.y)];
+        points.extend(motion.waypoints_m.iter().map(|p| Vector2::from(*p)));
+        let lengths: Vec<f64> = points.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
         let total: f64 = lengths.iter().sum();
         if total <= 0.0 || motion.speed_mps <= 0.0 || !t_s.is_finite() {
             return (base, yaw);
@@ -547,12 +551,12 @@ impl SceneObject {
                 let f = if *len > 0.0 { (s / len).min(1.0) } else { 0.0 };
                 let p = a + (b - a) * f;
                 let dir = if forward { b - a } else { a - b };
-                let heading = if dir.length_squared() > 0.0 {
+                let heading = if dir.norm_squared() > 0.0 {
                     dir.y.atan2(dir.x)
                 } else {
                     yaw
                 };
-                return (DVec3::new(p.x, p.y, base.z), heading);
+                return (Vector3::new(p.x, p.y, base.z), heading);
             }
             s -= len;
         }
@@ -565,7 +569,7 @@ impl SceneObject {
         self.parts()
             .into_iter()
             .map(|p| Part {
-                primitive: p.primitive.placed(DVec3::ZERO, yaw, base),
+                primitive: p.primitive.placed(Vector3::zeros(), yaw, base),
                 color: p.color,
             })
             .collect()
@@ -583,9 +587,9 @@ impl SceneObject {
 
     /// A point of the object's footprint rotated into the world (helper for
     /// the generator's layouts).
-    pub fn local_to_world_xy(&self, local: DVec2) -> DVec2 {
-        let p = rotate_z(local.extend(0.0), self.yaw_deg.to_radians());
-        DVec2::new(self.position_m[0] + p.x, self.position_m[1] + p.y)
+    pub fn local_to_world_xy(&self, local: Vector2<f64>) -> Vector2<f64> {
+        let p = rotate_z(local.push(0.0), self.yaw_deg.to_radians());
+        Vector2::new(self.position_m[0] + p.x, self.position_m[1] + p.y)
     }
 }
 

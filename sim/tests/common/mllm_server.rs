@@ -12,7 +12,7 @@ use fly0_sim::mllm::calibrate::truth_box;
 use fly0_sim::mllm::image::encode_jpeg;
 use fly0_sim::scene::{object_id, Class, Scene, SceneKind, SceneObject};
 use fly0_sim::trace::Tracer;
-use glam::DVec3;
+use nalgebra::Vector3;
 
 /// The default profile's model name.
 pub const MODEL: &str = "Qwen/Qwen2.5-VL-32B-Instruct";
@@ -83,7 +83,7 @@ pub fn frame() -> (Vec<u8>, [f64; 4]) {
         ],
     };
     let tracer = Tracer::new(&scene);
-    let body = Pose::from_position_yaw(DVec3::new(0.0, 0.0, 2.0), 0.0).unwrap();
+    let body = Pose::from_position_yaw(Vector3::new(0.0, 0.0, 2.0), 0.0).unwrap();
     let camera = CameraConfig {
         threads: 2,
         ..CameraConfig::default()
