@@ -6,7 +6,9 @@
 //!
 //! Rays are `origin + t · direction` with a unit direction, so `t` is the
 //! range in metres. A ray that starts inside a primitive hits it at `t = 0`
-//! (solid primitives, as parry's `solid = true`).
+//! (solid primitives, as parry's `solid = true`); one that starts on its
+//! surface and leaves it does not hit it (a camera resting on a road's top
+//! face sees the sky), whatever the last bit of the origin's height.
 
 use fly0_edge::geometry::Componentwise;
 use nalgebra::Vector3;
@@ -239,7 +241,8 @@ pub fn ray_box_turned(
         }
         exit = exit.min(t2);
     }
-    if enter > exit || exit < 0.0 || enter > t_max {
+    // exit = 0: the ray starts on the surface and leaves; it never enters.
+    if enter > exit || exit <= 0.0 || enter > t_max {
         return None;
     }
     if enter < 0.0 {
@@ -295,7 +298,8 @@ fn ray_cylinder(
     };
     let enter = side_in.max(cap_in);
     let exit = side_out.min(cap_out);
-    if enter > exit || exit < 0.0 || enter > t_max {
+    // exit = 0: the ray starts on the surface and leaves; it never enters.
+    if enter > exit || exit <= 0.0 || enter > t_max {
         return None;
     }
     if enter < 0.0 {
@@ -332,7 +336,7 @@ fn ray_sphere(
     let sq = disc.sqrt();
     let t0 = -b - sq;
     let t1 = -b + sq;
-    if t1 < 0.0 || t0 > t_max {
+    if t1 <= 0.0 || t0 > t_max {
         return None;
     }
     if t0 < 0.0 {
@@ -369,6 +373,30 @@ mod tests {
         assert!(b
             .ray_hit(Vector3::new(0.0, 3.0, 1.0), Vector3::x(), 100.0)
             .is_none());
+    }
+
+    #[test]
+    fn a_ray_leaving_a_face_it_starts_on_misses_and_one_entering_hits_at_zero() {
+        // A road slab 0.05 m thick; the origin exactly on its top face.
+        let road = Primitive::Box {
+            center: Vector3::new(0.0, 0.0, 0.025),
+            half_extents: Vector3::new(60.0, 4.0, 0.025),
+            yaw_rad: 0.0,
+        };
+        let on_top = Vector3::new(0.0, 0.1, 0.05);
+        let up = Vector3::new(0.0, 0.6, 0.8);
+        assert!(road.ray_hit(on_top, up, 100.0).is_none());
+        let down = Vector3::new(0.0, 0.6, -0.8);
+        assert_eq!(road.ray_hit(on_top, down, 100.0).map(|h| h.t), Some(0.0));
+        let ball = Primitive::Sphere {
+            center: Vector3::zeros(),
+            radius: 1.0,
+        };
+        assert!(ball.ray_hit(Vector3::x(), Vector3::x(), 10.0).is_none());
+        assert_eq!(
+            ball.ray_hit(Vector3::x(), -Vector3::x(), 10.0).map(|h| h.t),
+            Some(0.0)
+        );
     }
 
     #[test]

@@ -124,7 +124,8 @@ fn slab(o: [f64; 3], inv: [f64; 3], h: [f64; 3], t_max: f64) -> Option<(f64, usi
     let (n0, n1, n2) = (a0.min(b0), a1.min(b1), a2.min(b2));
     let far = a0.max(b0).min(a1.max(b1)).min(a2.max(b2));
     let near = n0.max(n1).max(n2);
-    if !(near <= far && far >= 0.0 && near <= t_max) {
+    // far = 0: the ray starts on a face and leaves (see crate::geometry).
+    if !(near <= far && far > 0.0 && near <= t_max) {
         return None;
     }
     let axis = if near == n0 {
