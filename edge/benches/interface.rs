@@ -4,12 +4,13 @@
 //! of individually timed updates, since the target is a P95.
 
 use criterion::{BatchSize, Criterion};
-use fly0_edge::camera::{forward_camera_mount, GroundingFraming, Intrinsics};
+use fly0_edge::camera::{forward_camera_mount, GroundingFraming};
 use fly0_edge::config::CoreConfig;
 use fly0_edge::geometry::Pose;
 use fly0_edge::interface::InterfaceCore;
 use fly0_edge::lift::{roi_statistics, Capture, DepthFrame, LiftConfig, PixelRect, RoiScratch};
 use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
+use fly0_edge::test_support::intrinsics_896;
 use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::{Grounding, ImageSize, Relation};
 use nalgebra::{UnitQuaternion, Vector3};
@@ -112,14 +113,7 @@ fn slab(min: Vector3<f64>, max: Vector3<f64>, origin: Vector3<f64>, dir: Vector3
 fn capture(depth: &DepthFrame) -> Capture<'_> {
     Capture {
         depth,
-        intrinsics: Intrinsics {
-            fx: 448.0,
-            fy: 448.0,
-            cx: 448.0,
-            cy: 448.0,
-            width: W,
-            height: W,
-        },
+        intrinsics: intrinsics_896(),
         framing: GroundingFraming::new(ImageSize {
             width: W,
             height: W,

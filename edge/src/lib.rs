@@ -41,6 +41,10 @@ pub mod replay;
 pub mod px4;
 pub mod recorder;
 
+// Fixtures of this crate's types for tests (not part of the shipped API).
+#[cfg(any(test, feature = "test-support"))]
+pub mod test_support;
+
 // The `fly0-edge` service (feature `service`, on by default): the flight
 // loop over zenoh, UDP or serial, the clock and signals.
 #[cfg(feature = "service")]

@@ -5,7 +5,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed unwrap is a failed test
 
-use fly0_edge::camera::{forward_camera_mount, GroundingFraming, Intrinsics};
+use fly0_edge::camera::{forward_camera_mount, GroundingFraming};
 use fly0_edge::clause::Instruction;
 use fly0_edge::config::CoreConfig;
 use fly0_edge::geometry::Pose;
@@ -13,6 +13,7 @@ use fly0_edge::interface::InterfaceCore;
 use fly0_edge::lift::{Capture, DepthFrame};
 use fly0_edge::mission::{AnchorInput, Mission, Mode, StepInput, StepOutput, TrajectoryRequest};
 use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
+use fly0_edge::test_support::intrinsics_896;
 use fly0_edge::time::{secs, Nanos};
 use fly0_proto::cloud_to_edge::{Outcome, RejectionReason};
 use fly0_proto::{Grounding, ImageSize, Relation};
@@ -56,14 +57,7 @@ fn map() -> OccupancyMap {
 fn capture(depth: &DepthFrame, stamp: Nanos) -> Capture<'_> {
     Capture {
         depth,
-        intrinsics: Intrinsics {
-            fx: 448.0,
-            fy: 448.0,
-            cx: 448.0,
-            cy: 448.0,
-            width: W,
-            height: W,
-        },
+        intrinsics: intrinsics_896(),
         framing: GroundingFraming::new(ImageSize {
             width: W,
             height: W,

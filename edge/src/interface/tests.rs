@@ -1,10 +1,11 @@
 use super::*;
 use crate::camera::forward_camera_mount;
-use crate::camera::{GroundingFraming, Intrinsics};
+use crate::camera::GroundingFraming;
 use crate::config::CoreConfig;
 use crate::geometry::Pose;
 use crate::lift::DepthFrame;
 use crate::occupancy::{OccupancyConfig, OccupancyMap, VoxelState};
+use crate::test_support::intrinsics_896;
 use fly0_proto::ImageSize;
 use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
@@ -75,17 +76,6 @@ fn car() -> Block {
     }
 }
 
-fn intrinsics() -> Intrinsics {
-    Intrinsics {
-        fx: 448.0,
-        fy: 448.0,
-        cx: 448.0,
-        cy: 448.0,
-        width: W,
-        height: W,
-    }
-}
-
 /// Forward-looking camera at the body origin.
 fn body_from_camera() -> Pose {
     forward_camera_mount(Vector3::zeros()).unwrap()
@@ -98,7 +88,7 @@ fn plane(depth_m: f32) -> DepthFrame {
 fn capture<'a>(depth: &'a DepthFrame, stamp: Nanos) -> Capture<'a> {
     Capture {
         depth,
-        intrinsics: intrinsics(),
+        intrinsics: intrinsics_896(),
         framing: GroundingFraming::new(ImageSize {
             width: W,
             height: W,

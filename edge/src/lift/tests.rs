@@ -1,5 +1,6 @@
 use super::*;
 use crate::camera::forward_camera_mount;
+use crate::test_support::intrinsics_896;
 use fly0_proto::{ImageSize, Relation};
 use std::f64::consts::FRAC_PI_2;
 
@@ -7,18 +8,6 @@ const W: u32 = 896;
 
 /// The depth histogram's resolution near 10 m (a bin is 2^-13 of the depth), with margin.
 const DEPTH_BIN_TOLERANCE_M: f64 = 2e-3;
-
-fn intrinsics() -> Intrinsics {
-    // 90° horizontal field of view on the 896 px image.
-    Intrinsics {
-        fx: 448.0,
-        fy: 448.0,
-        cx: 448.0,
-        cy: 448.0,
-        width: W,
-        height: W,
-    }
-}
 
 /// Camera looking along body +x: optical z = body x, optical x = body −y,
 /// optical y = body −z; mounted 0.1 m ahead of the body origin.
@@ -33,7 +22,7 @@ fn plane(depth_m: f32) -> DepthFrame {
 fn capture<'a>(depth: &'a DepthFrame, world_from_body: Pose) -> Capture<'a> {
     Capture {
         depth,
-        intrinsics: intrinsics(),
+        intrinsics: intrinsics_896(),
         framing: GroundingFraming::new(ImageSize {
             width: W,
             height: W,

@@ -1,7 +1,7 @@
 use super::*;
-use crate::camera::Intrinsics;
 use crate::lift::DepthFrame;
 use crate::px4::PositionSubMode;
+use crate::test_support::intrinsics_896;
 use fly0_proto::cloud_to_edge::{Outcome, RejectionReason, Timings};
 use fly0_proto::{Grounding, ImageSize, Relation};
 use nalgebra::Vector3;
@@ -55,14 +55,7 @@ fn frame(position: Vector3<f64>, stamp: Nanos, depth_m: f32) -> CameraFrame {
         stamp,
         rgb: vec![90; (W * W * 3) as usize],
         depth: DepthFrame::new(W, W, vec![depth_m; (W * W) as usize]).unwrap(),
-        intrinsics: Intrinsics {
-            fx: 448.0,
-            fy: 448.0,
-            cx: 448.0,
-            cy: 448.0,
-            width: W,
-            height: W,
-        },
+        intrinsics: intrinsics_896(),
         world_from_body: Pose::from_position_yaw(position, 0.0).unwrap(),
     }
 }
