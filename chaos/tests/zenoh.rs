@@ -11,11 +11,7 @@ use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use common::*;
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().port()
-}
+use fly0_tests::free_tcp_port;
 
 fn base_config(mode: &str) -> zenoh::Config {
     let mut c = zenoh::Config::default();
@@ -85,7 +81,7 @@ async fn recv(sub: &Sub, wait: Duration) -> Option<String> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn zenoh_pubsub_and_query_through_faults() {
     let s = server(61).await;
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let listen = s
         .proxy("zenoh", SocketAddr::from(([127, 0, 0, 1], port)), false)
         .await;

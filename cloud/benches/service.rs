@@ -27,6 +27,7 @@ use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::edge_to_cloud::{GroundingQuery, QueryRequest};
 use fly0_proto::jpeg::header_only_jpeg_for_tests;
 use fly0_proto::keys::KeyId;
+use fly0_tests::free_tcp_port;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpListener;
 
@@ -119,11 +120,6 @@ fn query(request_id: u64) -> GroundingQuery {
     .unwrap()
 }
 
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().port()
-}
-
 fn rss_kib() -> u64 {
     std::fs::read_to_string("/proc/self/statm")
         .ok()
@@ -147,7 +143,7 @@ struct Setup {
 
 async fn setup() -> Setup {
     let url = zero_latency_endpoint().await;
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let mut config = Config::default();
     config.mllm.url = url;
     config.mllm.model = "Qwen/Qwen2.5-VL-7B-Instruct".into();

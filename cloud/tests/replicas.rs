@@ -23,6 +23,7 @@ use fly0_cloud::{Grounder, Metrics, Service};
 use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::keys::{self, KeyId};
+use fly0_tests::free_tcp_port;
 
 /// zenoh's timeout of the tests' gets.
 const GET: Duration = Duration::from_secs(3);
@@ -40,7 +41,7 @@ fn replica_config(url: &str, replica: &str, port: u16) -> Config {
 async fn queries_spread_over_two_replicas_each_answered_once_and_survive_a_loss() {
     let model_a = Fixture::start(vec![Script::ok(vllm_ok(VALID))]).await;
     let model_b = Fixture::start(vec![Script::ok(vllm_ok(VALID))]).await;
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let router = within!(T, zenoh::open(zenoh_config("router", port))).unwrap();
     let start = |url: String, name: &'static str| async move {
         let config = replica_config(&url, name, port);

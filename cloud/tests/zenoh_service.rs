@@ -15,11 +15,7 @@ use fly0_cloud::service::{ask, Service};
 use fly0_cloud::{Grounder, Metrics};
 use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, RejectionReason};
 use fly0_proto::keys::KeyId;
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().port()
-}
+use fly0_tests::free_tcp_port;
 
 fn service_config(url: &str, port: u16) -> Config {
     let mut c = config(url, "Qwen/Qwen2.5-VL-7B-Instruct");
@@ -70,7 +66,7 @@ async fn ask_until_answered(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_zenoh_query_gets_a_validated_reply() {
     let server = Fixture::start(vec![Script::ok(vllm_ok(VALID))]).await;
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let config = service_config(&server.url(), port);
     let grounder = Arc::new(Grounder::new(&config, None, Arc::new(Metrics::default())).unwrap());
     let service = within!(T, Service::open(&config, grounder.clone())).unwrap();
@@ -138,7 +134,7 @@ async fn a_zenoh_query_gets_a_validated_reply() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_full_service_answers_overloaded_at_once() {
     let server = Fixture::start(vec![Script::Hang]).await;
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let mut config = service_config(&server.url(), port);
     config.service.max_concurrency = 1;
     config.service.queue_capacity = 0;

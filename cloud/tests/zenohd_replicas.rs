@@ -26,6 +26,7 @@ use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::keys::{self, KeyId};
 use fly0_proto::routing;
+use fly0_tests::{free_tcp_port, wait_until_async};
 use tokio::process::{Child, Command};
 
 /// The router binary: `FLY0_ZENOHD`, or where `./ci.sh` installs it.
@@ -76,14 +77,12 @@ fn start_replica(name: &str, model_url: &str, router_port: u16) -> Child {
 }
 
 async fn wait_for_port(port: u16) {
-    let t = Instant::now();
-    while tokio::net::TcpStream::connect(("127.0.0.1", port))
-        .await
-        .is_err()
-    {
-        assert!(t.elapsed() < T, "zenohd is not listening on {port}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    let what = format!("zenohd to listen on 127.0.0.1:{port}");
+    wait_until_async(&what, T, Duration::from_millis(20), || {
+        tokio::net::TcpStream::connect(("127.0.0.1", port))
+    })
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
 }
 
 /// One query of the run: where it was sent and which replicas answered.
@@ -107,9 +106,9 @@ async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
     script_a.push(Script::Hang);
     let model_a = Fixture::start(script_a).await;
     let model_b = Fixture::start(vec![Script::ok(vllm_ok(VALID))]).await;
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let mut router = start_router(port);
-    within!(T, wait_for_port(port));
+    wait_for_port(port).await;
     let mut a = start_replica("cloud-a", &model_a.url(), port);
     let mut b = start_replica("cloud-b", &model_b.url(), port);
 

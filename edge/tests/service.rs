@@ -23,7 +23,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::process::{ChildStdin, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, Timings};
@@ -31,62 +31,16 @@ use fly0_proto::edge_to_cloud::GroundingQuery;
 use fly0_proto::keys::{self, KeyId, Sensor};
 use fly0_proto::sensors::{BodyPose, CameraMessage, LidarMessage, PinholeK, PoseMessage};
 use fly0_proto::{Grounding, ImageSize, Relation};
+use fly0_tests::{free_tcp_port, within, ChildGuard};
 use serde_json::Value;
 
 /// Upper bound of any single wait.
 const T: Duration = Duration::from_secs(30);
 
-macro_rules! within {
-    ($d:expr, $f:expr) => {
-        tokio::time::timeout($d, $f)
-            .await
-            .unwrap_or_else(|_| panic!("timed out after {:?}: {}", $d, stringify!($f)))
-    };
-}
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().port()
-}
-
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("fly0-edge-service-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir
-}
-
-/// A child process killed on drop whatever happens.
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl Killed {
-    fn sigterm(&self) {
-        let status = Command::new("kill")
-            .args(["-TERM", &self.0.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(status.success());
-    }
-
-    fn wait_exit(&mut self, timeout: Duration) -> ExitStatus {
-        let start = Instant::now();
-        loop {
-            if let Some(status) = self.0.try_wait().unwrap() {
-                return status;
-            }
-            assert!(
-                start.elapsed() < timeout,
-                "fly0-edge did not exit within {timeout:?}"
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
 }
 
 /// The test's zenoh peer, listening for the edge to connect.
@@ -101,8 +55,9 @@ async fn listener(port: u16) -> zenoh::Session {
     within!(T, zenoh::open(c)).unwrap()
 }
 
-fn edge(port: u16, uav: &str, config: &PathBuf, extra: &[&str]) -> Killed {
-    let child = Command::new(env!("CARGO_BIN_EXE_fly0-edge"))
+fn edge(port: u16, uav: &str, config: &PathBuf, extra: &[&str]) -> ChildGuard {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fly0-edge"));
+    command
         .args(["run", "--config"])
         .arg(config)
         .args([
@@ -113,10 +68,8 @@ fn edge(port: u16, uav: &str, config: &PathBuf, extra: &[&str]) -> Killed {
         ])
         .args(extra)
         .env("RUST_LOG", "info,zenoh=warn")
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
-    Killed(child)
+        .stdin(Stdio::null());
+    ChildGuard::spawn("fly0-edge", &mut command).unwrap()
 }
 
 /// The pose every message carries: 5 m east, 10 m north, 3 m up (where the
@@ -238,7 +191,7 @@ fn config_file(dir: &std::path::Path, text: &str) -> PathBuf {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sensors_missions_status_and_sigterm() {
     let dir = scratch("idle");
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let session = listener(port).await;
     let uav = KeyId::new("uav-idle").unwrap();
     let statuses = within!(T, session.declare_subscriber(keys::status(&uav))).unwrap();
@@ -342,12 +295,13 @@ async fn sensors_missions_status_and_sigterm() {
         "no query without a vehicle"
     );
 
-    child.sigterm();
-    let status = child.wait_exit(T);
+    child.sigterm().unwrap();
+    let status = child.wait_exit(T).unwrap();
     assert_eq!(
         status.code(),
         Some(0),
-        "SIGTERM with nothing flying exits 0"
+        "SIGTERM with nothing flying exits 0; fly0-edge's stderr ended with:\n{}",
+        child.stderr()
     );
     let bytes = std::fs::read(&mcap).unwrap();
     let magic = b"\x89MCAP0\r\n";
@@ -370,9 +324,10 @@ fn python() -> String {
 }
 
 /// The scripted PX4 (`px4_vehicle.py --listen`) and its port.
-fn vehicle() -> (Killed, ChildStdin, u16) {
+fn vehicle() -> (ChildGuard, ChildStdin, u16) {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/px4_vehicle.py");
-    let mut child = Command::new(python())
+    let mut command = Command::new(python());
+    command
         .args([
             script,
             "--scenario",
@@ -382,12 +337,10 @@ fn vehicle() -> (Killed, ChildStdin, u16) {
             "90",
         ])
         .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let stdin = child.stdin.take().unwrap();
-    let stdout = child.stdout.take().unwrap();
+        .stdout(Stdio::piped());
+    let mut child = ChildGuard::spawn("px4_vehicle.py", &mut command).unwrap();
+    let stdin = child.child_mut().stdin.take().unwrap();
+    let stdout = child.child_mut().stdout.take().unwrap();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let mut reader = BufReader::new(stdout);
@@ -397,20 +350,25 @@ fn vehicle() -> (Killed, ChildStdin, u16) {
         // Keep reading: the script prints its report when it stops.
         let _ = std::io::copy(&mut reader, &mut std::io::sink());
     });
-    let line = rx.recv_timeout(T).expect("vehicle script printed no port");
+    let line = rx.recv_timeout(T).unwrap_or_else(|_| {
+        panic!(
+            "vehicle script printed no port; stderr:\n{}",
+            child.stderr()
+        )
+    });
     let port = line
         .trim()
         .strip_prefix("PORT ")
         .and_then(|p| p.parse().ok())
         .unwrap_or_else(|| panic!("unexpected first line {line:?}"));
-    (Killed(child), stdin, port)
+    (child, stdin, port)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
     let dir = scratch("flying");
     let (_vehicle, _vehicle_stdin, mav_port) = vehicle();
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let session = listener(port).await;
     let uav = KeyId::new("uav-fly").unwrap();
     let statuses = within!(T, session.declare_subscriber(keys::status(&uav))).unwrap();
@@ -535,12 +493,13 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
     assert_eq!(s["vehicle"]["mode"], "Offboard");
     assert_eq!(s["link"], "up");
 
-    child.sigterm();
-    let status = child.wait_exit(T);
+    child.sigterm().unwrap();
+    let status = child.wait_exit(T).unwrap();
     assert_eq!(
         status.code(),
         Some(0),
-        "SIGTERM: PX4 acknowledged the hold, exit 0"
+        "SIGTERM: PX4 acknowledged the hold, exit 0; fly0-edge's stderr ended with:\n{}",
+        child.stderr()
     );
 
     // The recorded update replays to the same decision.

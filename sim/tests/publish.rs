@@ -12,7 +12,7 @@
 #![allow(clippy::unwrap_used, missing_docs)]
 
 use std::net::{SocketAddr, UdpSocket};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use fly0_cloud::config::ZenohConfig;
@@ -28,6 +28,7 @@ use fly0_sim::realtime::{run_with_sink, RealtimeOptions, SensorSink};
 use fly0_sim::scene::generate::generate;
 use fly0_sim::scene::SceneKind;
 use fly0_sim::world::{StepOutput, World, WorldConfig};
+use fly0_tests::{free_tcp_port, ChildGuard};
 use nalgebra::Vector3;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
@@ -35,11 +36,6 @@ use zenoh::sample::Sample;
 use zenoh::Wait;
 
 const T: Duration = Duration::from_secs(30);
-
-fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().port()
-}
 
 fn listener(port: u16) -> zenoh::Session {
     let z = ZenohConfig {
@@ -139,7 +135,7 @@ fn small_world() -> World {
 
 #[test]
 fn realtime_loop_publishes_frames_scans_and_vio_with_the_estimated_pose() {
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let session = listener(port);
     let uav = KeyId::new("sim-pub").unwrap();
     let camera = subscribe(&session, &uav, Sensor::Camera);
@@ -254,18 +250,9 @@ fn realtime_loop_publishes_frames_scans_and_vio_with_the_estimated_pose() {
     publisher.close();
 }
 
-struct Killed(Child);
-
-impl Drop for Killed {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 #[test]
 fn fly0_sim_world_publishes_its_sensors_on_zenoh() {
-    let port = free_port();
+    let port = free_tcp_port().unwrap();
     let session = listener(port);
     let uav = KeyId::new("sim-cli").unwrap();
     let camera = subscribe(&session, &uav, Sensor::Camera);
@@ -274,7 +261,8 @@ fn fly0_sim_world_publishes_its_sensors_on_zenoh() {
     // Absorbs the autopilot's datagrams (nobody flies it here).
     let sink = UdpSocket::bind("127.0.0.1:0").unwrap();
     let remote: SocketAddr = sink.local_addr().unwrap();
-    let child = Command::new(env!("CARGO_BIN_EXE_fly0-sim"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fly0-sim"));
+    command
         .args([
             "world",
             "--kind",
@@ -287,15 +275,18 @@ fn fly0_sim_world_publishes_its_sensors_on_zenoh() {
         .args(["--camera-hz", "1", "--listen", "127.0.0.1:0"])
         .args(["--remote", &remote.to_string(), "--uav", uav.as_str()])
         .args(["--zenoh-connect", &format!("tcp/127.0.0.1:{port}")])
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut child = Killed(child);
+        .stdout(Stdio::piped());
+    let mut child = ChildGuard::spawn("fly0-sim world", &mut command).unwrap();
     let deadline = Instant::now() + Duration::from_secs(60);
     let frame = take(&camera, 1, deadline);
     let scan = take(&lidar, 1, deadline);
     let pose = take(&vio, 1, deadline);
-    assert_eq!(frame.len(), 1, "no camera frame from fly0-sim world");
+    assert_eq!(
+        frame.len(),
+        1,
+        "no camera frame from fly0-sim world; its stderr:\n{}",
+        child.stderr()
+    );
     let m = CameraMessage::decode(&frame[0]).unwrap();
     let k = CameraConfig::default().intrinsics;
     assert_eq!((m.width, m.height), (k.width, k.height));
@@ -307,19 +298,11 @@ fn fly0_sim_world_publishes_its_sensors_on_zenoh() {
     assert_eq!(pose.len(), 1, "no VIO pose from fly0-sim world");
     PoseMessage::decode(&pose[0]).unwrap();
 
-    let start = Instant::now();
-    let status = loop {
-        if let Some(status) = child.0.try_wait().unwrap() {
-            break status;
-        }
-        assert!(
-            start.elapsed() < T,
-            "fly0-sim world did not stop after --duration-s"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert!(status.success());
+    // It stops by itself after --duration-s.
+    let status = child.wait_exit(T).unwrap();
+    assert!(status.success(), "{status}; stderr:\n{}", child.stderr());
     let mut out = String::new();
-    std::io::Read::read_to_string(child.0.stdout.as_mut().unwrap(), &mut out).unwrap();
+    let stdout = child.child_mut().stdout.as_mut().unwrap();
+    std::io::Read::read_to_string(stdout, &mut out).unwrap();
     assert!(out.contains("published"), "{out}");
 }

@@ -21,15 +21,8 @@ use tokio::net::{TcpListener, TcpStream};
 /// Upper bound of any single wait in a test.
 pub const T: Duration = Duration::from_secs(20);
 
-/// Await `f` for at most `d`, or fail the test.
-#[macro_export]
-macro_rules! within {
-    ($d:expr, $f:expr) => {
-        tokio::time::timeout($d, $f)
-            .await
-            .unwrap_or_else(|_| panic!("timed out after {:?}: {}", $d, stringify!($f)))
-    };
-}
+/// Await a future for at most a bound, or fail the test naming it.
+pub use fly0_tests::within;
 
 /// What the fixture does with one request.
 #[derive(Clone, Debug)]

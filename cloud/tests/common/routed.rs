@@ -2,20 +2,16 @@
 //! loopback, one query's every reply with the key it came back on, and a
 //! bounded wait for the replicas the edge sees alive.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use fly0_cloud::config::ZenohConfig;
 use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::cloud_to_edge::GroundingReply;
 use fly0_proto::keys::KeyId;
 
-use super::{query, T};
+use fly0_tests::wait_until_async;
 
-/// A free TCP port on loopback.
-pub fn free_port() -> u16 {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    l.local_addr().unwrap().port()
-}
+use super::{query, T};
 
 /// A session config: `router` listens on `port`, anything else connects to it.
 pub fn zenoh_config(mode: &str, port: u16) -> zenoh::Config {
@@ -76,9 +72,15 @@ pub async fn replies_on(edge: &zenoh::Session, key: &str, id: u64, timeout: Dura
 /// Waits (bounded) until the edge sees exactly `want` alive.
 pub async fn wait_for_replicas(live: &LiveReplicas, want: &[&str]) {
     let want: Vec<KeyId> = want.iter().map(|r| KeyId::new(*r).unwrap()).collect();
-    let t = Instant::now();
-    while live.ids() != want {
-        assert!(t.elapsed() < T, "replicas {:?}, want {want:?}", live.ids());
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    let what = format!("the edge to see replicas {want:?}");
+    wait_until_async(&what, T, Duration::from_millis(20), || {
+        let seen = live.ids();
+        let done = seen == want;
+        async move {
+            done.then_some(())
+                .ok_or_else(|| format!("it sees {seen:?}"))
+        }
+    })
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
 }
