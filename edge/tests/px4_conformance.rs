@@ -11,7 +11,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
-use std::process::{Child, ChildStdin, Command as Process, Stdio};
+use std::process::{ChildStdin, Command as Process, Stdio};
 use std::sync::mpsc::{self, Receiver};
 use std::time::{Duration, Instant};
 
@@ -20,6 +20,7 @@ use fly0_edge::px4::{
     Px4Link, Sequence, SequenceFailure, SetpointError, SetpointField, StartOrder,
     SETPOINT_TYPE_MASK,
 };
+use fly0_tests::{wait_until, ChildGuard};
 use nalgebra::Vector3;
 use serde_json::Value;
 
@@ -58,7 +59,7 @@ enum Wiring {
 
 /// The pymavlink vehicle process; killed on drop whatever happens.
 struct Vehicle {
-    child: Child,
+    child: ChildGuard,
     stdin: Option<ChildStdin>,
     lines: Receiver<String>,
 }
@@ -74,13 +75,10 @@ impl Vehicle {
             Wiring::ConnectTo(addr) => process.args(["--connect", &addr.to_string()]),
             Wiring::Listen => process.arg("--listen"),
         };
-        let mut child = process
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
+        process.stdin(Stdio::piped()).stdout(Stdio::piped());
+        let mut child = ChildGuard::spawn("px4_vehicle.py", &mut process)
             .unwrap_or_else(|e| panic!("cannot start {} {script}: {e}", python()));
-        let stdout = child.stdout.take().expect("piped stdout");
+        let stdout = child.child_mut().stdout.take().expect("piped stdout");
         let (tx, lines) = mpsc::channel();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
@@ -89,7 +87,7 @@ impl Vehicle {
                 }
             }
         });
-        let stdin = child.stdin.take();
+        let stdin = child.child_mut().stdin.take();
         Vehicle {
             child,
             stdin,
@@ -98,9 +96,12 @@ impl Vehicle {
     }
 
     fn line(&self, timeout: Duration) -> String {
-        self.lines
-            .recv_timeout(timeout)
-            .unwrap_or_else(|e| panic!("no output from the vehicle script within {timeout:?}: {e}"))
+        self.lines.recv_timeout(timeout).unwrap_or_else(|e| {
+            panic!(
+                "no output from the vehicle script within {timeout:?}: {e}; its stderr:\n{}",
+                self.child.stderr()
+            )
+        })
     }
 
     /// The port the script listens on (`Wiring::Listen`).
@@ -117,22 +118,16 @@ impl Vehicle {
         let line = self.line(STEP);
         // Shown only when the test fails (or with --nocapture).
         eprintln!("vehicle report: {line}");
-        let deadline = Instant::now() + STEP;
-        while Instant::now() < deadline {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                assert!(status.success(), "vehicle script failed: {status}");
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(10));
+        // The report is what the test checks; a script still running after
+        // it (slow to exit) is killed on drop.
+        if let Ok(status) = self.child.wait_exit(STEP) {
+            assert!(
+                status.success(),
+                "vehicle script failed: {status}; its stderr:\n{}",
+                self.child.stderr()
+            );
         }
         serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad report {line:?}: {e}"))
-    }
-}
-
-impl Drop for Vehicle {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 
@@ -169,17 +164,6 @@ fn wait_for(
                 return event;
             }
         }
-    }
-}
-
-fn wait_until<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
-    let deadline = Instant::now() + timeout;
-    loop {
-        if let Some(value) = f() {
-            return value;
-        }
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(10));
     }
 }
 
@@ -297,7 +281,13 @@ fn accept_all_takeoff_offboard_rtl_land() {
 
     // Telemetry arrives in ENU: the script reports NED (10, 5, -3), velocity
     // (1, 2, -0.5), heading 0.3 rad east of north.
-    let state = wait_until(STEP, "a complete vehicle state", || link.vehicle_state());
+    let state = wait_until(
+        "a complete vehicle state",
+        STEP,
+        Duration::from_millis(10),
+        || link.vehicle_state(),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     assert!((state.position_enu - Vector3::new(5.0, 10.0, 3.0)).norm() < 1e-5);
     assert!((state.velocity_enu - Vector3::new(2.0, 1.0, 0.5)).norm() < 1e-5);
     let yaw = state.world_from_body.yaw_rad();

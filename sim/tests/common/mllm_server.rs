@@ -2,7 +2,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -12,6 +12,7 @@ use fly0_sim::mllm::calibrate::truth_box;
 use fly0_sim::mllm::image::encode_jpeg;
 use fly0_sim::scene::{object_id, Class, Scene, SceneKind, SceneObject};
 use fly0_sim::trace::Tracer;
+use fly0_tests::ChildGuard;
 use nalgebra::Vector3;
 
 /// The default profile's model name.
@@ -21,48 +22,44 @@ pub const WAIT: Duration = Duration::from_secs(20);
 
 /// The server child, killed on drop.
 pub struct Server {
-    child: Child,
+    // Held for its drop (kill and reap).
+    _child: ChildGuard,
     /// Where it listens.
     pub addr: SocketAddr,
 }
 
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
 /// Starts the server on a free port with `extra` flags.
 pub fn start(extra: &[&str]) -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fly0-sim"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_fly0-sim"));
+    command
         .args(["mllm", "--listen", "127.0.0.1:0", "--latency-scale", "0"])
         .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("start fly0-sim mllm");
-    let stdout = child.stdout.take().expect("stdout");
+        .stdout(Stdio::piped());
+    let mut child = ChildGuard::spawn("fly0-sim mllm", &mut command).expect("start fly0-sim mllm");
+    let stdout = child.child_mut().stdout.take().expect("stdout");
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let mut line = String::new();
         let _ = BufReader::new(stdout).read_line(&mut line);
         let _ = tx.send(line);
     });
-    let line = match rx.recv_timeout(WAIT) {
-        Ok(line) => line,
-        Err(_) => {
-            let _ = child.kill();
-            panic!("the server printed no address within {WAIT:?}");
-        }
-    };
+    // On a panic the guard kills the server.
+    let line = rx.recv_timeout(WAIT).unwrap_or_else(|_| {
+        panic!(
+            "the server printed no address within {WAIT:?}; its stderr:\n{}",
+            child.stderr()
+        )
+    });
     let addr = line
         .split("http://")
         .nth(1)
         .and_then(|rest| rest.split('/').next())
         .and_then(|a| a.parse().ok())
         .unwrap_or_else(|| panic!("no address in {line:?}"));
-    Server { child, addr }
+    Server {
+        _child: child,
+        addr,
+    }
 }
 
 /// A red car 14 m ahead, seen from 2 m up: the JPEG and its instance box.
