@@ -20,7 +20,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, Criterion};
-use fly0_cloud::config::{Config, ZenohConfig};
+use fly0_cloud::config::{Config, ZenohSettings};
 use fly0_cloud::service::{ask, Service};
 use fly0_cloud::{Grounder, Metrics};
 use fly0_proto::cloud_to_edge::Outcome;
@@ -152,13 +152,7 @@ async fn setup() -> Setup {
     config.service.queue_capacity = 256;
     let grounder = Arc::new(Grounder::new(&config, None, Arc::new(Metrics::default())).unwrap());
     let service = Service::open(&config, grounder.clone()).await.unwrap();
-    let edge_config = ZenohConfig {
-        mode: "peer".into(),
-        connect: vec![format!("tcp/127.0.0.1:{port}")],
-        listen: Vec::new(),
-        multicast_scouting: false,
-        config_file: None,
-    };
+    let edge_config = ZenohSettings::peer_connecting_to(format!("tcp/127.0.0.1:{port}"));
     let edge = zenoh::open(edge_config.to_zenoh().unwrap()).await.unwrap();
     // Wait until routing is up.
     let uav = KeyId::new("uav-1").unwrap();

@@ -11,6 +11,7 @@
 //! | `FLY0_REPLICA` | `replica` |
 //! | `FLY0_ZENOH_CONNECT`, `FLY0_ZENOH_LISTEN` | `zenoh.connect`, `zenoh.listen` (comma-separated endpoints) |
 //! | `FLY0_ZENOH_MODE` | `zenoh.mode` |
+//! | `FLY0_ZENOH_MULTICAST_SCOUTING`, `FLY0_ZENOH_CONFIG_FILE`, `FLY0_ZENOH_LEASE_MS`, `FLY0_ZENOH_KEEP_ALIVE`, `FLY0_ZENOH_CONNECT_TIMEOUT_MS` | the same `zenoh.*` field ([`ZenohSettings::apply_env`]) |
 //! | `FLY0_OPS_LISTEN` | `ops.listen` |
 //!
 //! The API key is held in an [`ApiKey`], whose `Debug` and `Display` print
@@ -18,14 +19,18 @@
 //! every error detail.
 
 use std::fmt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 use fly0_proto::keys::KeyId;
 use serde::Deserialize;
 
 use crate::deadline::RetryPolicy;
-use crate::error::{Error, Result};
+use fly0_proto::config_error::{at_least, check, finite, non_empty, Rule};
+pub use fly0_proto::zenoh_settings::{ZenohMode, ZenohSettings};
+use fly0_proto::ConfigError;
+
+use crate::error::Result;
 use crate::json_mode::JsonModeSetting;
 use crate::profile::{ProfileSetting, QwenResize};
 
@@ -44,8 +49,10 @@ pub struct Config {
     pub retry: RetryConfig,
     /// Admission control.
     pub service: ServiceConfig,
-    /// The zenoh session.
-    pub zenoh: ZenohConfig,
+    /// The zenoh session: the settings every Fly0 process shares, with the
+    /// cloud's defaults ([`ZenohSettings::cloud_default`]: it listens on
+    /// loopback, so that an edge on the same host finds it).
+    pub zenoh: ZenohSettings,
     /// Health and metrics endpoint.
     pub ops: OpsConfig,
 }
@@ -57,7 +64,7 @@ impl Default for Config {
             mllm: MllmConfig::default(),
             retry: RetryConfig::default(),
             service: ServiceConfig::default(),
-            zenoh: ZenohConfig::default(),
+            zenoh: ZenohSettings::cloud_default(),
             ops: OpsConfig::default(),
         }
     }
@@ -190,69 +197,6 @@ impl Default for ServiceConfig {
     }
 }
 
-/// The zenoh session.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ZenohConfig {
-    /// `peer`, `client` or `router`.
-    pub mode: String,
-    /// Endpoints to connect to, e.g. `tcp/zenohd:7447`.
-    pub connect: Vec<String>,
-    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
-    pub listen: Vec<String>,
-    /// Multicast scouting (off: only the endpoints above).
-    pub multicast_scouting: bool,
-    /// A zenoh JSON5 config file to start from (the fields above are then
-    /// applied on top of it).
-    pub config_file: Option<PathBuf>,
-}
-
-impl Default for ZenohConfig {
-    fn default() -> Self {
-        ZenohConfig {
-            mode: "peer".to_owned(),
-            connect: Vec::new(),
-            listen: vec!["tcp/127.0.0.1:7447".to_owned()],
-            multicast_scouting: false,
-            config_file: None,
-        }
-    }
-}
-
-impl ZenohConfig {
-    /// The zenoh config.
-    pub fn to_zenoh(&self) -> Result<zenoh::Config> {
-        let mut config = match &self.config_file {
-            Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| Error::Config(format!("zenoh config {}: {e}", path.display())))?,
-            None => zenoh::Config::default(),
-        };
-        let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".to_owned());
-        let mode = serde_json::to_string(&self.mode).unwrap_or_default();
-        // A client opens sessions and accepts none, so the default listen
-        // endpoint (for peers) would only block the port for other replicas.
-        let listen: &[String] = if self.mode == "client" {
-            &[]
-        } else {
-            &self.listen
-        };
-        for (key, value) in [
-            ("mode", mode),
-            ("connect/endpoints", json(self.connect.as_slice())),
-            ("listen/endpoints", json(listen)),
-            (
-                "scouting/multicast/enabled",
-                self.multicast_scouting.to_string(),
-            ),
-        ] {
-            config
-                .insert_json5(key, &value)
-                .map_err(|e| Error::Config(format!("zenoh {key} = {value}: {e}")))?;
-        }
-        Ok(config)
-    }
-}
-
 /// Health and metrics endpoint.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -272,26 +216,35 @@ impl Default for OpsConfig {
 impl Config {
     /// Reads a TOML file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
-        Self::from_toml(&text).map_err(|e| Error::Config(format!("{}: {e}", path.display())))
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::read(path, &e))?;
+        Ok(Self::parse(&text, &path.display().to_string())?)
     }
 
     /// Parses TOML text.
     pub fn from_toml(text: &str) -> Result<Self> {
-        toml::from_str(text).map_err(|e| Error::Config(e.to_string()))
+        Ok(Self::parse(text, "config file")?)
+    }
+
+    fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let mut config: Config = toml::from_str(text).map_err(|e| ConfigError::parse(origin, e))?;
+        // A `[zenoh]` table fills what it omits from the shared defaults,
+        // which do not listen (the edge's); the cloud's default listen
+        // endpoint must survive a table that sets only, say, `connect`.
+        let table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::parse(origin, e))?;
+        let listen_given = table
+            .get("zenoh")
+            .and_then(|zenoh| zenoh.get("listen"))
+            .is_some();
+        if !listen_given {
+            config.zenoh.listen = ZenohSettings::cloud_default().listen;
+        }
+        Ok(config)
     }
 
     /// Applies the environment overrides, reading variables through `var`
-    /// (`std::env::var` in the binary, a map in tests).
-    pub fn apply_env(&mut self, var: impl Fn(&str) -> Option<String>) {
-        let list = |v: String| -> Vec<String> {
-            v.split(',')
-                .map(str::trim)
-                .filter(|s| !s.is_empty())
-                .map(str::to_owned)
-                .collect()
-        };
+    /// (`std::env::var` in the binary, a map in tests). A `FLY0_ZENOH_*`
+    /// variable that does not parse is an error naming its field.
+    pub fn apply_env(&mut self, var: impl Fn(&str) -> Option<String>) -> Result<(), ConfigError> {
         if let Some(v) = var("FLY0_MLLM_URL") {
             self.mllm.url = v;
         }
@@ -304,18 +257,10 @@ impl Config {
         if let Some(v) = var("FLY0_REPLICA") {
             self.replica = v;
         }
-        if let Some(v) = var("FLY0_ZENOH_MODE") {
-            self.zenoh.mode = v;
-        }
-        if let Some(v) = var("FLY0_ZENOH_CONNECT") {
-            self.zenoh.connect = list(v);
-        }
-        if let Some(v) = var("FLY0_ZENOH_LISTEN") {
-            self.zenoh.listen = list(v);
-        }
         if let Some(v) = var("FLY0_OPS_LISTEN") {
             self.ops.listen = v;
         }
+        self.zenoh.apply_env(var)
     }
 
     /// The API key from the variable named by `mllm.api_key_env`.
@@ -326,49 +271,59 @@ impl Config {
             .map(ApiKey::new)
     }
 
+    /// This replica's id as a key segment.
+    pub fn replica_id(&self) -> Result<KeyId, ConfigError> {
+        KeyId::new(self.replica.clone()).map_err(|e| {
+            ConfigError::invalid(
+                "replica",
+                format!("{:?}", self.replica),
+                Rule::Other(e.to_string().into()),
+            )
+        })
+    }
+
     /// Checks what serde cannot: a usable URL, a valid replica id, sane limits.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::Config(m));
-        KeyId::new(self.replica.clone())
-            .map_err(|e| Error::Config(format!("replica {:?}: {e}", self.replica)))?;
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.replica_id()?;
         let url = self.mllm.url.as_str();
-        if !(url.starts_with("http://") || url.starts_with("https://")) {
-            return bad(format!(
-                "mllm.url {url:?} must start with http:// or https://"
-            ));
-        }
-        if url.contains('?') || url.contains('#') {
-            return bad(format!(
-                "mllm.url {url:?} must not have a query or fragment"
-            ));
-        }
-        reqwest::Url::parse(&self.mllm.endpoint())
-            .map_err(|e| Error::Config(format!("mllm.url {url:?}: {e}")))?;
-        if self.mllm.model.trim().is_empty() {
-            return bad("mllm.model is empty".to_owned());
-        }
-        if self.mllm.max_tokens == 0 {
-            return bad("mllm.max_tokens must be at least 1".to_owned());
-        }
-        if self.mllm.qwen_min_pixels > self.mllm.qwen_max_pixels || self.mllm.qwen_max_pixels == 0 {
-            return bad("mllm.qwen_min_pixels must not exceed mllm.qwen_max_pixels".to_owned());
-        }
-        if self.retry.max_attempts == 0 {
-            return bad("retry.max_attempts must be at least 1".to_owned());
-        }
-        if !(self.retry.multiplier.is_finite() && self.retry.multiplier >= 1.0) {
-            return bad("retry.multiplier must be at least 1".to_owned());
-        }
-        if self.service.max_concurrency == 0 {
-            return bad("service.max_concurrency must be at least 1".to_owned());
-        }
-        if !matches!(self.zenoh.mode.as_str(), "peer" | "client" | "router") {
-            return bad(format!(
-                "zenoh.mode {:?} must be peer, client or router",
-                self.zenoh.mode
-            ));
-        }
-        Ok(())
+        let shown = format!("{url:?}");
+        check(
+            url.starts_with("http://") || url.starts_with("https://"),
+            "mllm.url",
+            &shown,
+            || Rule::Other("must start with http:// or https://".into()),
+        )?;
+        // `{url}/chat/completions` is appended: a query or fragment would
+        // swallow the path (and could redirect the call elsewhere).
+        check(
+            !(url.contains('?') || url.contains('#')),
+            "mllm.url",
+            &shown,
+            || Rule::Other("must not have a query or fragment".into()),
+        )?;
+        reqwest::Url::parse(&self.mllm.endpoint()).map_err(|e| {
+            ConfigError::invalid("mllm.url", &shown, Rule::Other(e.to_string().into()))
+        })?;
+        non_empty("mllm.model", &self.mllm.model)?;
+        at_least("mllm.max_tokens", self.mllm.max_tokens, 1)?;
+        at_least("mllm.qwen_max_pixels", self.mllm.qwen_max_pixels, 1)?;
+        check(
+            self.mllm.qwen_min_pixels <= self.mllm.qwen_max_pixels,
+            "mllm.qwen_min_pixels",
+            self.mllm.qwen_min_pixels,
+            || {
+                Rule::AtMost(format!(
+                    "mllm.qwen_max_pixels ({})",
+                    self.mllm.qwen_max_pixels
+                ))
+            },
+        )?;
+        at_least("retry.max_attempts", self.retry.max_attempts, 1)?;
+        // A shrinking backoff would retry faster after each failure.
+        finite("retry.multiplier", self.retry.multiplier)?;
+        at_least("retry.multiplier", self.retry.multiplier, 1.0)?;
+        at_least("service.max_concurrency", self.service.max_concurrency, 1)?;
+        self.zenoh.validate()
     }
 }
 
@@ -451,20 +406,56 @@ mod tests {
             Config::from_toml("api_key = \"sk\"").is_err(),
             "no key in files"
         );
+        let refused = |f: fn(&mut Config)| {
+            let mut c = Config::default();
+            f(&mut c);
+            let err = c.validate().unwrap_err();
+            (err.field().map(str::to_owned), err.rule().cloned())
+        };
+        let field = |f: fn(&mut Config)| refused(f).0;
+        let named = |name: &str| Some(name.to_owned());
+        assert_eq!(field(|c| c.mllm.url = "ftp://x".into()), named("mllm.url"));
+        assert_eq!(
+            field(|c| c.mllm.url = "http://x/v1?redirect=http://evil".into()),
+            named("mllm.url")
+        );
+        assert_eq!(field(|c| c.replica = "a/b".into()), named("replica"));
+        assert_eq!(
+            refused(|c| c.service.max_concurrency = 0),
+            (
+                named("service.max_concurrency"),
+                Some(Rule::AtLeast("1".into()))
+            )
+        );
+        assert_eq!(
+            refused(|c| c.mllm.model = " ".into()),
+            (named("mllm.model"), Some(Rule::NonEmpty))
+        );
+        assert_eq!(
+            field(|c| c.retry.multiplier = 0.5),
+            named("retry.multiplier")
+        );
+        assert_eq!(
+            field(|c| c.mllm.qwen_min_pixels = c.mllm.qwen_max_pixels + 1),
+            named("mllm.qwen_min_pixels")
+        );
+        assert_eq!(
+            field(|c| c.zenoh.lease_ms = Some(0)),
+            named("zenoh.lease_ms")
+        );
+        assert_eq!(
+            field(|c| {
+                c.zenoh.mode = ZenohMode::Client;
+                c.zenoh.connect.clear();
+            }),
+            named("zenoh.connect")
+        );
         let mut c = Config::default();
         c.mllm.url = "ftp://x".into();
-        assert!(c.validate().is_err());
-        let mut c = Config::default();
-        c.mllm.url = "http://x/v1?redirect=http://evil".into();
-        assert!(c.validate().is_err());
-        let c = Config {
-            replica: "a/b".into(),
-            ..Config::default()
-        };
-        assert!(c.validate().is_err());
-        let mut c = Config::default();
-        c.service.max_concurrency = 0;
-        assert!(c.validate().is_err());
+        assert_eq!(
+            c.validate().unwrap_err().to_string(),
+            "mllm.url = \"ftp://x\": must start with http:// or https://"
+        );
     }
 
     #[test]
@@ -474,13 +465,18 @@ mod tests {
             ("FLY0_MLLM_URL", "http://vllm:8000/v1/"),
             ("FLY0_MLLM_MODEL", "Qwen/Qwen3-VL-8B-Instruct"),
             ("FLY0_ZENOH_CONNECT", "tcp/zenohd:7447, tcp/backup:7447"),
+            ("FLY0_ZENOH_MODE", "router"),
             ("FLY0_REPLICA", "cloud-b"),
-        ]));
+        ]))
+        .unwrap();
+        assert_eq!(c.zenoh.mode, ZenohMode::Router);
         assert_eq!(c.mllm.endpoint(), "http://vllm:8000/v1/chat/completions");
         assert_eq!(c.mllm.model, "Qwen/Qwen3-VL-8B-Instruct");
         assert_eq!(c.zenoh.connect, ["tcp/zenohd:7447", "tcp/backup:7447"]);
         assert_eq!(c.replica, "cloud-b");
         c.validate().unwrap();
+        let err = c.apply_env(env(&[("FLY0_ZENOH_MODE", "hub")])).unwrap_err();
+        assert_eq!(err.field(), Some("zenoh.mode"));
     }
 
     #[test]
@@ -493,20 +489,30 @@ mod tests {
             .unwrap();
         assert_eq!(format!("{key:?} {key}"), "ApiKey(***) ***");
         assert_eq!(key.scrub("bad key sk-secret!"), "bad key ***!");
-        c.apply_env(env(&[("FLY0_MLLM_API_KEY_ENV", "OPENAI_API_KEY")]));
+        c.apply_env(env(&[("FLY0_MLLM_API_KEY_ENV", "OPENAI_API_KEY")]))
+            .unwrap();
         let key = c.api_key(env(&[("OPENAI_API_KEY", "sk-other")])).unwrap();
         assert_eq!(key.expose(), "sk-other");
         assert!(!format!("{c:?}").contains("sk-"));
     }
 
     #[test]
-    fn zenoh_config_is_built() {
-        let z = ZenohConfig {
-            connect: vec!["tcp/127.0.0.1:7447".into()],
-            listen: Vec::new(),
-            mode: "client".into(),
-            ..ZenohConfig::default()
-        };
-        z.to_zenoh().unwrap();
+    fn the_cloud_listens_by_default_even_under_a_partial_zenoh_table() {
+        let default = Config::default();
+        assert_eq!(default.zenoh, ZenohSettings::cloud_default());
+        let c = Config::from_toml("[zenoh]\nconnect = [\"tcp/zenohd:7447\"]\n").unwrap();
+        assert_eq!(
+            c.zenoh.listen,
+            [fly0_proto::zenoh_settings::CLOUD_DEFAULT_LISTEN]
+        );
+        let c =
+            Config::from_toml("[zenoh]\nconnect = [\"tcp/zenohd:7447\"]\nlisten = []\n").unwrap();
+        assert!(c.zenoh.listen.is_empty(), "an explicit empty list stays");
+        let c =
+            Config::from_toml("[zenoh]\nmode = \"client\"\nconnect = [\"tcp/r:7447\"]\n").unwrap();
+        c.validate().unwrap();
+        c.zenoh.to_zenoh().unwrap();
+        let err = Config::from_toml("[zenoh]\nmode = \"hub\"\n").unwrap_err();
+        assert!(err.to_string().contains("hub"), "{err}");
     }
 }

@@ -9,9 +9,10 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 /// Why the service (or a one-shot call) could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    /// The config file, an environment override or a flag is invalid.
+    /// The config file, an environment override or a flag is invalid: the
+    /// field, its value and the rule it breaks.
     #[error("invalid config: {0}")]
-    Config(String),
+    Config(#[from] fly0_proto::ConfigError),
     /// Reading a file or binding a socket failed.
     #[error("i/o error: {0}")]
     Io(#[from] std::io::Error),

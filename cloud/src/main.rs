@@ -73,7 +73,7 @@ struct ServeArgs {
     replica: Option<String>,
     /// Zenoh mode: peer, client or router.
     #[arg(long)]
-    mode: Option<String>,
+    mode: Option<fly0_cloud::config::ZenohMode>,
     /// Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447.
     #[arg(long)]
     listen: Vec<String>,
@@ -111,7 +111,7 @@ fn config(common: &Common) -> Result<Config> {
         Some(path) => Config::load(path)?,
         None => Config::default(),
     };
-    config.apply_env(|name| std::env::var(name).ok());
+    config.apply_env(|name| std::env::var(name).ok())?;
     if let Some(url) = &common.mllm_url {
         config.mllm.url.clone_from(url);
     }

@@ -5,6 +5,8 @@
 
 use std::time::Duration;
 
+use fly0_proto::config_error::Rule;
+use fly0_proto::ConfigError;
 use reqwest::header::{HeaderValue, AUTHORIZATION, CONTENT_TYPE, RETRY_AFTER};
 
 use crate::config::{ApiKey, MllmConfig};
@@ -77,8 +79,13 @@ impl std::fmt::Debug for MllmClient {
 impl MllmClient {
     /// A client for the configured endpoint.
     pub fn new(config: &MllmConfig, key: Option<ApiKey>) -> Result<Self> {
-        let url = reqwest::Url::parse(&config.endpoint())
-            .map_err(|e| Error::Config(format!("mllm.url: {e}")))?;
+        let url = reqwest::Url::parse(&config.endpoint()).map_err(|e| {
+            ConfigError::invalid(
+                "mllm.url",
+                format!("{:?}", config.url),
+                Rule::Other(e.to_string().into()),
+            )
+        })?;
         let mut builder = reqwest::Client::builder()
             .connect_timeout(Duration::from_millis(config.connect_timeout_ms))
             .redirect(reqwest::redirect::Policy::none())
@@ -94,7 +101,14 @@ impl MllmClient {
         let auth = match &key {
             Some(key) => {
                 let mut value = HeaderValue::from_str(&format!("Bearer {}", key.expose()))
-                    .map_err(|_| Error::Config("the API key is not a valid header value".into()))?;
+                    .map_err(|_| {
+                        // The value is the secret itself: never printed.
+                        ConfigError::invalid(
+                            "mllm.api_key_env",
+                            format!("${}", config.api_key_env),
+                            Rule::Other("must hold a key that is a valid HTTP header value".into()),
+                        )
+                    })?;
                 value.set_sensitive(true);
                 Some(value)
             }

@@ -77,8 +77,7 @@ fn zenoh_error(what: &str, e: impl std::fmt::Display) -> Error {
 impl Service {
     /// Opens a zenoh session from the config and starts serving on it.
     pub async fn open(config: &Config, grounder: Arc<Grounder>) -> Result<Self> {
-        let replica = KeyId::new(config.replica.clone())
-            .map_err(|e| Error::Config(format!("replica: {e}")))?;
+        let replica = config.replica_id()?;
         let session = zenoh::open(config.zenoh.to_zenoh()?)
             .await
             .map_err(|e| zenoh_error("opening the session", e))?;

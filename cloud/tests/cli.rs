@@ -122,7 +122,7 @@ async fn usage_errors_and_unreachable_servers_exit_2() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serve_answers_over_zenoh_reports_health_and_stops_on_sigterm() {
-    use fly0_cloud::config::ZenohConfig;
+    use fly0_cloud::config::ZenohSettings;
     use fly0_proto::keys::KeyId;
     use std::time::{Duration, Instant};
 
@@ -174,13 +174,7 @@ async fn serve_answers_over_zenoh_reports_health_and_stops_on_sigterm() {
     assert_eq!(body["coordinates"], "norm1000");
 
     // A query over zenoh.
-    let edge_config = ZenohConfig {
-        mode: "peer".into(),
-        connect: vec![format!("tcp/127.0.0.1:{zenoh_port}")],
-        listen: Vec::new(),
-        multicast_scouting: false,
-        config_file: None,
-    };
+    let edge_config = ZenohSettings::peer_connecting_to(format!("tcp/127.0.0.1:{zenoh_port}"));
     let edge = within!(T, zenoh::open(edge_config.to_zenoh().unwrap())).unwrap();
     let q = query(5, 3000);
     let (payload, attachment) = q.encode();

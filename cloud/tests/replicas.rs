@@ -23,6 +23,7 @@ use fly0_cloud::{Grounder, Metrics, Service};
 use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::keys::{self, KeyId};
+use fly0_proto::ZenohMode;
 use fly0_tests::free_tcp_port;
 
 /// zenoh's timeout of the tests' gets.
@@ -31,7 +32,7 @@ const GET: Duration = Duration::from_secs(3);
 fn replica_config(url: &str, replica: &str, port: u16) -> Config {
     let mut c = config(url, "Qwen/Qwen2.5-VL-7B-Instruct");
     c.replica = replica.into();
-    c.zenoh.mode = "client".into();
+    c.zenoh.mode = fly0_cloud::config::ZenohMode::Client;
     c.zenoh.connect = vec![format!("tcp/127.0.0.1:{port}")];
     c.zenoh.listen = Vec::new();
     c
@@ -42,7 +43,7 @@ async fn queries_spread_over_two_replicas_each_answered_once_and_survive_a_loss(
     let model_a = Fixture::start(vec![Script::ok(vllm_ok(VALID))]).await;
     let model_b = Fixture::start(vec![Script::ok(vllm_ok(VALID))]).await;
     let port = free_tcp_port().unwrap();
-    let router = within!(T, zenoh::open(zenoh_config("router", port))).unwrap();
+    let router = within!(T, zenoh::open(zenoh_config(ZenohMode::Router, port))).unwrap();
     let start = |url: String, name: &'static str| async move {
         let config = replica_config(&url, name, port);
         let grounder =
@@ -51,7 +52,7 @@ async fn queries_spread_over_two_replicas_each_answered_once_and_survive_a_loss(
     };
     let a = within!(T, start(model_a.url(), "cloud-a"));
     let b = within!(T, start(model_b.url(), "cloud-b"));
-    let edge = within!(T, zenoh::open(zenoh_config("client", port))).unwrap();
+    let edge = within!(T, zenoh::open(zenoh_config(ZenohMode::Client, port))).unwrap();
     let (live, _watch) = LiveReplicas::watch(&edge).unwrap();
     within!(T, wait_for_replicas(&live, &["cloud-a", "cloud-b"]));
     // Routing settles.

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use common::*;
-use fly0_cloud::config::{Config, ZenohConfig};
+use fly0_cloud::config::{Config, ZenohSettings};
 use fly0_cloud::service::{ask, Service};
 use fly0_cloud::{Grounder, Metrics};
 use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, RejectionReason};
@@ -25,13 +25,7 @@ fn service_config(url: &str, port: u16) -> Config {
 }
 
 async fn client(port: u16) -> zenoh::Session {
-    let z = ZenohConfig {
-        mode: "peer".into(),
-        connect: vec![format!("tcp/127.0.0.1:{port}")],
-        listen: Vec::new(),
-        multicast_scouting: false,
-        config_file: None,
-    };
+    let z = ZenohSettings::peer_connecting_to(format!("tcp/127.0.0.1:{port}"));
     within!(T, zenoh::open(z.to_zenoh().unwrap())).unwrap()
 }
 

@@ -26,6 +26,7 @@ use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::keys::{self, KeyId};
 use fly0_proto::routing;
+use fly0_proto::ZenohMode;
 use fly0_tests::{free_tcp_port, wait_until_async};
 use tokio::process::{Child, Command};
 
@@ -112,7 +113,7 @@ async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
     let mut a = start_replica("cloud-a", &model_a.url(), port);
     let mut b = start_replica("cloud-b", &model_b.url(), port);
 
-    let edge = within!(T, zenoh::open(zenoh_config("client", port))).unwrap();
+    let edge = within!(T, zenoh::open(zenoh_config(ZenohMode::Client, port))).unwrap();
     let (live, _watch) = LiveReplicas::watch(&edge).unwrap();
     within!(T, wait_for_replicas(&live, &["cloud-a", "cloud-b"]));
     tokio::time::sleep(Duration::from_millis(300)).await; // routing settles

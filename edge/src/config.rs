@@ -12,14 +12,17 @@
 //! failsafe = "land"
 //! ```
 
-use thiserror::Error;
+use fly0_proto::config_error::{
+    above_field, at_least, check, in_range, non_negative_finite, positive_finite, Interval, Rule,
+};
+use fly0_proto::ConfigError;
 
 use crate::anchor::AnchorConfig;
 use crate::goal::GoalConfig;
 use crate::lift::LiftConfig;
-use crate::mission::{MissionConfig, MissionConfigError};
-use crate::occupancy::{ConfigError as OccupancyConfigError, OccupancyConfig};
-use crate::schedule::{ScheduleConfig, ScheduleConfigError};
+use crate::mission::MissionConfig;
+use crate::occupancy::OccupancyConfig;
+use crate::schedule::ScheduleConfig;
 
 /// Every constant of the edge core.
 #[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -39,64 +42,50 @@ pub struct CoreConfig {
     pub mission: MissionConfig,
 }
 
-/// Why a configuration is unusable.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum CoreConfigError {
-    /// The TOML does not parse or names an unknown key.
-    #[error("config file: {0}")]
-    Toml(String),
-    /// A value outside its meaningful range.
-    #[error("config value {field} = {value} is invalid: {rule}")]
-    Invalid {
-        /// Dotted field name.
-        field: &'static str,
-        /// The value.
-        value: f64,
-        /// The rule it breaks.
-        rule: &'static str,
-    },
-    /// The occupancy section is invalid.
-    #[error("occupancy: {0}")]
-    Occupancy(#[from] OccupancyConfigError),
-    /// The schedule section is invalid.
-    #[error("schedule: {0}")]
-    Schedule(#[from] ScheduleConfigError),
-    /// The mission section is invalid.
-    #[error("mission: {0}")]
-    Mission(#[from] MissionConfigError),
-}
+/// `[0, 1]`: ratios, confidences, blend weights.
+const UNIT: Interval = Interval::closed(0.0, 1.0);
 
 impl CoreConfig {
     /// Parses a TOML document over the defaults and validates the result.
-    pub fn from_toml(text: &str) -> Result<Self, CoreConfigError> {
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let config: CoreConfig =
-            toml::from_str(text).map_err(|e| CoreConfigError::Toml(e.to_string()))?;
+            toml::from_str(text).map_err(|e| ConfigError::parse("config file", e))?;
         config.validate()?;
         Ok(config)
     }
 
-    /// Checks every section.
-    pub fn validate(&self) -> Result<(), CoreConfigError> {
+    /// Checks every section; fields are named from the top of this config
+    /// (`lift.min_valid_ratio`, `occupancy.voxel_size_m`).
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let lift = &self.lift;
         let goal = &self.goal;
         let anchor = &self.anchor;
-        positive("lift.patch_fraction", lift.patch_fraction)?;
-        positive("lift.patch_min_px", lift.patch_min_px)?;
-        ordered("lift.patch_max_px", lift.patch_min_px, lift.patch_max_px)?;
-        positive("lift.depth_min_m", lift.depth_min_m)?;
-        ordered("lift.depth_max_m", lift.depth_min_m, lift.depth_max_m)?;
-        unit("lift.min_valid_ratio", lift.min_valid_ratio)?;
-        positive("lift.max_depth_variance_m2", lift.max_depth_variance_m2)?;
-        if !(0.0..0.5).contains(&lift.trim_fraction) {
-            return Err(invalid(
-                "lift.trim_fraction",
-                lift.trim_fraction,
-                "must be in [0, 0.5)",
-            ));
-        }
-        positive("lift.tau_sigma_m", lift.tau_sigma_m)?;
-        unit("lift.min_confidence", lift.min_confidence)?;
-        unit("lift.min_weight", lift.min_weight)?;
+        positive_finite("lift.patch_fraction", lift.patch_fraction)?;
+        positive_finite("lift.patch_min_px", lift.patch_min_px)?;
+        above_field(
+            "lift.patch_max_px",
+            lift.patch_max_px,
+            "lift.patch_min_px",
+            lift.patch_min_px,
+        )?;
+        positive_finite("lift.depth_min_m", lift.depth_min_m)?;
+        above_field(
+            "lift.depth_max_m",
+            lift.depth_max_m,
+            "lift.depth_min_m",
+            lift.depth_min_m,
+        )?;
+        in_range("lift.min_valid_ratio", lift.min_valid_ratio, UNIT)?;
+        positive_finite("lift.max_depth_variance_m2", lift.max_depth_variance_m2)?;
+        // Trimming half from each end would leave no sample.
+        in_range(
+            "lift.trim_fraction",
+            lift.trim_fraction,
+            Interval::closed_open(0.0, 0.5),
+        )?;
+        positive_finite("lift.tau_sigma_m", lift.tau_sigma_m)?;
+        in_range("lift.min_confidence", lift.min_confidence, UNIT)?;
+        in_range("lift.min_weight", lift.min_weight, UNIT)?;
         for (field, value) in [
             ("goal.front_m", goal.front_m),
             ("goal.behind_m", goal.behind_m),
@@ -108,84 +97,55 @@ impl CoreConfig {
             ("goal.lattice_m", goal.lattice_m),
             ("goal.max_search_radius_m", goal.max_search_radius_m),
         ] {
-            positive(field, value)?;
+            positive_finite(field, value)?;
         }
-        if goal.max_search_radius_m / goal.lattice_m > 64.0 {
-            return Err(invalid(
-                "goal.lattice_m",
-                goal.lattice_m,
-                "the search radius may span at most 64 lattice steps",
-            ));
-        }
-        if goal.around_candidates == 0 {
-            return Err(invalid("goal.around_candidates", 0.0, "must be at least 1"));
-        }
-        ordered(
-            "goal.max_altitude_m",
-            goal.min_altitude_m,
-            goal.max_altitude_m,
+        // The free-space search visits every lattice point within the
+        // radius: more than 64 steps across is too slow for one update.
+        check(
+            goal.max_search_radius_m / goal.lattice_m <= 64.0,
+            "goal.lattice_m",
+            goal.lattice_m,
+            || Rule::Other("the search radius may span at most 64 lattice steps".into()),
         )?;
-        non_negative("goal.smoothness_weight", goal.smoothness_weight)?;
-        unit("anchor.alpha_min", anchor.alpha_min)?;
-        unit("anchor.alpha_max", anchor.alpha_max)?;
-        ordered("anchor.alpha_max", anchor.alpha_min, anchor.alpha_max)?;
-        positive("anchor.jump_m", anchor.jump_m)?;
-        positive("anchor.agree_m", anchor.agree_m)?;
-        unit("anchor.boundary_confidence", anchor.boundary_confidence)?;
-        non_negative("anchor.boundary_margin", anchor.boundary_margin)?;
-        positive("anchor.repeated_window_s", anchor.repeated_window_s)?;
-        positive("anchor.repeated_separation_m", anchor.repeated_separation_m)?;
-        unit("anchor.repeated_iou", anchor.repeated_iou)?;
-        unit(
+        at_least("goal.around_candidates", goal.around_candidates, 1)?;
+        above_field(
+            "goal.max_altitude_m",
+            goal.max_altitude_m,
+            "goal.min_altitude_m",
+            goal.min_altitude_m,
+        )?;
+        non_negative_finite("goal.smoothness_weight", goal.smoothness_weight)?;
+        in_range("anchor.alpha_min", anchor.alpha_min, UNIT)?;
+        in_range("anchor.alpha_max", anchor.alpha_max, UNIT)?;
+        above_field(
+            "anchor.alpha_max",
+            anchor.alpha_max,
+            "anchor.alpha_min",
+            anchor.alpha_min,
+        )?;
+        positive_finite("anchor.jump_m", anchor.jump_m)?;
+        positive_finite("anchor.agree_m", anchor.agree_m)?;
+        in_range(
+            "anchor.boundary_confidence",
+            anchor.boundary_confidence,
+            UNIT,
+        )?;
+        non_negative_finite("anchor.boundary_margin", anchor.boundary_margin)?;
+        positive_finite("anchor.repeated_window_s", anchor.repeated_window_s)?;
+        positive_finite("anchor.repeated_separation_m", anchor.repeated_separation_m)?;
+        in_range("anchor.repeated_iou", anchor.repeated_iou, UNIT)?;
+        in_range(
             "anchor.repeated_min_confidence",
             anchor.repeated_min_confidence,
+            UNIT,
         )?;
-        non_negative("anchor.viewpoint_baseline_m", anchor.viewpoint_baseline_m)?;
-        positive("anchor.tentative_ttl_s", anchor.tentative_ttl_s)?;
-        self.occupancy.validate()?;
-        self.schedule.validate()?;
-        self.mission.validate()?;
-        Ok(())
-    }
-}
-
-fn invalid(field: &'static str, value: f64, rule: &'static str) -> CoreConfigError {
-    CoreConfigError::Invalid { field, value, rule }
-}
-
-fn positive(field: &'static str, value: f64) -> Result<(), CoreConfigError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(field, value, "must be positive and finite"))
-    }
-}
-
-fn non_negative(field: &'static str, value: f64) -> Result<(), CoreConfigError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(field, value, "must be non-negative and finite"))
-    }
-}
-
-fn unit(field: &'static str, value: f64) -> Result<(), CoreConfigError> {
-    if (0.0..=1.0).contains(&value) {
-        Ok(())
-    } else {
-        Err(invalid(field, value, "must be in [0, 1]"))
-    }
-}
-
-fn ordered(field: &'static str, low: f64, high: f64) -> Result<(), CoreConfigError> {
-    if high.is_finite() && high > low {
-        Ok(())
-    } else {
-        Err(invalid(
-            field,
-            high,
-            "must be finite and above its lower bound",
-        ))
+        non_negative_finite("anchor.viewpoint_baseline_m", anchor.viewpoint_baseline_m)?;
+        positive_finite("anchor.tentative_ttl_s", anchor.tentative_ttl_s)?;
+        self.occupancy
+            .validate()
+            .map_err(|e| e.within("occupancy"))?;
+        self.schedule.validate().map_err(|e| e.within("schedule"))?;
+        self.mission.validate().map_err(|e| e.within("mission"))
     }
 }
 
@@ -222,16 +182,48 @@ mod tests {
     fn typos_and_bad_values_are_errors_naming_the_field() {
         let err = CoreConfig::from_toml("[lift]\nmin_valid_raito = 0.5\n").unwrap_err();
         assert!(
-            matches!(err, CoreConfigError::Toml(ref m) if m.contains("min_valid_raito")),
+            matches!(err, ConfigError::Parse { ref message, .. } if message.contains("min_valid_raito")),
             "{err}"
         );
-        let err = CoreConfig::from_toml("[goal]\nlattice_m = 0.0\n").unwrap_err();
-        assert!(err.to_string().contains("goal.lattice_m"), "{err}");
-        let err = CoreConfig::from_toml("[anchor]\nalpha_min = 0.9\n").unwrap_err();
-        assert!(err.to_string().contains("anchor.alpha_max"), "{err}");
-        let err = CoreConfig::from_toml("[goal]\nmin_altitude_m = 9.0\n").unwrap_err();
-        assert!(err.to_string().contains("goal.max_altitude_m"), "{err}");
-        assert!(CoreConfig::from_toml("[lift]\ntrim_fraction = 0.5\n").is_err());
-        assert!(CoreConfig::from_toml("[occupancy]\nvoxel_size_m = -1.0\n").is_err());
+        let field = |text: &str| {
+            let err = CoreConfig::from_toml(text).unwrap_err();
+            (err.field().map(str::to_owned), err.rule().cloned())
+        };
+        let is = |field: &str, rule: Rule| (Some(field.to_owned()), Some(rule));
+        assert_eq!(
+            field("[goal]\nlattice_m = 0.0\n"),
+            is("goal.lattice_m", Rule::PositiveFinite)
+        );
+        assert_eq!(
+            field("[anchor]\nalpha_min = 0.9\n"),
+            is(
+                "anchor.alpha_max",
+                Rule::Above("anchor.alpha_min (0.9)".into())
+            )
+        );
+        assert_eq!(
+            field("[goal]\nmin_altitude_m = 9.0\n").0.as_deref(),
+            Some("goal.max_altitude_m")
+        );
+        assert_eq!(
+            field("[lift]\ntrim_fraction = 0.5\n"),
+            is(
+                "lift.trim_fraction",
+                Rule::InRange(Interval::closed_open(0.0, 0.5))
+            )
+        );
+        assert_eq!(
+            field("[occupancy]\nvoxel_size_m = -1.0\n"),
+            is("occupancy.voxel_size_m", Rule::PositiveFinite)
+        );
+        assert_eq!(
+            field("[mission]\nfail_s = 1.0\n").0.as_deref(),
+            Some("mission.fail_s")
+        );
+        let err = CoreConfig::from_toml("[lift]\nmin_valid_ratio = 1.5\n").unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "lift.min_valid_ratio = 1.5: must be in [0, 1]"
+        );
     }
 }

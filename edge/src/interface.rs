@@ -5,12 +5,12 @@
 //! rejected with a typed reason that the recorder and metrics count.
 
 use fly0_proto::cloud_to_edge::{Outcome, RejectionReason};
-use fly0_proto::{Grounding, Relation};
+use fly0_proto::{ConfigError, Grounding, Relation};
 use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::anchor::{Anchor, AnchorDecision, AnchorMemory, Candidate};
-use crate::config::{CoreConfig, CoreConfigError};
+use crate::config::CoreConfig;
 use crate::goal::{
     raw_target, relation_origin, GoalConfig, GoalRejection, RawTarget, RelationFrame,
 };
@@ -195,7 +195,7 @@ impl InterfaceCore {
     /// The whole configuration is validated first: a value that cannot work
     /// (an inverted patch range, a zero lattice step) is refused here rather
     /// than failing later inside an update.
-    pub fn new(config: &CoreConfig) -> Result<Self, CoreConfigError> {
+    pub fn new(config: &CoreConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         Ok(InterfaceCore {
             lift: config.lift.clone(),

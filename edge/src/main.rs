@@ -82,7 +82,7 @@ struct RunArgs {
     mavlink: Option<String>,
     /// zenoh mode: peer or client.
     #[arg(long)]
-    zenoh_mode: Option<String>,
+    zenoh_mode: Option<fly0_proto::ZenohMode>,
     /// zenoh endpoint to connect to (repeatable), e.g. tcp/127.0.0.1:7447.
     #[arg(long)]
     zenoh_connect: Vec<String>,
@@ -106,7 +106,7 @@ impl RunArgs {
         config.apply(&Overrides {
             uav: self.uav.clone(),
             mavlink: self.mavlink.clone(),
-            zenoh_mode: self.zenoh_mode.clone(),
+            zenoh_mode: self.zenoh_mode,
             zenoh_connect: self.zenoh_connect.clone(),
             zenoh_listen: self.zenoh_listen.clone(),
             record: self.record.clone(),

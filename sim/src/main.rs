@@ -20,9 +20,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use fly0_cloud::config::ZenohConfig;
 use fly0_edge::geometry::Pose;
 use fly0_proto::keys::KeyId;
+use fly0_proto::ZenohSettings;
 use fly0_sim::autopilot::udp::UdpLink;
 use fly0_sim::camera::{render, write_depth_png, write_instance_png, write_rgb_png, CameraConfig};
 use fly0_sim::live::truth::{Both, TruthWriter};
@@ -415,12 +415,10 @@ fn main() -> Result<()> {
                 None
             } else {
                 let uav = KeyId::new(uav.clone()).with_context(|| format!("--uav {uav}"))?;
-                let zenoh = ZenohConfig {
-                    mode: "peer".into(),
+                let zenoh = ZenohSettings {
                     connect: zenoh_connect,
                     listen: zenoh_listen,
-                    multicast_scouting: false,
-                    config_file: None,
+                    ..ZenohSettings::default()
                 };
                 Some(SensorPublisher::open(&zenoh, &uav).context("starting the sensor publisher")?)
             };

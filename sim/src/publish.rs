@@ -18,13 +18,13 @@
 //! the frame; the rare frames are worth a short wait of the real-time loop.
 //! VIO poses are small and frequent: a dropped one is replaced 33 ms later.
 
-use fly0_cloud::config::ZenohConfig;
 use fly0_edge::camera::Intrinsics;
 use fly0_edge::geometry::Componentwise;
 use fly0_edge::geometry::Pose;
 use fly0_edge::time::Nanos;
 use fly0_proto::keys::{self, KeyId, Sensor};
 use fly0_proto::sensors::{BodyPose, CameraMessage, LidarMessage, PinholeK, PoseMessage};
+use fly0_proto::ZenohSettings;
 use thiserror::Error;
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
@@ -37,9 +37,9 @@ use crate::world::{StepOutput, World};
 /// Why the publisher could not start.
 #[derive(Debug, Error)]
 pub enum PublishError {
-    /// The zenoh configuration.
+    /// The zenoh settings.
     #[error("zenoh config: {0}")]
-    Config(String),
+    Config(#[from] fly0_proto::ConfigError),
     /// A zenoh call failed.
     #[error("zenoh: {what}: {detail}")]
     Zenoh {
@@ -149,10 +149,8 @@ impl std::fmt::Debug for SensorPublisher {
 
 impl SensorPublisher {
     /// Opens a session from `config` and declares the three publishers.
-    pub fn open(config: &ZenohConfig, uav: &KeyId) -> Result<Self, PublishError> {
-        let config = config
-            .to_zenoh()
-            .map_err(|e| PublishError::Config(e.to_string()))?;
+    pub fn open(config: &ZenohSettings, uav: &KeyId) -> Result<Self, PublishError> {
+        let config = config.to_zenoh()?;
         let session = zenoh::open(config)
             .wait()
             .map_err(zenoh_error("opening the session"))?;

@@ -15,12 +15,12 @@ use std::net::{SocketAddr, UdpSocket};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fly0_cloud::config::ZenohConfig;
 use fly0_edge::camera::Intrinsics;
 use fly0_edge::geometry::Pose;
 use fly0_edge::time::Nanos;
 use fly0_proto::keys::{self, KeyId, Sensor};
 use fly0_proto::sensors::{BodyPose, CameraMessage, LidarMessage, PoseMessage};
+use fly0_proto::ZenohSettings;
 use fly0_sim::autopilot::udp::UdpLink;
 use fly0_sim::camera::CameraConfig;
 use fly0_sim::publish::SensorPublisher;
@@ -38,12 +38,9 @@ use zenoh::Wait;
 const T: Duration = Duration::from_secs(30);
 
 fn listener(port: u16) -> zenoh::Session {
-    let z = ZenohConfig {
-        mode: "peer".into(),
-        connect: Vec::new(),
+    let z = ZenohSettings {
         listen: vec![format!("tcp/127.0.0.1:{port}")],
-        multicast_scouting: false,
-        config_file: None,
+        ..ZenohSettings::default()
     };
     zenoh::open(z.to_zenoh().unwrap()).wait().unwrap()
 }
@@ -141,13 +138,7 @@ fn realtime_loop_publishes_frames_scans_and_vio_with_the_estimated_pose() {
     let camera = subscribe(&session, &uav, Sensor::Camera);
     let lidar = subscribe(&session, &uav, Sensor::Lidar);
     let vio = subscribe(&session, &uav, Sensor::Vio);
-    let z = ZenohConfig {
-        mode: "peer".into(),
-        connect: vec![format!("tcp/127.0.0.1:{port}")],
-        listen: Vec::new(),
-        multicast_scouting: false,
-        config_file: None,
-    };
+    let z = ZenohSettings::peer_connecting_to(format!("tcp/127.0.0.1:{port}"));
     let mut publisher = SensorPublisher::open(&z, &uav).unwrap();
     let mut world = small_world();
 

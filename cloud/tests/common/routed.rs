@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use fly0_cloud::config::ZenohConfig;
+use fly0_cloud::config::{ZenohMode, ZenohSettings};
 use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::cloud_to_edge::GroundingReply;
 use fly0_proto::keys::KeyId;
@@ -14,18 +14,18 @@ use fly0_tests::wait_until_async;
 use super::{query, T};
 
 /// A session config: `router` listens on `port`, anything else connects to it.
-pub fn zenoh_config(mode: &str, port: u16) -> zenoh::Config {
-    let (connect, listen) = if mode == "router" {
-        (Vec::new(), vec![format!("tcp/127.0.0.1:{port}")])
+pub fn zenoh_config(mode: ZenohMode, port: u16) -> zenoh::Config {
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let (connect, listen) = if mode == ZenohMode::Router {
+        (Vec::new(), vec![endpoint])
     } else {
-        (vec![format!("tcp/127.0.0.1:{port}")], Vec::new())
+        (vec![endpoint], Vec::new())
     };
-    ZenohConfig {
-        mode: mode.into(),
+    ZenohSettings {
+        mode,
         connect,
         listen,
-        multicast_scouting: false,
-        config_file: None,
+        ..ZenohSettings::default()
     }
     .to_zenoh()
     .unwrap()

@@ -78,7 +78,7 @@ mod tracker;
 #[cfg(test)]
 mod tests;
 
-pub use tracker::{ClauseAdvance, ClauseTracker, ClauseTrackerConfig, TrackerConfigError};
+pub use tracker::{ClauseAdvance, ClauseTracker, ClauseTrackerConfig};
 
 use fly0_proto::Relation;
 

@@ -3,6 +3,8 @@
 use proptest::prelude::*;
 
 use super::*;
+use fly0_proto::config_error::Rule;
+use fly0_proto::ConfigError;
 
 /// A compact, comparable view of one clause.
 #[derive(Debug, Clone, PartialEq)]
@@ -506,17 +508,20 @@ fn tracker_defaults_and_validation() {
         completion_radius_m: f64::NAN,
         ..c.clone()
     };
-    assert!(matches!(
-        bad_radius.validate(),
-        Err(TrackerConfigError::CompletionRadius(_))
-    ));
+    let err = bad_radius.validate().unwrap_err();
+    assert_eq!(err.field(), Some("completion_radius_m"));
+    assert_eq!(err.rule(), Some(&Rule::PositiveFinite));
     let bad_count = ClauseTrackerConfig {
         not_visible_updates: 0,
         ..c
     };
     assert_eq!(
         bad_count.validate(),
-        Err(TrackerConfigError::NotVisibleUpdates)
+        Err(ConfigError::invalid(
+            "not_visible_updates",
+            0,
+            Rule::AtLeast("1".into())
+        ))
     );
 }
 

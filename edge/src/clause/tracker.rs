@@ -1,5 +1,8 @@
 //! Which clause is active, and when to move on.
 
+use fly0_proto::config_error::{at_least, positive_finite};
+use fly0_proto::ConfigError;
+
 use super::{Clause, Instruction};
 
 /// Clause-advance constants.
@@ -32,29 +35,12 @@ impl Default for ClauseTrackerConfig {
     }
 }
 
-/// A clause-tracker configuration that cannot work.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum TrackerConfigError {
-    /// The completion radius is not a finite positive number.
-    #[error("completion_radius_m must be finite and > 0, got {0}")]
-    CompletionRadius(f64),
-    /// Zero not-visible updates would end every clause at once.
-    #[error("not_visible_updates must be at least 1")]
-    NotVisibleUpdates,
-}
-
 impl ClauseTrackerConfig {
-    /// Checks the values.
-    pub fn validate(&self) -> Result<(), TrackerConfigError> {
-        if !(self.completion_radius_m.is_finite() && self.completion_radius_m > 0.0) {
-            return Err(TrackerConfigError::CompletionRadius(
-                self.completion_radius_m,
-            ));
-        }
-        if self.not_visible_updates == 0 {
-            return Err(TrackerConfigError::NotVisibleUpdates);
-        }
-        Ok(())
+    /// Checks the values. Zero not-visible updates would end every clause at
+    /// once.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive_finite("completion_radius_m", self.completion_radius_m)?;
+        at_least("not_visible_updates", self.not_visible_updates, 1)
     }
 }
 
@@ -93,10 +79,7 @@ pub struct ClauseTracker {
 
 impl ClauseTracker {
     /// A tracker at the first clause.
-    pub fn new(
-        instruction: Instruction,
-        config: ClauseTrackerConfig,
-    ) -> Result<Self, TrackerConfigError> {
+    pub fn new(instruction: Instruction, config: ClauseTrackerConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         Ok(ClauseTracker {
             config,

@@ -49,6 +49,7 @@ use fly0_proto::cloud_to_edge::{GroundingReply, Outcome};
 use fly0_proto::edge_to_cloud::GroundingQuery;
 use fly0_proto::keys::KeyId;
 use fly0_proto::sensors::{CameraMessage, LidarMessage, PoseMessage};
+use fly0_proto::ConfigError;
 use nalgebra::Vector3;
 use serde::Deserialize;
 
@@ -57,7 +58,7 @@ use crate::pilot::{Pilot, PilotCommand, PilotConfig, ReplyHandling, Tick};
 use crate::px4::wire::{Decoded, Encoder};
 use crate::px4::{
     AutoSubMode, Command, CommandOutcome, CommandTicket, Event, FlightMode, OffboardSession,
-    Px4Config, Px4ConfigError, Sequence, Setpoint, StartOrder, VehicleState,
+    Px4Config, Sequence, Setpoint, StartOrder, VehicleState,
 };
 use crate::recorder::LogLevel;
 use crate::replay::CoreStart;
@@ -267,9 +268,10 @@ pub struct FlightLoop {
 
 impl FlightLoop {
     /// A loop with no mission yet. `counters` may be shared with the
-    /// shell's callbacks (decode failures, backlog drops).
-    pub fn new(config: LoopConfig, counters: Arc<LoopCounters>) -> Result<Self, Px4ConfigError> {
-        let session = OffboardSession::new(config.px4.clone())?;
+    /// shell's callbacks (decode failures, backlog drops). A refused PX4
+    /// section names its fields under `px4`.
+    pub fn new(config: LoopConfig, counters: Arc<LoopCounters>) -> Result<Self, ConfigError> {
+        let session = OffboardSession::new(config.px4.clone()).map_err(|e| e.within("px4"))?;
         let encoder = Encoder::new(config.px4.system_id, config.px4.component_id);
         // Ticks per status publication: at least the configured rate.
         let status_every = (50.0 / config.status_rate_hz).floor().clamp(1.0, 50.0) as u64;

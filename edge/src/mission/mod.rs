@@ -60,9 +60,8 @@ mod types;
 mod tests;
 
 pub use types::{
-    AnchorInput, FailsafeAction, MissionConfig, MissionConfigError, Mode, ReplyOutcome,
-    SemanticEvent, StepError, StepInput, StepOutput, TrajectoryRequest, Transition,
-    TransitionReason, UpdateMiss,
+    AnchorInput, FailsafeAction, MissionConfig, Mode, ReplyOutcome, SemanticEvent, StepError,
+    StepInput, StepOutput, TrajectoryRequest, Transition, TransitionReason, UpdateMiss,
 };
 
 use crate::geometry::FloatComponentwise;
@@ -108,9 +107,10 @@ impl Mission {
     pub fn new(
         instruction: Instruction,
         config: MissionConfig,
-    ) -> Result<Mission, MissionConfigError> {
+    ) -> Result<Mission, fly0_proto::ConfigError> {
         config.validate()?;
-        let tracker = ClauseTracker::new(instruction, config.clause.clone())?;
+        let tracker = ClauseTracker::new(instruction, config.clause.clone())
+            .map_err(|e| e.within("clause"))?;
         Ok(Mission {
             hold_ns: secs(config.hold_s),
             fail_ns: secs(config.fail_s),

@@ -67,33 +67,49 @@ fn defaults_are_the_paper_constants() {
 #[test]
 fn bad_configs_are_refused() {
     let bad = [
-        MissionConfig {
-            hold_s: 0.0,
-            ..MissionConfig::default()
-        },
-        MissionConfig {
-            fail_s: f64::NAN,
-            ..MissionConfig::default()
-        },
-        MissionConfig {
-            fail_s: 3.0,
-            ..MissionConfig::default()
-        },
-        MissionConfig {
-            takeoff_altitude_m: -1.0,
-            ..MissionConfig::default()
-        },
-        MissionConfig {
-            clause: crate::clause::ClauseTrackerConfig {
-                completion_radius_m: 0.0,
-                not_visible_updates: 3,
+        (
+            MissionConfig {
+                hold_s: 0.0,
+                ..MissionConfig::default()
             },
-            ..MissionConfig::default()
-        },
+            "hold_s",
+        ),
+        (
+            MissionConfig {
+                fail_s: f64::NAN,
+                ..MissionConfig::default()
+            },
+            "fail_s",
+        ),
+        (
+            MissionConfig {
+                fail_s: 3.0,
+                ..MissionConfig::default()
+            },
+            "fail_s",
+        ),
+        (
+            MissionConfig {
+                takeoff_altitude_m: -1.0,
+                ..MissionConfig::default()
+            },
+            "takeoff_altitude_m",
+        ),
+        (
+            MissionConfig {
+                clause: crate::clause::ClauseTrackerConfig {
+                    completion_radius_m: 0.0,
+                    not_visible_updates: 3,
+                },
+                ..MissionConfig::default()
+            },
+            "clause.completion_radius_m",
+        ),
     ];
-    for config in bad {
+    for (config, field) in bad {
         let instruction = Instruction::parse("fly to the tree").unwrap();
-        assert!(Mission::new(instruction, config).is_err());
+        let err = Mission::new(instruction, config).unwrap_err();
+        assert_eq!(err.field(), Some(field), "{err}");
     }
 }
 

@@ -3,7 +3,10 @@
 
 use nalgebra::Vector3;
 
-use crate::clause::{ClauseTrackerConfig, TrackerConfigError};
+use fly0_proto::config_error::{above_field, positive_finite};
+use fly0_proto::ConfigError;
+
+use crate::clause::ClauseTrackerConfig;
 use crate::time::Nanos;
 
 /// What the UAV does when the semantic service has been unavailable for
@@ -62,33 +65,10 @@ impl Default for MissionConfig {
     }
 }
 
-/// A mission configuration that cannot work.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum MissionConfigError {
-    /// A duration or length is not a finite positive number.
-    #[error("{field} must be finite and > 0, got {value}")]
-    NotPositive {
-        /// The offending field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-    },
-    /// The failsafe would trigger before the hold horizon ends.
-    #[error("fail_s ({fail_s}) must be longer than hold_s ({hold_s})")]
-    FailBeforeHold {
-        /// `hold_s`.
-        hold_s: f64,
-        /// `fail_s`.
-        fail_s: f64,
-    },
-    /// The clause-tracker part is invalid.
-    #[error(transparent)]
-    Clause(#[from] TrackerConfigError),
-}
-
 impl MissionConfig {
-    /// Checks the values.
-    pub fn validate(&self) -> Result<(), MissionConfigError> {
+    /// Checks the values (named within the `[mission]` section). The
+    /// failsafe must not trigger before the hold horizon ends.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         for (field, value) in [
             ("hold_s", self.hold_s),
             ("fail_s", self.fail_s),
@@ -96,18 +76,10 @@ impl MissionConfig {
             ("takeoff_tolerance_m", self.takeoff_tolerance_m),
             ("hover_clause_s", self.hover_clause_s),
         ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(MissionConfigError::NotPositive { field, value });
-            }
+            positive_finite(field, value)?;
         }
-        if self.fail_s <= self.hold_s {
-            return Err(MissionConfigError::FailBeforeHold {
-                hold_s: self.hold_s,
-                fail_s: self.fail_s,
-            });
-        }
-        self.clause.validate()?;
-        Ok(())
+        above_field("fail_s", self.fail_s, "hold_s", self.hold_s)?;
+        self.clause.validate().map_err(|e| e.within("clause"))
     }
 }
 

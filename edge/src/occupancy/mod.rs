@@ -107,6 +107,11 @@ use crate::geometry::{Componentwise, FloatComponentwise};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use thiserror::Error;
 
+use fly0_proto::config_error::{
+    at_least, at_most, check, in_range, non_negative_finite, positive_finite, Interval, Rule,
+};
+use fly0_proto::ConfigError;
+
 use crate::geometry::Pose;
 use crate::time::Nanos;
 
@@ -202,88 +207,6 @@ impl Default for OccupancyConfig {
             trace_threads: 1,
         }
     }
-}
-
-/// Why a configuration was refused.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum ConfigError {
-    /// A length that must be finite and strictly positive is not.
-    #[error("{field} must be finite and > 0, got {value}")]
-    NotPositive {
-        /// The offending field.
-        field: &'static str,
-        /// The value received.
-        value: f64,
-    },
-    /// A length that must be finite and non-negative is not.
-    #[error("{field} must be finite and >= 0, got {value}")]
-    Negative {
-        /// The offending field.
-        field: &'static str,
-        /// The value received.
-        value: f64,
-    },
-    /// A value is NaN, infinite, or too far from the origin to index.
-    #[error("{field} must be finite and within {limit} m of the origin, got {value}")]
-    OutOfRange {
-        /// The offending field.
-        field: &'static str,
-        /// The value received.
-        value: f64,
-        /// The largest accepted magnitude, metres.
-        limit: f64,
-    },
-    /// `min_range_m` is not below `max_range_m`.
-    #[error("min_range_m ({min_range_m}) must be below max_range_m ({max_range_m})")]
-    RangeOrder {
-        /// The minimum range received.
-        min_range_m: f64,
-        /// The maximum range received.
-        max_range_m: f64,
-    },
-    /// The window has more voxels than [`MAX_WINDOW_VOXELS`] or more than
-    /// [`MAX_WINDOW_AXIS_VOXELS`] along an axis.
-    #[error("window of {dims} voxels is larger than the supported {MAX_WINDOW_VOXELS} voxels or {MAX_WINDOW_AXIS_VOXELS} per axis")]
-    WindowTooLarge {
-        /// Voxels per axis.
-        dims: Vector3<i32>,
-    },
-    /// The window has fewer than two voxels along an axis.
-    #[error("window of {dims} voxels: every axis needs at least 2 voxels")]
-    WindowTooSmall {
-        /// Voxels per axis.
-        dims: Vector3<i32>,
-    },
-    /// The inflation or distance-search radius spans too many voxels.
-    #[error("{field} = {value} m spans more than {max_voxels} voxels")]
-    RadiusTooLarge {
-        /// The offending field.
-        field: &'static str,
-        /// The value received.
-        value: f64,
-        /// The largest radius in voxels.
-        max_voxels: f64,
-    },
-    /// `trace_threads` is 0 or more than [`MAX_TRACE_THREADS`].
-    #[error("trace_threads must be 1..={MAX_TRACE_THREADS}, got {value}")]
-    TraceThreads {
-        /// The value received.
-        value: usize,
-    },
-    /// A probability is not in the open interval (0, 1).
-    #[error("{field} = {value} is not a probability in (0, 1)")]
-    NotAProbability {
-        /// The offending field.
-        field: &'static str,
-        /// The value received.
-        value: f64,
-    },
-    /// The sensor model is inconsistent or does not fit the `i8` storage.
-    #[error("inconsistent log-odds model: {reason}")]
-    LogOddsModel {
-        /// What is wrong.
-        reason: &'static str,
-    },
 }
 
 /// Why a recentre was refused (the map is unchanged).
@@ -431,6 +354,12 @@ impl LogOddsModel {
     }
 }
 
+/// Voxels per axis as `x × y × z`, for refusals (nalgebra's `Display` of a
+/// vector is a multi-line column).
+fn voxel_dims(dims: &Vector3<i32>) -> String {
+    format!("{} × {} × {}", dims.x, dims.y, dims.z)
+}
+
 fn logit(p: f64) -> f64 {
     (p / (1.0 - p)).ln()
 }
@@ -446,40 +375,43 @@ impl OccupancyConfig {
     }
 
     fn derived(&self) -> Result<Derived, ConfigError> {
-        let positive = |field: &'static str, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(ConfigError::NotPositive { field, value })
-            }
-        };
-        positive("voxel_size_m", self.voxel_size_m)?;
-        positive("window_size_m.x", self.window_size_m.x)?;
-        positive("window_size_m.y", self.window_size_m.y)?;
-        positive("window_size_m.z", self.window_size_m.z)?;
-        positive("max_range_m", self.max_range_m)?;
-        positive("distance_search_radius_m", self.distance_search_radius_m)?;
-        let non_negative = |field: &'static str, value: f64| {
-            if value.is_finite() && value >= 0.0 {
-                Ok(())
-            } else {
-                Err(ConfigError::Negative { field, value })
-            }
-        };
-        non_negative("inflation_radius_m", self.inflation_radius_m)?;
-        non_negative("min_range_m", self.min_range_m)?;
-        if self.min_range_m >= self.max_range_m {
-            return Err(ConfigError::RangeOrder {
-                min_range_m: self.min_range_m,
-                max_range_m: self.max_range_m,
-            });
+        for (field, value) in [
+            ("voxel_size_m", self.voxel_size_m),
+            ("window_size_m.x", self.window_size_m.x),
+            ("window_size_m.y", self.window_size_m.y),
+            ("window_size_m.z", self.window_size_m.z),
+            ("max_range_m", self.max_range_m),
+            ("distance_search_radius_m", self.distance_search_radius_m),
+        ] {
+            positive_finite(field, value)?;
         }
+        non_negative_finite("inflation_radius_m", self.inflation_radius_m)?;
+        non_negative_finite("min_range_m", self.min_range_m)?;
+        check(
+            self.min_range_m < self.max_range_m,
+            "min_range_m",
+            self.min_range_m,
+            || Rule::Below(format!("max_range_m ({})", self.max_range_m)),
+        )?;
         let s = self.voxel_size_m;
         let per_axis = self.window_size_m / s;
+        let window = format!("{:?}", self.window_size_m.to_array());
+        let window_too_large = |dims: Vector3<i32>| {
+            ConfigError::invalid(
+                "window_size_m",
+                &window,
+                Rule::Other(
+                    format!(
+                        "spans {} voxels; at most {MAX_WINDOW_VOXELS} voxels and \
+                         {MAX_WINDOW_AXIS_VOXELS} per axis are supported",
+                        voxel_dims(&dims)
+                    )
+                    .into(),
+                ),
+            )
+        };
         if per_axis.max() > MAX_WINDOW_VOXELS as f64 {
-            return Err(ConfigError::WindowTooLarge {
-                dims: per_axis.ceil().map(|c| c as i32),
-            });
+            return Err(window_too_large(per_axis.ceil().map(|c| c as i32)));
         }
         // Round up, tolerating float noise such as 30 / 0.2 = 150.000…03.
         let dims = per_axis
@@ -488,47 +420,59 @@ impl OccupancyConfig {
             .sup(&Vector3::repeat(1.0))
             .map(|c| c as i32);
         let voxels = dims.x as u64 * dims.y as u64 * dims.z as u64;
-        if dims.min() < 2 {
-            return Err(ConfigError::WindowTooSmall { dims });
-        }
+        check(dims.min() >= 2, "window_size_m", &window, || {
+            Rule::Other(
+                format!(
+                    "spans {} voxels; every axis needs at least 2",
+                    voxel_dims(&dims)
+                )
+                .into(),
+            )
+        })?;
         if voxels > MAX_WINDOW_VOXELS || dims.max() > MAX_WINDOW_AXIS_VOXELS {
-            return Err(ConfigError::WindowTooLarge { dims });
+            return Err(window_too_large(dims));
         }
         let floor_vox = match self.window_floor_z_m {
             None => None,
             Some(z) => {
+                // Beyond this the floor's voxel index would overflow.
                 let limit = MAX_ABS_VOXEL_COORD * s;
-                if !(z.is_finite() && z.abs() < limit) {
-                    return Err(ConfigError::OutOfRange {
-                        field: "window_floor_z_m",
-                        value: z,
-                        limit,
-                    });
-                }
+                check(
+                    z.is_finite() && z.abs() < limit,
+                    "window_floor_z_m",
+                    z,
+                    || {
+                        Rule::Other(
+                            format!("must be finite and within {limit} m of the origin").into(),
+                        )
+                    },
+                )?;
                 Some((z / s).round() as i32)
             }
         };
-        let inflation_vox = self.inflation_radius_m / s;
-        if inflation_vox > MAX_KERNEL_RADIUS_VOX {
-            return Err(ConfigError::RadiusTooLarge {
-                field: "inflation_radius_m",
-                value: self.inflation_radius_m,
-                max_voxels: MAX_KERNEL_RADIUS_VOX,
-            });
-        }
-        let distance_vox = self.distance_search_radius_m / s;
-        if distance_vox > MAX_DISTANCE_RADIUS_VOX {
-            return Err(ConfigError::RadiusTooLarge {
-                field: "distance_search_radius_m",
-                value: self.distance_search_radius_m,
-                max_voxels: MAX_DISTANCE_RADIUS_VOX,
-            });
-        }
-        if !(1..=MAX_TRACE_THREADS).contains(&self.trace_threads) {
-            return Err(ConfigError::TraceThreads {
-                value: self.trace_threads,
-            });
-        }
+        // The kernels are precomputed per voxel of radius: a radius of many
+        // voxels would cost memory and time on every update.
+        let radius_in_voxels = |field: &str, value: f64, max_voxels: f64| {
+            let voxels = value / s;
+            check(voxels <= max_voxels, field, value, || {
+                Rule::Other(
+                    format!("must span at most {max_voxels} voxels of voxel_size_m ({s} m)").into(),
+                )
+            })
+            .map(|()| voxels)
+        };
+        let inflation_vox = radius_in_voxels(
+            "inflation_radius_m",
+            self.inflation_radius_m,
+            MAX_KERNEL_RADIUS_VOX,
+        )?;
+        let distance_vox = radius_in_voxels(
+            "distance_search_radius_m",
+            self.distance_search_radius_m,
+            MAX_DISTANCE_RADIUS_VOX,
+        )?;
+        at_least("trace_threads", self.trace_threads, 1)?;
+        at_most("trace_threads", self.trace_threads, MAX_TRACE_THREADS)?;
         let model = self.model()?;
         Ok(Derived {
             dims,
@@ -547,32 +491,39 @@ impl OccupancyConfig {
             ("clamp_max", self.clamp_max),
             ("occupancy_threshold", self.occupancy_threshold),
         ] {
-            if !(value > 0.0 && value < 1.0) {
-                return Err(ConfigError::NotAProbability { field, value });
-            }
+            in_range(field, value, Interval::open(0.0, 1.0))?;
         }
-        let bad = |reason| Err(ConfigError::LogOddsModel { reason });
-        if self.prob_hit <= 0.5 || self.prob_miss >= 0.5 {
-            return bad("prob_miss < 0.5 < prob_hit is required");
-        }
-        if !(self.clamp_min < self.occupancy_threshold && self.occupancy_threshold < self.clamp_max)
-        {
-            return bad("clamp_min < occupancy_threshold < clamp_max is required");
-        }
+        let rule = |words: &'static str| move || Rule::Other(words.into());
+        // A hit must raise the log-odds and a miss lower them.
+        check(self.prob_hit > 0.5, "prob_hit", self.prob_hit, || {
+            Rule::Above("0.5".into())
+        })?;
+        check(self.prob_miss < 0.5, "prob_miss", self.prob_miss, || {
+            Rule::Below("0.5".into())
+        })?;
+        check(
+            self.clamp_min < self.occupancy_threshold && self.occupancy_threshold < self.clamp_max,
+            "occupancy_threshold",
+            self.occupancy_threshold,
+            rule("must lie strictly between clamp_min and clamp_max"),
+        )?;
         let hit = quantize(logit(self.prob_hit));
         let miss = quantize(logit(self.prob_miss));
         let min = quantize(logit(self.clamp_min));
         let max = quantize(logit(self.clamp_max));
         let threshold = quantize(logit(self.occupancy_threshold));
-        if hit < 1.0 || miss > -1.0 {
-            return bad("prob_hit or prob_miss is too close to 0.5 for the 1/32 log-odds step");
-        }
-        if min < -127.0 || max > 127.0 {
-            return bad("clamps beyond log-odds ±3.97 (p outside [0.019, 0.981]) do not fit i8");
-        }
-        if !(min < threshold && threshold < max) {
-            return bad("clamps and threshold collapse after quantization");
-        }
+        let step = "is too close to 0.5 for the 1/32 log-odds step";
+        check(hit >= 1.0, "prob_hit", self.prob_hit, rule(step))?;
+        check(miss <= -1.0, "prob_miss", self.prob_miss, rule(step))?;
+        let fits = "must stay within log-odds ±3.97 (p in [0.019, 0.981]) to fit i8";
+        check(min >= -127.0, "clamp_min", self.clamp_min, rule(fits))?;
+        check(max <= 127.0, "clamp_max", self.clamp_max, rule(fits))?;
+        check(
+            min < threshold && threshold < max,
+            "occupancy_threshold",
+            self.occupancy_threshold,
+            rule("collapses onto a clamp after quantization"),
+        )?;
         Ok(LogOddsModel {
             hit: hit as i16,
             miss: miss as i16,

@@ -111,87 +111,78 @@ fn default_config_has_the_papers_constants() {
 
 #[test]
 fn config_validation_names_the_bad_field() {
+    use fly0_proto::config_error::{Interval, Rule};
+    // The field and the rule of the refusal, so that each case can only
+    // pass for the reason it names.
     let with = |f: fn(&mut OccupancyConfig)| {
         let mut c = OccupancyConfig::default();
         f(&mut c);
-        OccupancyMap::new(c).err()
+        let err = OccupancyMap::new(c).expect_err("refused");
+        let field = err.field().map(str::to_owned);
+        (field, err.rule().cloned())
     };
-    assert!(matches!(
+    let is = |field: &str, rule: Rule| (Some(field.to_owned()), Some(rule));
+    let other = |(field, rule): (Option<String>, Option<Rule>)| {
+        (field, matches!(rule, Some(Rule::Other(_))))
+    };
+    let named = |field: &str| (Some(field.to_owned()), true);
+    assert_eq!(
         with(|c| c.voxel_size_m = 0.0),
-        Some(ConfigError::NotPositive {
-            field: "voxel_size_m",
-            ..
-        })
-    ));
-    assert!(matches!(
+        is("voxel_size_m", Rule::PositiveFinite)
+    );
+    assert_eq!(
         with(|c| c.voxel_size_m = -0.2),
-        Some(ConfigError::NotPositive {
-            field: "voxel_size_m",
-            ..
-        })
-    ));
-    assert!(matches!(
+        is("voxel_size_m", Rule::PositiveFinite)
+    );
+    assert_eq!(
         with(|c| c.voxel_size_m = f64::NAN),
-        Some(ConfigError::NotPositive {
-            field: "voxel_size_m",
-            ..
-        })
-    ));
-    assert!(matches!(
+        is("voxel_size_m", Rule::PositiveFinite)
+    );
+    assert_eq!(
         with(|c| c.window_size_m.z = f64::INFINITY),
-        Some(ConfigError::NotPositive {
-            field: "window_size_m.z",
-            ..
-        })
-    ));
-    assert!(matches!(
+        is("window_size_m.z", Rule::PositiveFinite)
+    );
+    assert_eq!(
         with(|c| c.inflation_radius_m = -0.1),
-        Some(ConfigError::Negative {
-            field: "inflation_radius_m",
-            ..
-        })
-    ));
-    assert!(matches!(
+        is("inflation_radius_m", Rule::NonNegativeFinite)
+    );
+    assert_eq!(
         with(|c| c.min_range_m = 40.0),
-        Some(ConfigError::RangeOrder { .. })
-    ));
-    assert!(matches!(
-        with(|c| c.window_size_m = Vector3::repeat(1.0e4)),
-        Some(ConfigError::WindowTooLarge { .. })
-    ));
-    assert!(matches!(
-        with(|c| c.inflation_radius_m = 5.0),
-        Some(ConfigError::RadiusTooLarge {
-            field: "inflation_radius_m",
-            ..
-        })
-    ));
-    assert!(matches!(
-        with(|c| c.window_floor_z_m = Some(f64::NAN)),
-        Some(ConfigError::OutOfRange {
-            field: "window_floor_z_m",
-            ..
-        })
-    ));
-    assert!(matches!(
+        is("min_range_m", Rule::Below("max_range_m (30)".into()))
+    );
+    assert_eq!(
+        other(with(|c| c.window_size_m = Vector3::repeat(1.0e4))),
+        named("window_size_m")
+    );
+    assert_eq!(
+        other(with(|c| c.window_size_m.z = 0.1)),
+        named("window_size_m")
+    );
+    assert_eq!(
+        other(with(|c| c.inflation_radius_m = 5.0)),
+        named("inflation_radius_m")
+    );
+    assert_eq!(
+        other(with(|c| c.window_floor_z_m = Some(f64::NAN))),
+        named("window_floor_z_m")
+    );
+    assert_eq!(
+        with(|c| c.trace_threads = 0),
+        is("trace_threads", Rule::AtLeast("1".into()))
+    );
+    assert_eq!(
         with(|c| c.prob_hit = 1.0),
-        Some(ConfigError::NotAProbability {
-            field: "prob_hit",
-            ..
-        })
-    ));
-    assert!(matches!(
+        is("prob_hit", Rule::InRange(Interval::open(0.0, 1.0)))
+    );
+    assert_eq!(
         with(|c| c.prob_hit = 0.45),
-        Some(ConfigError::LogOddsModel { .. })
-    ));
-    assert!(matches!(
-        with(|c| c.clamp_max = 0.999),
-        Some(ConfigError::LogOddsModel { .. })
-    ));
-    assert!(matches!(
-        with(|c| c.occupancy_threshold = 0.05),
-        Some(ConfigError::LogOddsModel { .. })
-    ));
+        is("prob_hit", Rule::Above("0.5".into()))
+    );
+    assert_eq!(other(with(|c| c.clamp_max = 0.999)), named("clamp_max"));
+    assert_eq!(
+        other(with(|c| c.occupancy_threshold = 0.05)),
+        named("occupancy_threshold")
+    );
 }
 
 #[test]

@@ -2,11 +2,12 @@
 //! planner's, the sensor mounts and the query timing.
 
 use crate::camera::forward_camera_mount;
-use crate::config::{CoreConfig, CoreConfigError};
+use crate::config::CoreConfig;
 use crate::geometry::Pose;
-use crate::planner::{PlannerConfig, PlannerConfigError};
+use crate::planner::PlannerConfig;
+use fly0_proto::config_error::{at_least, in_range, positive_finite, Interval};
+use fly0_proto::ConfigError;
 use nalgebra::Vector3;
-use thiserror::Error;
 
 /// Everything the flight loop is parameterised by.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,48 +50,16 @@ impl Default for PilotConfig {
     }
 }
 
-/// A pilot configuration that cannot work.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum PilotConfigError {
-    /// The interface-core part.
-    #[error(transparent)]
-    Core(#[from] CoreConfigError),
-    /// The planner part.
-    #[error(transparent)]
-    Planner(#[from] PlannerConfigError),
-    /// A pilot field out of range.
-    #[error("pilot.{field} = {value} is invalid: {rule}")]
-    Invalid {
-        /// The field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-        /// The rule it breaks.
-        rule: &'static str,
-    },
-}
-
 impl PilotConfig {
-    /// Checks the pilot's own fields (the parts check themselves when built).
-    pub fn validate(&self) -> Result<(), PilotConfigError> {
-        let invalid = |field, value: f64, rule| PilotConfigError::Invalid { field, value, rule };
-        if self.query_budget_ms == 0 {
-            return Err(invalid("query_budget_ms", 0.0, "must be > 0"));
-        }
-        if !(self.max_capture_age_s.is_finite() && self.max_capture_age_s > 0.0) {
-            return Err(invalid(
-                "max_capture_age_s",
-                self.max_capture_age_s,
-                "must be finite and > 0",
-            ));
-        }
-        if !(1..=100).contains(&self.jpeg_quality) {
-            return Err(invalid(
-                "jpeg_quality",
-                f64::from(self.jpeg_quality),
-                "must be within 1..=100",
-            ));
-        }
-        Ok(())
+    /// Checks the pilot's own fields, named as in the service's `[pilot]`
+    /// section (the parts check themselves when built).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        at_least("pilot.query_budget_ms", self.query_budget_ms, 1)?;
+        positive_finite("pilot.max_capture_age_s", self.max_capture_age_s)?;
+        in_range(
+            "pilot.jpeg_quality",
+            f64::from(self.jpeg_quality),
+            Interval::closed(1.0, 100.0),
+        )
     }
 }

@@ -36,13 +36,14 @@ mod status;
 mod tests;
 
 pub use capture::{encode_jpeg, CameraFrame, CaptureError, StoredCapture};
-pub use config::{PilotConfig, PilotConfigError};
+pub use config::PilotConfig;
 pub use status::{PilotCounters, PilotStatus};
 
 use crate::geometry::Componentwise;
 use fly0_proto::cloud_to_edge::GroundingReply;
 use fly0_proto::edge_to_cloud::{GroundingQuery, QueryRequest};
 use fly0_proto::keys::KeyId;
+use fly0_proto::ConfigError;
 use nalgebra::Vector3;
 use thiserror::Error;
 
@@ -50,15 +51,14 @@ use crate::clause::{ClauseError, Instruction};
 use crate::geometry::Pose;
 use crate::interface::{InterfaceCore, UpdateReport};
 use crate::mission::{
-    AnchorInput, Mission, MissionConfigError, Mode, SemanticEvent, StepInput, StepOutput,
-    TrajectoryRequest,
+    AnchorInput, Mission, Mode, SemanticEvent, StepInput, StepOutput, TrajectoryRequest,
 };
-use crate::occupancy::{ConfigError, OccupancyMap, RecenterError, ScanError, ScanReport};
+use crate::occupancy::{OccupancyMap, RecenterError, ScanError, ScanReport};
 use crate::planner::{PlanError, PlanOutcome, Planner, VehicleState as PlanState};
 use crate::projection::Projected;
 use crate::px4::{FlightMode, LinkStatus, Setpoint, VehicleState};
 use crate::replay::{CoreInput, Taped};
-use crate::schedule::{ScheduleConfigError, ScheduleInputs, SemanticScheduler};
+use crate::schedule::{ScheduleInputs, SemanticScheduler};
 use crate::time::{secs, to_secs, Nanos};
 
 /// Why a pilot could not be built.
@@ -67,18 +67,10 @@ pub enum PilotError {
     /// The instruction does not parse into clauses.
     #[error("instruction: {0}")]
     Instruction(#[from] ClauseError),
-    /// The configuration cannot work.
+    /// The configuration cannot work; the field is named as in the
+    /// service's file (`core.mission.hold_s`, `planner.horizon_m`).
     #[error(transparent)]
-    Config(#[from] PilotConfigError),
-    /// The mission part of the configuration.
-    #[error(transparent)]
-    Mission(#[from] MissionConfigError),
-    /// The scheduler part of the configuration.
-    #[error(transparent)]
-    Schedule(#[from] ScheduleConfigError),
-    /// The occupancy part of the configuration.
-    #[error(transparent)]
-    Occupancy(#[from] ConfigError),
+    Config(#[from] ConfigError),
 }
 
 /// Why a LiDAR scan was not inserted (the map is unchanged).
@@ -210,12 +202,15 @@ impl Pilot {
     /// A pilot for `instruction`, flown by UAV `uav`.
     pub fn new(instruction: &str, uav: KeyId, config: PilotConfig) -> Result<Pilot, PilotError> {
         config.validate()?;
-        let core = InterfaceCore::new(&config.core).map_err(PilotConfigError::from)?;
-        let planner = Planner::new(config.planner.clone()).map_err(PilotConfigError::from)?;
+        let core = InterfaceCore::new(&config.core).map_err(|e| e.within("core"))?;
+        let planner = Planner::new(config.planner.clone()).map_err(|e| e.within("planner"))?;
         let parsed = Instruction::parse(instruction)?;
-        let mission = Mission::new(parsed, config.core.mission.clone())?;
-        let scheduler = SemanticScheduler::new(config.core.schedule.clone())?;
-        let map = OccupancyMap::new(config.core.occupancy.clone())?;
+        let mission = Mission::new(parsed, config.core.mission.clone())
+            .map_err(|e| e.within("core.mission"))?;
+        let scheduler = SemanticScheduler::new(config.core.schedule.clone())
+            .map_err(|e| e.within("core.schedule"))?;
+        let map = OccupancyMap::new(config.core.occupancy.clone())
+            .map_err(|e| e.within("core.occupancy"))?;
         Ok(Pilot {
             uav,
             instruction: instruction.to_owned(),

@@ -349,13 +349,17 @@ fn an_instruction_with_no_clause_is_refused() {
         jpeg_quality: 0,
         ..PilotConfig::default()
     };
-    assert!(matches!(
-        Pilot::new("land", uav(), config),
-        Err(PilotError::Config(PilotConfigError::Invalid {
-            field: "jpeg_quality",
-            ..
-        }))
-    ));
+    let err = Pilot::new("land", uav(), config).unwrap_err();
+    let PilotError::Config(err) = err else {
+        panic!("not a config error: {err}");
+    };
+    assert_eq!(err.field(), Some("pilot.jpeg_quality"));
+    assert_eq!(
+        err.rule(),
+        Some(&fly0_proto::config_error::Rule::InRange(
+            fly0_proto::config_error::Interval::closed(1.0, 100.0)
+        ))
+    );
 }
 
 #[test]

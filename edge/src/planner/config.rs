@@ -1,7 +1,10 @@
 //! Planner constants: the paper's cost weights and limits, plus the documented
 //! choices the paper leaves open.
 
-use thiserror::Error;
+use fly0_proto::config_error::{
+    at_least, finite, in_range, non_negative_finite, positive_finite, Interval,
+};
+use fly0_proto::ConfigError;
 
 /// Where the yaw setpoint points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -148,47 +151,9 @@ impl Default for PlannerConfig {
     }
 }
 
-/// A planner configuration that cannot work.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum PlannerConfigError {
-    /// A value that must be finite and > 0 is not.
-    #[error("{field} must be finite and > 0, got {value}")]
-    NotPositive {
-        /// The offending field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-    },
-    /// A value that must be finite and >= 0 is not.
-    #[error("{field} must be finite and >= 0, got {value}")]
-    Negative {
-        /// The offending field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-    },
-    /// A fraction is outside (0, 1].
-    #[error("{field} must be in (0, 1], got {value}")]
-    NotAFraction {
-        /// The offending field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-    },
-    /// A count that must be at least 1 is 0.
-    #[error("{field} must be at least 1")]
-    Zero {
-        /// The offending field.
-        field: &'static str,
-    },
-    /// The land height is not finite.
-    #[error("land_height_m must be finite, got {0}")]
-    LandHeight(f64),
-}
-
 impl PlannerConfig {
-    /// Checks every field.
-    pub fn validate(&self) -> Result<(), PlannerConfigError> {
+    /// Checks every field (named within the `[planner]` section).
+    pub fn validate(&self) -> Result<(), ConfigError> {
         for (field, value) in [
             ("lambda_smoothness", self.lambda_smoothness),
             ("lambda_collision", self.lambda_collision),
@@ -209,9 +174,7 @@ impl PlannerConfig {
             ("max_yaw_rate_rad_s", self.max_yaw_rate_rad_s),
             ("vertical_speed_m_s", self.vertical_speed_m_s),
         ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(PlannerConfigError::NotPositive { field, value });
-            }
+            positive_finite(field, value)?;
         }
         for (field, value) in [
             ("limit_tolerance", self.limit_tolerance),
@@ -221,9 +184,7 @@ impl PlannerConfig {
             ("yaw_min_speed_m_s", self.yaw_min_speed_m_s),
             ("return_home_min_height_m", self.return_home_min_height_m),
         ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(PlannerConfigError::Negative { field, value });
-            }
+            non_negative_finite(field, value)?;
         }
         for (field, value) in [
             ("nominal_speed_fraction", self.nominal_speed_fraction),
@@ -232,28 +193,12 @@ impl PlannerConfig {
                 self.nominal_acceleration_fraction,
             ),
         ] {
-            if !(value > 0.0 && value <= 1.0) {
-                return Err(PlannerConfigError::NotAFraction { field, value });
-            }
+            in_range(field, value, Interval::open_closed(0.0, 1.0))?;
         }
-        if self.lbfgs_memory == 0 {
-            return Err(PlannerConfigError::Zero {
-                field: "lbfgs_memory",
-            });
-        }
-        if self.max_iterations == 0 {
-            return Err(PlannerConfigError::Zero {
-                field: "max_iterations",
-            });
-        }
-        if self.max_astar_expansions == 0 {
-            return Err(PlannerConfigError::Zero {
-                field: "max_astar_expansions",
-            });
-        }
-        if !self.land_height_m.is_finite() {
-            return Err(PlannerConfigError::LandHeight(self.land_height_m));
-        }
+        at_least("lbfgs_memory", self.lbfgs_memory, 1)?;
+        at_least("max_iterations", self.max_iterations, 1)?;
+        at_least("max_astar_expansions", self.max_astar_expansions, 1)?;
+        finite("land_height_m", self.land_height_m)?;
         Ok(())
     }
 }

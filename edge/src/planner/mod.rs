@@ -87,7 +87,7 @@ pub mod trajectory;
 mod tests;
 
 pub use bspline::{Kinematics, UniformBspline};
-pub use config::{PlannerConfig, PlannerConfigError, YawMode};
+pub use config::{PlannerConfig, YawMode};
 pub use cost::CostTerms;
 pub use guide::GuideFailure;
 pub use solve::{InitialGuess, SolveFailure, SolveReport};
@@ -342,7 +342,7 @@ const SAME_POINT_M: f64 = 0.05;
 
 impl Planner {
     /// A planner with no trajectory.
-    pub fn new(config: PlannerConfig) -> Result<Self, PlannerConfigError> {
+    pub fn new(config: PlannerConfig) -> Result<Self, fly0_proto::ConfigError> {
         config.validate()?;
         Ok(Planner {
             config,

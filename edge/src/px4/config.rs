@@ -19,7 +19,8 @@
 //! link_timeout_s = 3.0
 //! ```
 
-use thiserror::Error;
+use fly0_proto::config_error::{check, positive_finite, Rule};
+use fly0_proto::ConfigError;
 
 use crate::time::{secs, Nanos};
 
@@ -89,25 +90,6 @@ impl Default for Px4Config {
     }
 }
 
-/// A PX4 link configuration that cannot work.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum Px4ConfigError {
-    /// The TOML does not parse or names an unknown key.
-    #[error("px4 config: {0}")]
-    Toml(String),
-    /// A duration or rate is not finite and > 0.
-    #[error("px4 config: {field} must be finite and > 0, got {value}")]
-    NotPositive {
-        /// The field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-    },
-    /// A rule between two values is broken.
-    #[error("px4 config: {0}")]
-    Inconsistent(&'static str),
-}
-
 /// The timings in nanoseconds, checked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Timing {
@@ -122,59 +104,61 @@ pub(crate) struct Timing {
 
 impl Px4Config {
     /// Parses a `[px4]` table's contents and validates it.
-    pub fn from_toml(text: &str) -> Result<Self, Px4ConfigError> {
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         let config: Px4Config =
-            toml::from_str(text).map_err(|e| Px4ConfigError::Toml(e.to_string()))?;
+            toml::from_str(text).map_err(|e| ConfigError::parse("px4 config", e))?;
         config.validate()?;
         Ok(config)
     }
 
     /// Checks every value (the connection string is checked when the link
-    /// opens).
-    pub fn validate(&self) -> Result<(), Px4ConfigError> {
+    /// opens). Fields are named within the `[px4]` section.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         self.timing().map(|_| ())
     }
 
-    pub(crate) fn timing(&self) -> Result<Timing, Px4ConfigError> {
-        let positive = |field: &'static str, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(value)
-            } else {
-                Err(Px4ConfigError::NotPositive { field, value })
-            }
-        };
-        let heartbeat = positive("heartbeat_period_s", self.heartbeat_period_s)?;
-        let rate = positive("setpoint_rate_hz", self.setpoint_rate_hz)?;
+    pub(crate) fn timing(&self) -> Result<Timing, ConfigError> {
+        for (field, value) in [
+            ("heartbeat_period_s", self.heartbeat_period_s),
+            ("setpoint_rate_hz", self.setpoint_rate_hz),
+            ("offboard_warmup_s", self.offboard_warmup_s),
+            ("setpoint_stale_s", self.setpoint_stale_s),
+            ("ack_timeout_s", self.ack_timeout_s),
+            ("in_progress_timeout_s", self.in_progress_timeout_s),
+            ("link_timeout_s", self.link_timeout_s),
+        ] {
+            positive_finite(field, value)?;
+        }
+        let rate = self.setpoint_rate_hz;
+        check(
+            self.heartbeat_period_s <= 1.0,
+            "heartbeat_period_s",
+            self.heartbeat_period_s,
+            || Rule::Other("must be at most 1 s (MAVLink: at least 1 Hz)".into()),
+        )?;
+        check(rate > 2.0, "setpoint_rate_hz", rate, || {
+            Rule::Other("must be above 2 Hz or PX4 leaves OFFBOARD".into())
+        })?;
+        check(
+            self.offboard_warmup_s >= 1.0,
+            "offboard_warmup_s",
+            self.offboard_warmup_s,
+            || Rule::Other("must be at least 1 s (setpoints before OFFBOARD)".into()),
+        )?;
         let timing = Timing {
-            heartbeat_period: secs(heartbeat),
+            heartbeat_period: secs(self.heartbeat_period_s),
             setpoint_period: secs(1.0 / rate),
-            offboard_warmup: secs(positive("offboard_warmup_s", self.offboard_warmup_s)?),
-            setpoint_stale: secs(positive("setpoint_stale_s", self.setpoint_stale_s)?),
-            ack_timeout: secs(positive("ack_timeout_s", self.ack_timeout_s)?),
-            in_progress_timeout: secs(positive(
-                "in_progress_timeout_s",
-                self.in_progress_timeout_s,
-            )?),
-            link_timeout: secs(positive("link_timeout_s", self.link_timeout_s)?),
+            offboard_warmup: secs(self.offboard_warmup_s),
+            setpoint_stale: secs(self.setpoint_stale_s),
+            ack_timeout: secs(self.ack_timeout_s),
+            in_progress_timeout: secs(self.in_progress_timeout_s),
+            link_timeout: secs(self.link_timeout_s),
         };
-        if heartbeat > 1.0 {
-            return Err(Px4ConfigError::Inconsistent(
-                "heartbeat_period_s must be <= 1 s (MAVLink: at least 1 Hz)",
-            ));
-        }
-        if rate <= 2.0 {
-            return Err(Px4ConfigError::Inconsistent(
-                "setpoint_rate_hz must be > 2 Hz or PX4 leaves OFFBOARD",
-            ));
-        }
-        if self.offboard_warmup_s < 1.0 {
-            return Err(Px4ConfigError::Inconsistent(
-                "offboard_warmup_s must be >= 1 s (setpoints before OFFBOARD)",
-            ));
-        }
-        if timing.setpoint_period == 0 {
-            return Err(Px4ConfigError::Inconsistent("setpoint_rate_hz is too high"));
-        }
+        // A rate so high that its period rounds to 0 ns would stream
+        // setpoints without pause.
+        check(timing.setpoint_period > 0, "setpoint_rate_hz", rate, || {
+            Rule::Other("is too high (its period rounds to 0 ns)".into())
+        })?;
         Ok(timing)
     }
 }
@@ -204,32 +188,49 @@ mod tests {
         assert_eq!(config.setpoint_rate_hz, 50.0);
         assert!(matches!(
             Px4Config::from_toml("setpoint_rate = 50.0"),
-            Err(Px4ConfigError::Toml(_))
+            Err(ConfigError::Parse { ref message, .. }) if message.contains("setpoint_rate")
         ));
     }
 
     #[test]
     fn rejects_unsafe_values() {
-        let bad = |config: Px4Config| config.validate().is_err();
-        assert!(bad(Px4Config {
-            offboard_warmup_s: 0.5,
-            ..Default::default()
-        }));
-        assert!(bad(Px4Config {
-            setpoint_rate_hz: 1.0,
-            ..Default::default()
-        }));
-        assert!(bad(Px4Config {
-            heartbeat_period_s: 2.0,
-            ..Default::default()
-        }));
-        assert!(bad(Px4Config {
+        let field = |config: Px4Config| config.validate().unwrap_err().field().map(str::to_owned);
+        let named = |name: &str| Some(name.to_owned());
+        assert_eq!(
+            field(Px4Config {
+                offboard_warmup_s: 0.5,
+                ..Default::default()
+            }),
+            named("offboard_warmup_s")
+        );
+        assert_eq!(
+            field(Px4Config {
+                setpoint_rate_hz: 1.0,
+                ..Default::default()
+            }),
+            named("setpoint_rate_hz")
+        );
+        assert_eq!(
+            field(Px4Config {
+                heartbeat_period_s: 2.0,
+                ..Default::default()
+            }),
+            named("heartbeat_period_s")
+        );
+        let err = Px4Config {
             ack_timeout_s: f64::NAN,
             ..Default::default()
-        }));
-        assert!(bad(Px4Config {
-            link_timeout_s: 0.0,
-            ..Default::default()
-        }));
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(err.field(), Some("ack_timeout_s"));
+        assert_eq!(err.rule(), Some(&Rule::PositiveFinite));
+        assert_eq!(
+            field(Px4Config {
+                link_timeout_s: 0.0,
+                ..Default::default()
+            }),
+            named("link_timeout_s")
+        );
     }
 }

@@ -43,7 +43,7 @@ mod session_tests;
 
 pub use address::{AddressError, ConnectionAddress};
 pub use command::{AbortReason, Command, CommandOutcome, Denial};
-pub use config::{Px4Config, Px4ConfigError};
+pub use config::Px4Config;
 #[cfg(feature = "service")]
 pub use link::{IoCounters, Px4Link};
 pub use mode::{AutoSubMode, FlightMode, PositionSubMode};

@@ -44,12 +44,13 @@ use nalgebra::Vector3;
 use thiserror::Error;
 
 use super::command::{ack_meaning, AbortReason, AckMeaning, Command, CommandOutcome};
-use super::config::{Px4Config, Px4ConfigError, Timing};
+use super::config::{Px4Config, Timing};
 use super::mode::FlightMode;
 use super::setpoint::{Setpoint, SetpointError};
 use super::state::{StateTracker, VehicleState};
 use super::wire::{decode, Decoded, FrameError};
 use crate::time::Nanos;
+use fly0_proto::ConfigError;
 
 /// Identifies one command sent through [`OffboardSession::send_command`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -287,7 +288,7 @@ pub struct OffboardSession {
 
 impl OffboardSession {
     /// A session with a validated configuration.
-    pub fn new(config: Px4Config) -> Result<Self, Px4ConfigError> {
+    pub fn new(config: Px4Config) -> Result<Self, ConfigError> {
         let timing = config.timing()?;
         Ok(OffboardSession {
             config,

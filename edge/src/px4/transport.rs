@@ -17,8 +17,8 @@ use std::time::Duration;
 use thiserror::Error;
 
 use super::address::{AddressError, ConnectionAddress};
-use super::config::Px4ConfigError;
 use super::wire::{Decoded, StreamDecoder};
+use fly0_proto::ConfigError;
 
 /// Longest a reader blocks in one receive.
 pub const MAX_WAIT: Duration = Duration::from_millis(5);
@@ -28,7 +28,7 @@ pub const MAX_WAIT: Duration = Duration::from_millis(5);
 pub enum LinkError {
     /// The configuration is invalid.
     #[error(transparent)]
-    Config(#[from] Px4ConfigError),
+    Config(#[from] ConfigError),
     /// The connection string does not parse.
     #[error(transparent)]
     Address(#[from] AddressError),

@@ -19,6 +19,9 @@
 //!
 //! Sans-I/O: `now` is always an argument; nothing here reads a clock.
 
+use fly0_proto::config_error::{at_most_field, non_negative_finite, positive_finite};
+use fly0_proto::ConfigError;
+
 use crate::time::{secs, to_secs, Nanos};
 
 /// Scheduler constants; the defaults are the paper's.
@@ -44,51 +47,20 @@ impl Default for ScheduleConfig {
     }
 }
 
-/// A scheduler configuration that cannot work.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ScheduleConfigError {
-    /// A period is not a finite positive number of seconds.
-    #[error("{field} must be finite and > 0 s, got {value}")]
-    Period {
-        /// The offending field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-    },
-    /// The elevated period is longer than the nominal one.
-    #[error("elevated_period_s ({elevated}) must not exceed nominal_period_s ({nominal})")]
-    ElevatedSlowerThanNominal {
-        /// Elevated period, seconds.
-        elevated: f64,
-        /// Nominal period, seconds.
-        nominal: f64,
-    },
-    /// The near-target distance is not a finite non-negative number.
-    #[error("near_target_m must be finite and >= 0, got {0}")]
-    NearTarget(f64),
-}
-
 impl ScheduleConfig {
-    /// Checks the values.
-    pub fn validate(&self) -> Result<(), ScheduleConfigError> {
-        for (field, value) in [
-            ("nominal_period_s", self.nominal_period_s),
-            ("elevated_period_s", self.elevated_period_s),
-        ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(ScheduleConfigError::Period { field, value });
-            }
-        }
-        if self.elevated_period_s > self.nominal_period_s {
-            return Err(ScheduleConfigError::ElevatedSlowerThanNominal {
-                elevated: self.elevated_period_s,
-                nominal: self.nominal_period_s,
-            });
-        }
-        if !(self.near_target_m.is_finite() && self.near_target_m >= 0.0) {
-            return Err(ScheduleConfigError::NearTarget(self.near_target_m));
-        }
-        Ok(())
+    /// Checks the values (named within the `[schedule]` section).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        positive_finite("nominal_period_s", self.nominal_period_s)?;
+        positive_finite("elevated_period_s", self.elevated_period_s)?;
+        // The elevated cadence is the faster one: a longer period would
+        // slow queries down exactly when they matter most.
+        at_most_field(
+            "elevated_period_s",
+            self.elevated_period_s,
+            "nominal_period_s",
+            self.nominal_period_s,
+        )?;
+        non_negative_finite("near_target_m", self.near_target_m)
     }
 }
 
@@ -172,7 +144,7 @@ pub struct SemanticScheduler {
 
 impl SemanticScheduler {
     /// A scheduler with nothing sent yet: the first query is due at once.
-    pub fn new(config: ScheduleConfig) -> Result<Self, ScheduleConfigError> {
+    pub fn new(config: ScheduleConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         Ok(SemanticScheduler {
             nominal_ns: secs(config.nominal_period_s),

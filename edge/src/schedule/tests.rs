@@ -161,25 +161,38 @@ fn time_going_backwards_is_refused_and_changes_nothing() {
 #[test]
 fn bad_configs_are_refused() {
     let bad = [
-        ScheduleConfig {
-            nominal_period_s: 0.0,
-            ..ScheduleConfig::default()
-        },
-        ScheduleConfig {
-            elevated_period_s: f64::NAN,
-            ..ScheduleConfig::default()
-        },
-        ScheduleConfig {
-            elevated_period_s: 3.0,
-            ..ScheduleConfig::default()
-        },
-        ScheduleConfig {
-            near_target_m: -1.0,
-            ..ScheduleConfig::default()
-        },
+        (
+            ScheduleConfig {
+                nominal_period_s: 0.0,
+                ..ScheduleConfig::default()
+            },
+            "nominal_period_s",
+        ),
+        (
+            ScheduleConfig {
+                elevated_period_s: f64::NAN,
+                ..ScheduleConfig::default()
+            },
+            "elevated_period_s",
+        ),
+        (
+            ScheduleConfig {
+                elevated_period_s: 3.0,
+                ..ScheduleConfig::default()
+            },
+            "elevated_period_s",
+        ),
+        (
+            ScheduleConfig {
+                near_target_m: -1.0,
+                ..ScheduleConfig::default()
+            },
+            "near_target_m",
+        ),
     ];
-    for config in bad {
-        assert!(SemanticScheduler::new(config).is_err());
+    for (config, field) in bad {
+        let err = SemanticScheduler::new(config).unwrap_err();
+        assert_eq!(err.field(), Some(field), "{err}");
     }
 }
 

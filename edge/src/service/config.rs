@@ -20,163 +20,38 @@
 use crate::geometry::Componentwise;
 use std::path::{Path, PathBuf};
 
+use fly0_proto::config_error::{at_least, check, positive_finite, Rule};
 use fly0_proto::keys::KeyId;
+use fly0_proto::ConfigError;
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::Deserialize;
-use thiserror::Error;
 
 use crate::camera::forward_camera_mount;
-use crate::config::{CoreConfig, CoreConfigError};
+use crate::config::CoreConfig;
 use crate::flight_loop::LoopConfig;
 pub use crate::flight_loop::OnExit;
 use crate::geometry::Pose;
-use crate::pilot::{PilotConfig, PilotConfigError};
-use crate::planner::{PlannerConfig, PlannerConfigError};
-use crate::px4::{Px4Config, Px4ConfigError};
+use crate::pilot::PilotConfig;
+use crate::planner::PlannerConfig;
+use crate::px4::Px4Config;
 use crate::recorder::RecorderConfig;
 
-/// Why the configuration is unusable. Each names the key at fault.
-#[derive(Debug, Error)]
-pub enum ServiceConfigError {
-    /// The file cannot be read.
-    #[error("cannot read {path}: {source}")]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The TOML does not parse, has a wrong type or an unknown key.
-    #[error("config file: {0}")]
-    Toml(String),
-    /// The UAV id is not a valid key segment.
-    #[error("uav = {id:?}: {detail}")]
-    Uav {
-        /// The id given.
-        id: String,
-        /// Why it is refused.
-        detail: String,
-    },
-    /// The edge core's constants.
-    #[error(transparent)]
-    Core(#[from] CoreConfigError),
-    /// The pilot section.
-    #[error(transparent)]
-    Pilot(#[from] PilotConfigError),
-    /// The planner section.
-    #[error("planner: {0}")]
-    Planner(#[from] PlannerConfigError),
-    /// The px4 section.
-    #[error("px4: {0}")]
-    Px4(#[from] Px4ConfigError),
-    /// A service value out of range.
-    #[error("{field} is invalid: {rule}")]
-    Invalid {
-        /// Dotted key.
-        field: &'static str,
-        /// The rule it breaks.
-        rule: String,
-    },
-}
+/// The `[zenoh]` table: the settings every Fly0 process shares
+/// (`fly0_proto::zenoh_settings`), with the edge's defaults (no endpoint:
+/// the operator says where the cloud is).
+pub use fly0_proto::zenoh_settings::{ZenohMode, ZenohSettings};
 
-/// The zenoh session.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ZenohSettings {
-    /// `peer` or `client`.
-    pub mode: String,
-    /// Endpoints to connect to (`tcp/host:port`).
-    pub connect: Vec<String>,
-    /// Endpoints to listen on.
-    pub listen: Vec<String>,
-    /// Multicast scouting. Off: only the endpoints above, so that a proxy
-    /// (the chaos proxy in tests) can sit in the path.
-    pub multicast_scouting: bool,
-    /// A zenoh JSON5 file to start from; the keys above are applied over it.
-    pub config_file: Option<PathBuf>,
-}
-
-impl Default for ZenohSettings {
-    fn default() -> Self {
-        ZenohSettings {
-            mode: "peer".to_owned(),
-            connect: Vec::new(),
-            listen: Vec::new(),
-            multicast_scouting: false,
-            config_file: None,
-        }
-    }
-}
-
-impl ZenohSettings {
-    /// Refuses what cannot work: an unknown mode, or no endpoint at all with
-    /// scouting off (the session would never meet anyone).
-    pub fn validate(&self) -> Result<(), ServiceConfigError> {
-        if !matches!(self.mode.as_str(), "peer" | "client") {
-            return Err(ServiceConfigError::Invalid {
-                field: "zenoh.mode",
-                rule: format!("{:?} must be \"peer\" or \"client\"", self.mode),
-            });
-        }
-        if self.mode == "client" && self.connect.is_empty() {
-            return Err(ServiceConfigError::Invalid {
-                field: "zenoh.connect",
-                rule: "a client needs at least one endpoint to connect to".into(),
-            });
-        }
-        if self.connect.is_empty()
-            && self.listen.is_empty()
-            && !self.multicast_scouting
-            && self.config_file.is_none()
-        {
-            return Err(ServiceConfigError::Invalid {
-                field: "zenoh.connect",
-                rule: "no endpoint to connect to or listen on, and scouting is off \
-                       (give --zenoh-connect or --zenoh-listen)"
-                    .into(),
-            });
-        }
-        Ok(())
-    }
-
-    /// The zenoh configuration.
-    pub fn to_zenoh(&self) -> Result<zenoh::Config, ServiceConfigError> {
-        let mut config = match &self.config_file {
-            Some(path) => {
-                zenoh::Config::from_file(path).map_err(|e| ServiceConfigError::Invalid {
-                    field: "zenoh.config_file",
-                    rule: format!("{}: {e}", path.display()),
-                })?
-            }
-            None => zenoh::Config::default(),
-        };
-        let list = |v: &[String]| serde_json::to_string(v).map_err(|e| e.to_string());
-        let entries = [
-            (
-                "mode",
-                serde_json::to_string(&self.mode).map_err(|e| e.to_string()),
-            ),
-            ("connect/endpoints", list(&self.connect)),
-            ("listen/endpoints", list(&self.listen)),
-            (
-                "scouting/multicast/enabled",
-                Ok(self.multicast_scouting.to_string()),
-            ),
-        ];
-        for (key, value) in entries {
-            let value = value.map_err(|rule| ServiceConfigError::Invalid {
-                field: "zenoh",
-                rule,
-            })?;
-            config
-                .insert_json5(key, &value)
-                .map_err(|e| ServiceConfigError::Invalid {
-                    field: "zenoh",
-                    rule: format!("{key} = {value}: {e}"),
-                })?;
-        }
-        Ok(config)
-    }
+/// The edge's own rule over the shared zenoh checks: no router mode. A
+/// drone routing for others would carry their traffic over its radio link,
+/// and its lease-based link-loss handling assumes it is a leaf.
+fn validate_zenoh(zenoh: &ZenohSettings) -> Result<(), ConfigError> {
+    check(
+        zenoh.mode != ZenohMode::Router,
+        "zenoh.mode",
+        format!("{:?}", zenoh.mode.as_str()),
+        || Rule::OneOf(&["peer", "client"]),
+    )?;
+    zenoh.validate()
 }
 
 /// The pilot's own fields and the sensor mounts.
@@ -327,7 +202,7 @@ pub struct Overrides {
     /// `--mavlink`.
     pub mavlink: Option<String>,
     /// `--zenoh-mode`.
-    pub zenoh_mode: Option<String>,
+    pub zenoh_mode: Option<ZenohMode>,
     /// `--zenoh-connect` (replaces the file's list when given).
     pub zenoh_connect: Vec<String>,
     /// `--zenoh-listen` (replaces the file's list when given).
@@ -354,17 +229,14 @@ pub struct Settings {
 
 impl ServiceConfig {
     /// Parses a TOML document over the defaults.
-    pub fn from_toml(text: &str) -> Result<Self, ServiceConfigError> {
-        toml::from_str(text).map_err(|e| ServiceConfigError::Toml(e.to_string()))
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::parse("config file", e))
     }
 
     /// Reads and parses a file.
-    pub fn load(path: &Path) -> Result<Self, ServiceConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ServiceConfigError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
-        ServiceConfig::from_toml(&text)
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::read(path, &e))?;
+        toml::from_str(&text).map_err(|e| ConfigError::parse(path.display().to_string(), e))
     }
 
     /// Lays the flags over the file.
@@ -375,8 +247,8 @@ impl ServiceConfig {
         if let Some(mavlink) = &o.mavlink {
             self.px4.connection = mavlink.clone();
         }
-        if let Some(mode) = &o.zenoh_mode {
-            self.zenoh.mode = mode.clone();
+        if let Some(mode) = o.zenoh_mode {
+            self.zenoh.mode = mode;
         }
         if !o.zenoh_connect.is_empty() {
             self.zenoh.connect = o.zenoh_connect.clone();
@@ -393,33 +265,33 @@ impl ServiceConfig {
     }
 
     /// The pilot configuration the sections describe.
-    pub fn pilot_config(&self) -> Result<PilotConfig, ServiceConfigError> {
+    pub fn pilot_config(&self) -> Result<PilotConfig, ConfigError> {
         let p = &self.pilot;
         let mount = |field, xyz: [f64; 3]| {
-            if xyz.iter().all(|v| v.is_finite()) {
-                Ok(Vector3::from(xyz))
-            } else {
-                Err(ServiceConfigError::Invalid {
-                    field,
-                    rule: "must be finite".into(),
-                })
-            }
+            check(
+                xyz.iter().all(|v| v.is_finite()),
+                field,
+                format!("{xyz:?}"),
+                || Rule::Finite,
+            )
+            .map(|()| Vector3::from(xyz))
         };
         let camera = mount("pilot.camera_position_m", p.camera_position_m)?;
         let lidar = mount("pilot.lidar_position_m", p.lidar_position_m)?;
-        let invalid_mount = |field| {
-            move |e: crate::geometry::PoseError| ServiceConfigError::Invalid {
-                field,
-                rule: e.to_string(),
+        let invalid_mount = |field: &'static str, xyz: [f64; 3]| {
+            move |e: crate::geometry::PoseError| {
+                ConfigError::invalid(field, format!("{xyz:?}"), Rule::Other(e.to_string().into()))
             }
         };
         Ok(PilotConfig {
             core: self.core.clone(),
             planner: self.planner.clone(),
-            body_from_camera: forward_camera_mount(camera)
-                .map_err(invalid_mount("pilot.camera_position_m"))?,
+            body_from_camera: forward_camera_mount(camera).map_err(invalid_mount(
+                "pilot.camera_position_m",
+                p.camera_position_m,
+            ))?,
             body_from_lidar: Pose::new(lidar, UnitQuaternion::identity())
-                .map_err(invalid_mount("pilot.lidar_position_m"))?,
+                .map_err(invalid_mount("pilot.lidar_position_m", p.lidar_position_m))?,
             query_budget_ms: p.query_budget_ms,
             link_allowance_ms: p.link_allowance_ms,
             max_capture_age_s: p.max_capture_age_s,
@@ -429,49 +301,36 @@ impl ServiceConfig {
 
     /// Validates everything (each part with its own rules) and resolves the
     /// UAV id.
-    pub fn into_settings(self) -> Result<Settings, ServiceConfigError> {
+    pub fn into_settings(self) -> Result<Settings, ConfigError> {
         let id = self.uav.clone().unwrap_or_else(|| DEFAULT_UAV.to_owned());
-        let uav = KeyId::new(id.clone()).map_err(|e| ServiceConfigError::Uav {
-            id,
-            detail: e.to_string(),
+        let uav = KeyId::new(id.clone()).map_err(|e| {
+            ConfigError::invalid("uav", format!("{id:?}"), Rule::Other(e.to_string().into()))
         })?;
-        self.core.validate()?;
-        self.planner.validate()?;
-        self.px4.validate()?;
-        self.zenoh.validate()?;
+        self.core.validate().map_err(|e| e.within("core"))?;
+        self.planner.validate().map_err(|e| e.within("planner"))?;
+        self.px4.validate().map_err(|e| e.within("px4"))?;
+        validate_zenoh(&self.zenoh)?;
         let pilot = self.pilot_config()?;
         pilot.validate()?;
-        let positive = |field, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(ServiceConfigError::Invalid {
-                    field,
-                    rule: format!("{value} must be positive and finite"),
-                })
-            }
-        };
-        positive(
-            "sensors.max_estimate_age_s",
-            self.sensors.max_estimate_age_s,
+        for (field, value) in [
+            (
+                "sensors.max_estimate_age_s",
+                self.sensors.max_estimate_age_s,
+            ),
+            ("loop.status_rate_hz", self.timing.status_rate_hz),
+            ("loop.exit_timeout_s", self.timing.exit_timeout_s),
+            ("recorder.flush_period_s", self.recorder.flush_period_s),
+            ("recorder.pose_period_s", self.recorder.pose_period_s),
+            ("recorder.map_period_s", self.recorder.map_period_s),
+        ] {
+            positive_finite(field, value)?;
+        }
+        at_least(
+            "recorder.chunk_size_bytes",
+            self.recorder.chunk_size_bytes,
+            1,
         )?;
-        positive("loop.status_rate_hz", self.timing.status_rate_hz)?;
-        positive("loop.exit_timeout_s", self.timing.exit_timeout_s)?;
-        positive("recorder.flush_period_s", self.recorder.flush_period_s)?;
-        positive("recorder.pose_period_s", self.recorder.pose_period_s)?;
-        positive("recorder.map_period_s", self.recorder.map_period_s)?;
-        if self.recorder.chunk_size_bytes == 0 {
-            return Err(ServiceConfigError::Invalid {
-                field: "recorder.chunk_size_bytes",
-                rule: "must be > 0".into(),
-            });
-        }
-        if self.sensors.max_queued == 0 {
-            return Err(ServiceConfigError::Invalid {
-                field: "sensors.max_queued",
-                rule: "must be > 0".into(),
-            });
-        }
+        at_least("sensors.max_queued", self.sensors.max_queued, 1)?;
         Ok(Settings {
             uav,
             config: self,
@@ -500,7 +359,7 @@ mod tests {
         assert_eq!(s.pilot, PilotConfig::default());
         assert_eq!(s.config.px4, Px4Config::default());
         assert_eq!(s.config.on_exit, OnExit::Hover);
-        assert_eq!(s.config.zenoh.mode, "peer");
+        assert_eq!(s.config.zenoh.mode, ZenohMode::Peer);
         assert!(!s.config.zenoh.multicast_scouting);
         assert!(s.config.recorder.path.is_none());
     }
@@ -599,18 +458,50 @@ mod tests {
             c.apply(&overrides());
             c.into_settings()
         };
-        let err = settings("[core.lift]\nmin_valid_ratio = 1.5\n").unwrap_err();
-        assert!(err.to_string().contains("lift.min_valid_ratio"), "{err}");
-        let err = settings("[pilot]\njpeg_quality = 0\n").unwrap_err();
-        assert!(err.to_string().contains("jpeg_quality"), "{err}");
+        // Each refusal names the field by its path in the file.
+        let field = |text: &str| {
+            let err = settings(text).unwrap_err();
+            err.field().map(str::to_owned).ok_or(err)
+        };
+        let is = |name: &str| Ok(name.to_owned());
+        assert_eq!(
+            field("[core.lift]\nmin_valid_ratio = 1.5\n"),
+            is("core.lift.min_valid_ratio")
+        );
+        assert_eq!(
+            field("[core.occupancy]\nvoxel_size_m = 0.0\n"),
+            is("core.occupancy.voxel_size_m")
+        );
+        assert_eq!(
+            field("[core.mission.clause]\nnot_visible_updates = 0\n"),
+            is("core.mission.clause.not_visible_updates")
+        );
+        assert_eq!(
+            field("[planner]\nhorizon_m = -1.0\n"),
+            is("planner.horizon_m")
+        );
+        assert_eq!(
+            field("[pilot]\njpeg_quality = 0\n"),
+            is("pilot.jpeg_quality")
+        );
         let err = settings("uav = \"a/b\"\n").unwrap_err();
+        assert_eq!(err.field(), Some("uav"));
         assert!(err.to_string().contains("a/b"), "{err}");
         let err = settings("[zenoh]\nmode = \"router\"\n").unwrap_err();
-        assert!(err.to_string().contains("zenoh.mode"), "{err}");
-        let err = settings("[loop]\nstatus_rate_hz = 0.0\n").unwrap_err();
-        assert!(err.to_string().contains("loop.status_rate_hz"), "{err}");
+        assert_eq!(err.field(), Some("zenoh.mode"));
+        assert_eq!(
+            field("[loop]\nstatus_rate_hz = 0.0\n"),
+            is("loop.status_rate_hz")
+        );
+        assert_eq!(
+            field("[recorder]\nchunk_size_bytes = 0\n"),
+            is("recorder.chunk_size_bytes")
+        );
         let err = settings("[px4]\nsetpoint_rate_hz = -1.0\n").unwrap_err();
-        assert!(err.to_string().contains("px4"), "{err}");
+        assert_eq!(
+            err.to_string(),
+            "px4.setpoint_rate_hz = -1: must be positive and finite"
+        );
     }
 
     /// The deployed example parses, validates, and differs from the
@@ -640,19 +531,38 @@ mod tests {
     #[test]
     fn zenoh_needs_an_endpoint_and_builds_without_scouting() {
         let err = ServiceConfig::default().into_settings().unwrap_err();
-        assert!(err.to_string().contains("--zenoh-connect"), "{err}");
-        let z = ZenohSettings {
-            connect: vec!["tcp/127.0.0.1:7447".into()],
-            ..ZenohSettings::default()
-        };
-        z.validate().unwrap();
+        assert_eq!(err.field(), Some("zenoh.connect"));
+        let z = ZenohSettings::peer_connecting_to("tcp/127.0.0.1:7447");
+        validate_zenoh(&z).unwrap();
         let config = z.to_zenoh().unwrap();
         let json = format!("{config}");
         assert!(json.contains("127.0.0.1:7447"), "{json}");
-        let bad = ZenohSettings {
-            connect: vec!["not an endpoint".into()],
-            ..ZenohSettings::default()
+        let bad = ZenohSettings::peer_connecting_to("not an endpoint");
+        assert_eq!(bad.to_zenoh().unwrap_err().field(), Some("zenoh.connect"));
+        let router = ZenohSettings {
+            mode: ZenohMode::Router,
+            ..z
         };
-        assert!(bad.to_zenoh().is_err());
+        let err = validate_zenoh(&router).unwrap_err();
+        assert_eq!(err.rule(), Some(&Rule::OneOf(&["peer", "client"])));
+    }
+
+    #[test]
+    fn the_zenoh_lease_and_reconnect_keys_read_from_the_file() {
+        let text = "[zenoh]\nconnect = [\"tcp/10.0.0.1:7447\"]\nlease_ms = 4000\n\
+                    keep_alive = 4\nretry_period_max_ms = 2000\n";
+        let s = ServiceConfig::from_toml(text)
+            .unwrap()
+            .into_settings()
+            .unwrap();
+        assert_eq!(s.config.zenoh.lease_ms, Some(4000));
+        assert_eq!(s.config.zenoh.retry_period_max_ms, Some(2000));
+        let err = ServiceConfig::from_toml("[zenoh]\nmode = \"hub\"\n").unwrap_err();
+        assert!(err.to_string().contains("hub"), "{err}");
+        let err = ServiceConfig::from_toml("[zenoh]\nconnect = [\"tcp/a:1\"]\nlease_ms = 0\n")
+            .unwrap()
+            .into_settings()
+            .unwrap_err();
+        assert_eq!(err.field(), Some("zenoh.lease_ms"));
     }
 }

@@ -33,13 +33,14 @@ use std::sync::Arc;
 
 use thiserror::Error;
 
-pub use config::{OnExit, Overrides, ServiceConfig, ServiceConfigError, Settings};
+pub use config::{OnExit, Overrides, ServiceConfig, Settings};
 pub use shell::Service;
 pub use zenoh_io::{Inbox, Input};
 
 use crate::flight_loop::{FlightLoop, LoopConfig, LoopCounters};
-use crate::px4::{ConnectionAddress, LinkError, Px4ConfigError, Transport};
+use crate::px4::{ConnectionAddress, LinkError, Transport};
 use crate::recorder::{Recorder, RecorderError};
+use fly0_proto::ConfigError;
 use zenoh_error::IoError;
 use zenoh_io::ZenohIo;
 
@@ -48,12 +49,9 @@ pub use crate::flight_loop::ExitAction;
 /// Why the service could not start.
 #[derive(Debug, Error)]
 pub enum StartError {
-    /// The configuration.
+    /// The configuration (the PX4 session's settings included: `px4.…`).
     #[error(transparent)]
-    Config(#[from] ServiceConfigError),
-    /// The PX4 session's settings.
-    #[error("PX4: {0}")]
-    Px4(#[from] Px4ConfigError),
+    Config(#[from] ConfigError),
     /// The PX4 link.
     #[error("PX4 link: {0}")]
     Link(#[from] LinkError),

@@ -64,7 +64,7 @@ pub enum FlightError {
     Mission(#[from] MissionRefusal),
     /// The PX4 session configuration.
     #[error("px4 session: {0}")]
-    Px4(#[from] fly0_edge::px4::Px4ConfigError),
+    Px4(#[from] fly0_proto::ConfigError),
     /// The cloud pipeline configuration.
     #[error("cloud: {0}")]
     Cloud(#[from] fly0_cloud::Error),

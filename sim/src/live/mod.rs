@@ -443,13 +443,7 @@ pub fn run_live(
 
     // Subscribe before the edge starts so that no status is missed.
     let uav = KeyId::new(UAV).map_err(|e| LiveError::Zenoh(e.to_string()))?;
-    let zenoh = fly0_cloud::config::ZenohConfig {
-        mode: "peer".into(),
-        connect: vec![tcp(ports.edge_zenoh)],
-        listen: Vec::new(),
-        multicast_scouting: false,
-        config_file: None,
-    };
+    let zenoh = fly0_proto::ZenohSettings::peer_connecting_to(tcp(ports.edge_zenoh));
     let session = zenoh::open(
         zenoh
             .to_zenoh()
