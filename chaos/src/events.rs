@@ -91,7 +91,7 @@ pub struct Event {
     /// Sequence number, from 0, without gaps.
     pub seq: u64,
     /// Clock time, ns since the proxy started.
-    pub t_ns: Nanos,
+    pub t_nanos: Nanos,
     /// The same in milliseconds.
     pub t_ms: f64,
     /// What happened.
@@ -206,7 +206,7 @@ impl EventLog {
 
     /// Record an event now; returns its sequence number.
     pub fn record(&self, kind: EventKind, e: NewEvent) -> u64 {
-        let t_ns = self.clock.now();
+        let t_nanos = self.clock.now();
         let mut inner = self.lock();
         let seq = inner.next_seq;
         inner.next_seq += 1;
@@ -216,8 +216,8 @@ impl EventLog {
         tracing::debug!(seq, ?kind, proxy = ?e.proxy, toxic = ?e.toxic, step = ?e.step, detail = ?e.detail, "event");
         inner.events.push_back(Event {
             seq,
-            t_ns,
-            t_ms: t_ns as f64 / 1e6,
+            t_nanos,
+            t_ms: t_nanos as f64 / 1e6,
             kind,
             proxy: e.proxy,
             toxic: e.toxic,
@@ -291,7 +291,7 @@ mod tests {
             .page(0, None, 10)
             .events
             .iter()
-            .map(|e| e.t_ns)
+            .map(|e| e.t_nanos)
             .collect();
         assert!(times.windows(2).all(|w| w[0] <= w[1]));
     }

@@ -348,7 +348,7 @@ impl Link {
                                     let end = (start + slice).min(p.end);
                                     let begin = a.next_free.max(p.at);
                                     a.next_free =
-                                        begin.saturating_add(transmit_ns(end - start, rate));
+                                        begin.saturating_add(transmit_nanos(end - start, rate));
                                     scratch.push(Piece {
                                         at: a.next_free,
                                         start,
@@ -366,7 +366,7 @@ impl Link {
                                 out.dropped_bytes += p.len();
                                 pieces.clear();
                             } else {
-                                a.next_free = begin.saturating_add(transmit_ns(p.len(), rate));
+                                a.next_free = begin.saturating_add(transmit_nanos(p.len(), rate));
                                 p.at = a.next_free;
                             }
                         }
@@ -394,7 +394,7 @@ impl Link {
                                 }
                                 out.lost_segments += k;
                                 scratch.push(Piece {
-                                    at: p.at.saturating_add(backoff_ns(ms(l.rto), k)),
+                                    at: p.at.saturating_add(backoff_nanos(ms(l.rto), k)),
                                     start,
                                     end,
                                 });
@@ -518,13 +518,13 @@ fn ms(v: u64) -> Nanos {
 }
 
 /// Time to put `len` bytes on a wire of `rate` bytes/ms, in ns.
-fn transmit_ns(len: usize, rate: u64) -> Nanos {
+fn transmit_nanos(len: usize, rate: u64) -> Nanos {
     ((len as u128 * 1_000_000) / u128::from(rate.max(1))).min(i64::MAX as u128) as Nanos
 }
 
 /// Extra delay of a segment lost `k` times: rto + 2 rto + 4 rto + … (k terms), each
 /// term capped at [`MAX_BACKOFF`].
-fn backoff_ns(rto: Nanos, k: u32) -> Nanos {
+fn backoff_nanos(rto: Nanos, k: u32) -> Nanos {
     (0..k).fold(0i64, |acc, i| {
         let step = rto.saturating_mul(1i64 << i.min(40)).min(MAX_BACKOFF);
         acc.saturating_add(step)
@@ -917,9 +917,9 @@ mod tests {
 
     #[test]
     fn backoff_is_exponential_and_capped() {
-        assert_eq!(backoff_ns(200 * MS, 0), 0);
-        assert_eq!(backoff_ns(200 * MS, 1), 200 * MS);
-        assert_eq!(backoff_ns(200 * MS, 3), 1400 * MS);
-        assert_eq!(backoff_ns(50_000 * MS, 2), 110_000 * MS);
+        assert_eq!(backoff_nanos(200 * MS, 0), 0);
+        assert_eq!(backoff_nanos(200 * MS, 1), 200 * MS);
+        assert_eq!(backoff_nanos(200 * MS, 3), 1400 * MS);
+        assert_eq!(backoff_nanos(50_000 * MS, 2), 110_000 * MS);
     }
 }

@@ -43,11 +43,11 @@ pub struct PositionTarget {
     /// Yaw rate (rad/s), used when `yaw_rad` is `None`.
     pub yaw_rate_rad_s: Option<f64>,
     /// Extra limit on horizontal speed (m/s).
-    pub max_speed_xy_mps: f64,
+    pub max_speed_xy_m_s: f64,
     /// Extra limit on climb rate (m/s).
-    pub max_speed_up_mps: f64,
+    pub max_speed_up_m_s: f64,
     /// Extra limit on descent rate (m/s).
-    pub max_speed_down_mps: f64,
+    pub max_speed_down_m_s: f64,
 }
 
 impl PositionTarget {
@@ -59,9 +59,9 @@ impl PositionTarget {
             acceleration: Vector3::repeat(f64::NAN),
             yaw_rad: Some(yaw_rad),
             yaw_rate_rad_s: None,
-            max_speed_xy_mps: f64::INFINITY,
-            max_speed_up_mps: f64::INFINITY,
-            max_speed_down_mps: f64::INFINITY,
+            max_speed_xy_m_s: f64::INFINITY,
+            max_speed_up_m_s: f64::INFINITY,
+            max_speed_down_m_s: f64::INFINITY,
         }
     }
 }
@@ -232,7 +232,7 @@ impl Vehicle {
             }
         }
         // Speed limits (PX4 limits the horizontal norm and z separately).
-        let max_xy = c.max_speed[0].min(target.max_speed_xy_mps);
+        let max_xy = c.max_speed[0].min(target.max_speed_xy_m_s);
         if vel_sp.x.is_finite() && vel_sp.y.is_finite() {
             let h = vel_sp.xy();
             let n = h.norm();
@@ -243,8 +243,8 @@ impl Vehicle {
             }
         }
         if vel_sp.z.is_finite() {
-            let up = c.max_speed[1].min(target.max_speed_up_mps);
-            let down = c.max_speed[2].min(target.max_speed_down_mps);
+            let up = c.max_speed[1].min(target.max_speed_up_m_s);
+            let down = c.max_speed[2].min(target.max_speed_down_m_s);
             vel_sp.z = vel_sp.z.clamp(-down, up);
         }
         let a_ff = target.acceleration.to_array();
@@ -425,7 +425,7 @@ mod tests {
         let mut max_up: f64 = 0.0;
         let mut max_xy: f64 = 0.0;
         let mut target = PositionTarget::hold(Vector3::new(100.0, 0.0, 30.0), 0.0);
-        target.max_speed_xy_mps = 4.0;
+        target.max_speed_xy_m_s = 4.0;
         for i in 0..2500 {
             let est = truth(&v);
             v.step(dt, &Demand::Track(target), est);

@@ -21,7 +21,7 @@ fn yard() -> Scene {
     let mut walker = SceneObject::new(Class::Pedestrian, [-10.0, -6.0, 0.0], 0.0, [0.5, 0.4, 1.75]);
     walker.motion = Some(fly0_sim::scene::Motion {
         waypoints_m: vec![[10.0, -6.0]],
-        speed_mps: 1.2,
+        speed_m_s: 1.2,
     });
     Scene {
         name: "yard".into(),

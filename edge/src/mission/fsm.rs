@@ -244,7 +244,7 @@ impl Mission {
         }
 
         if let Some(silent) = self.service_silence(now) {
-            if silent > self.fail_ns {
+            if silent > self.fail_nanos {
                 self.state.failsafe_since = Some(now);
                 let to = match self.config.failsafe {
                     FailsafeAction::ReturnHome => Mode::ReturningHome,

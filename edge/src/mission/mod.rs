@@ -94,8 +94,8 @@ struct State {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mission {
     config: MissionConfig,
-    hold_ns: Nanos,
-    fail_ns: Nanos,
+    hold_nanos: Nanos,
+    fail_nanos: Nanos,
     tracker: ClauseTracker,
     state: State,
     rejected_steps: u64,
@@ -112,8 +112,8 @@ impl Mission {
         let tracker = ClauseTracker::new(instruction, config.clause.clone())
             .map_err(|e| e.within("clause"))?;
         Ok(Mission {
-            hold_ns: secs(config.hold_s),
-            fail_ns: secs(config.fail_s),
+            hold_nanos: secs(config.hold_s),
+            fail_nanos: secs(config.fail_s),
             config,
             tracker,
             state: State {
@@ -237,7 +237,7 @@ impl Mission {
     }
 
     fn fresh(&self, anchor: Option<AnchorInput>, now: Nanos) -> Option<AnchorInput> {
-        anchor.filter(|a| now.saturating_sub(a.stamp) <= self.hold_ns)
+        anchor.filter(|a| now.saturating_sub(a.stamp) <= self.hold_nanos)
     }
 
     fn output(&self, input: &StepInput, transition: Option<Transition>) -> StepOutput {

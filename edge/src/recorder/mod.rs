@@ -171,7 +171,7 @@ fn schema_of(name: &str) -> Option<Value> {
                 "goal": vec3(),
                 "goal_observed": {"type": ["boolean", "null"]},
                 "anchor": vec3(),
-                "anchor_refreshed_at_ns": {"type": ["integer", "null"]},
+                "anchor_refreshed_at_nanos": {"type": ["integer", "null"]},
             }),
         )),
         "fly0.ModeTransition" => Some(custom(
@@ -412,7 +412,7 @@ impl<W: Write + Seek> Recorder<W> {
             "goal": report.goal.map(|g| xyz(g.position())),
             "goal_observed": report.goal.map(|g| matches!(g, Projected::Free(_))),
             "anchor": report.anchor.map(|a| xyz(a.position)),
-            "anchor_refreshed_at_ns": report.anchor.map(|a| a.refreshed_at),
+            "anchor_refreshed_at_nanos": report.anchor.map(|a| a.refreshed_at),
         });
         self.write(Topic::Outcome, stamp, &outcome)?;
         let mut spheres = Vec::new();

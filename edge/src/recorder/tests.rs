@@ -198,7 +198,7 @@ fn every_topic_has_its_schema_and_reads_back() {
     let outcome = by_topic(Topic::Outcome);
     assert_eq!(outcome["kind"], "fused");
     assert_eq!(outcome["goal"][1], 2.25);
-    assert_eq!(outcome["anchor_refreshed_at_ns"], 3 * S);
+    assert_eq!(outcome["anchor_refreshed_at_nanos"], 3 * S);
     let markers = &by_topic(Topic::Markers)["entities"][0]["spheres"];
     assert_eq!(markers.as_array().map(Vec::len), Some(3));
     let cloud = by_topic(Topic::Map);

@@ -119,12 +119,12 @@ pub enum ScheduleError {
         since: Nanos,
     },
     /// A query was sent sooner than the elevated period after the previous.
-    #[error("query sent {since_last_ns} ns after the previous one, minimum is {min_ns} ns")]
+    #[error("query sent {since_last_nanos} ns after the previous one, minimum is {min_nanos} ns")]
     TooSoon {
         /// Time since the previous send.
-        since_last_ns: Nanos,
+        since_last_nanos: Nanos,
         /// The elevated period.
-        min_ns: Nanos,
+        min_nanos: Nanos,
     },
     /// A reply or deadline was reported with no query in flight.
     #[error("no query is in flight")]
@@ -135,8 +135,8 @@ pub enum ScheduleError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct SemanticScheduler {
     config: ScheduleConfig,
-    nominal_ns: Nanos,
-    elevated_ns: Nanos,
+    nominal_nanos: Nanos,
+    elevated_nanos: Nanos,
     last_sent: Option<Nanos>,
     in_flight_since: Option<Nanos>,
     last_event: Option<Nanos>,
@@ -147,8 +147,8 @@ impl SemanticScheduler {
     pub fn new(config: ScheduleConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         Ok(SemanticScheduler {
-            nominal_ns: secs(config.nominal_period_s),
-            elevated_ns: secs(config.elevated_period_s),
+            nominal_nanos: secs(config.nominal_period_s),
+            elevated_nanos: secs(config.elevated_period_s),
             config,
             last_sent: None,
             in_flight_since: None,
@@ -182,9 +182,9 @@ impl SemanticScheduler {
     /// Send-to-send period for these inputs, nanoseconds.
     pub fn period(&self, inputs: &ScheduleInputs) -> Nanos {
         if self.cadence(inputs).is_elevated() {
-            self.elevated_ns
+            self.elevated_nanos
         } else {
-            self.nominal_ns
+            self.nominal_nanos
         }
     }
 
@@ -245,11 +245,11 @@ impl SemanticScheduler {
             return Err(ScheduleError::QueryInFlight { since });
         }
         if let Some(sent) = self.last_sent {
-            let since_last_ns = now.saturating_sub(sent);
-            if since_last_ns < self.elevated_ns {
+            let since_last_nanos = now.saturating_sub(sent);
+            if since_last_nanos < self.elevated_nanos {
                 return Err(ScheduleError::TooSoon {
-                    since_last_ns,
-                    min_ns: self.elevated_ns,
+                    since_last_nanos,
+                    min_nanos: self.elevated_nanos,
                 });
             }
         }

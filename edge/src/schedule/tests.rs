@@ -128,8 +128,8 @@ fn sending_faster_than_the_elevated_period_is_refused() {
     assert_eq!(
         s.on_sent(secs(0.5)),
         Err(ScheduleError::TooSoon {
-            since_last_ns: secs(0.5),
-            min_ns: secs(1.0)
+            since_last_nanos: secs(0.5),
+            min_nanos: secs(1.0)
         })
     );
     assert_eq!(s, before);

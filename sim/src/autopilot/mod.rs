@@ -102,13 +102,13 @@ pub struct AutopilotConfig {
     /// `MIS_TAKEOFF_ALT` (m above home).
     pub takeoff_altitude_m: f64,
     /// `MPC_TKO_SPEED` (m/s).
-    pub takeoff_speed_mps: f64,
+    pub takeoff_speed_m_s: f64,
     /// `MPC_LAND_SPEED` (m/s).
-    pub land_speed_mps: f64,
+    pub land_speed_m_s: f64,
     /// `RTL_RETURN_ALT` (m above home).
     pub rtl_altitude_m: f64,
     /// Horizontal speed of the return (m/s).
-    pub rtl_speed_mps: f64,
+    pub rtl_speed_m_s: f64,
     /// `COM_DISARM_LAND` (s).
     pub disarm_after_land_s: f64,
     /// `COM_DISARM_PRFLT` (s).
@@ -129,10 +129,10 @@ impl Default for AutopilotConfig {
             offboard_stream_gap_s: 0.5,
             offboard_loss_timeout_s: 1.0,
             takeoff_altitude_m: 2.5,
-            takeoff_speed_mps: 1.5,
-            land_speed_mps: 0.7,
+            takeoff_speed_m_s: 1.5,
+            land_speed_m_s: 0.7,
             rtl_altitude_m: 10.0,
-            rtl_speed_mps: 5.0,
+            rtl_speed_m_s: 5.0,
             disarm_after_land_s: 2.0,
             preflight_disarm_s: 10.0,
             home_amsl_m: 0.0,
@@ -652,7 +652,7 @@ impl Autopilot {
                     self.hold_point.z = self.takeoff_alt;
                 }
                 let mut t = PositionTarget::hold(self.hold_point, self.hold_yaw);
-                t.max_speed_up_mps = c.takeoff_speed_mps;
+                t.max_speed_up_m_s = c.takeoff_speed_m_s;
                 Demand::Track(t)
             }
             Mode::Land => Demand::Track(self.descend_target(self.hold_point)),
@@ -678,7 +678,7 @@ impl Autopilot {
                             self.mode = Mode::Rtl(RtlPhase::Descend);
                         }
                         let mut t = PositionTarget::hold(goal, self.hold_yaw);
-                        t.max_speed_xy_mps = c.rtl_speed_mps;
+                        t.max_speed_xy_m_s = c.rtl_speed_m_s;
                         Demand::Track(t)
                     }
                     RtlPhase::Descend => Demand::Track(self.descend_target(self.home)),
@@ -693,7 +693,7 @@ impl Autopilot {
 
     fn descend_target(&self, over: Vector3<f64>) -> PositionTarget {
         let mut t = PositionTarget::hold(Vector3::new(over.x, over.y, f64::NAN), self.hold_yaw);
-        t.velocity = Vector3::new(f64::NAN, f64::NAN, -self.config.land_speed_mps);
+        t.velocity = Vector3::new(f64::NAN, f64::NAN, -self.config.land_speed_m_s);
         t
     }
 

@@ -312,7 +312,7 @@ fn takeoff_land_rtl_and_refusals() {
     match demand {
         Demand::Track(t) => {
             assert!((t.position.z - 2.5).abs() < 1e-9);
-            assert!((t.max_speed_up_mps - 1.5).abs() < 1e-9);
+            assert!((t.max_speed_up_m_s - 1.5).abs() < 1e-9);
         }
         Demand::Idle => panic!("take-off should track"),
     }

@@ -17,7 +17,7 @@
 //!
 //! [objects.motion]                 # pedestrians and bicycles only
 //! waypoints_m = [[20.0, -4.0]]     # visited after position_m, then walked back
-//! speed_mps = 1.3
+//! speed_m_s = 1.3
 //! ```
 //!
 //! Parsing goes through a generic value tree so that every error names the
@@ -328,7 +328,7 @@ fn object_from_value(value: &Value, path: &str) -> Result<SceneObject> {
                 ));
             }
             let path = t.at("motion");
-            let m = Table::new(v, &path, &["waypoints_m", "speed_mps"])?;
+            let m = Table::new(v, &path, &["waypoints_m", "speed_m_s"])?;
             let waypoints_m: Vec<[f64; 2]> =
                 m.required("waypoints_m", "an array of [x, y] points")?;
             if waypoints_m.is_empty() {
@@ -337,11 +337,11 @@ fn object_from_value(value: &Value, path: &str) -> Result<SceneObject> {
             for (i, p) in waypoints_m.iter().enumerate() {
                 check_finite(&format!("{}[{i}]", m.at("waypoints_m")), p, false)?;
             }
-            let speed_mps: f64 = m.required("speed_mps", "a number")?;
-            check_finite(&m.at("speed_mps"), &[speed_mps], true)?;
+            let speed_m_s: f64 = m.required("speed_m_s", "a number")?;
+            check_finite(&m.at("speed_m_s"), &[speed_m_s], true)?;
             Some(Motion {
                 waypoints_m,
-                speed_mps,
+                speed_m_s,
             })
         }
     };
@@ -376,7 +376,7 @@ position_m = [0.0, 5.0, 0.0]
 
 [objects.motion]
 waypoints_m = [[10.0, 5.0], [10.0, 10.0]]
-speed_mps = 1.3
+speed_m_s = 1.3
 "#;
 
     fn field_of(text: &str) -> String {
@@ -420,8 +420,8 @@ speed_mps = 1.3
         assert_eq!(field_of(&bad_class), "objects[0].class");
         let unknown = EXAMPLE.replace("yaw_deg = 90.0", "yaw = 90.0");
         assert_eq!(field_of(&unknown), "objects[0].yaw");
-        let bad_speed = EXAMPLE.replace("speed_mps = 1.3", "speed_mps = 0.0");
-        assert_eq!(field_of(&bad_speed), "objects[1].motion.speed_mps[0]");
+        let bad_speed = EXAMPLE.replace("speed_m_s = 1.3", "speed_m_s = 0.0");
+        assert_eq!(field_of(&bad_speed), "objects[1].motion.speed_m_s[0]");
         let moving_car = EXAMPLE.replace("\"pedestrian\"", "\"car\"");
         assert_eq!(field_of(&moving_car), "objects[1].motion");
         let no_extent = EXAMPLE.replace("extent_m = [60.0, 40.0]", "");

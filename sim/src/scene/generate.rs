@@ -169,7 +169,7 @@ impl Placer {
 
     /// Gives the object a back-and-forth path unless the path passes the
     /// take-off disc.
-    fn set_motion(&mut self, index: Option<usize>, waypoints: &[Vector2<f64>], speed_mps: f64) {
+    fn set_motion(&mut self, index: Option<usize>, waypoints: &[Vector2<f64>], speed_m_s: f64) {
         let Some(o) = index.and_then(|i| self.objects.get_mut(i)) else {
             return;
         };
@@ -185,7 +185,7 @@ impl Placer {
                 .iter()
                 .map(|w| [round_to(w.x, 0.01), round_to(w.y, 0.01)])
                 .collect(),
-            speed_mps: round_to(speed_mps, 0.01),
+            speed_m_s: round_to(speed_m_s, 0.01),
         });
     }
 

@@ -216,7 +216,7 @@ pub struct Motion {
     /// the path is then walked back, and so on.
     pub waypoints_m: Vec<[f64; 2]>,
     /// Speed along the path (m/s).
-    pub speed_mps: f64,
+    pub speed_m_s: f64,
 }
 
 /// One object of a scene.
@@ -535,10 +535,10 @@ impl SceneObject {
         points.extend(motion.waypoints_m.iter().map(|p| Vector2::from(*p)));
         let lengths: Vec<f64> = points.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
         let total: f64 = lengths.iter().sum();
-        if total <= 0.0 || motion.speed_mps <= 0.0 || !t_s.is_finite() {
+        if total <= 0.0 || motion.speed_m_s <= 0.0 || !t_s.is_finite() {
             return (base, yaw);
         }
-        let travelled = (motion.speed_mps * t_s.max(0.0)).rem_euclid(2.0 * total);
+        let travelled = (motion.speed_m_s * t_s.max(0.0)).rem_euclid(2.0 * total);
         let (mut s, forward) = if travelled <= total {
             (travelled, true)
         } else {
@@ -656,7 +656,7 @@ mod tests {
         let mut o = SceneObject::new(Class::Pedestrian, [0.0, 0.0, 0.0], 0.0, [0.5, 0.4, 1.75]);
         o.motion = Some(Motion {
             waypoints_m: vec![[10.0, 0.0]],
-            speed_mps: 1.0,
+            speed_m_s: 1.0,
         });
         let (p, yaw) = o.pose_at(4.0);
         assert!((p.x - 4.0).abs() < 1e-12 && yaw.abs() < 1e-12);
