@@ -340,6 +340,10 @@ const CORNER_CUT_M: f64 = 0.6;
 /// Fraction of the horizon below which a rest point is "the goal".
 const SAME_POINT_M: f64 = 0.05;
 
+/// One initial guess of the solver: how it was made, the state and time the
+/// spline starts from, its control points (m, world) and knot span (s).
+type Guess = (InitialGuess, Kinematics, Nanos, Vec<Vector3<f64>>, f64);
+
 impl Planner {
     /// A planner with no trajectory.
     pub fn new(config: PlannerConfig) -> Result<Self, fly0_proto::ConfigError> {
@@ -1022,8 +1026,7 @@ impl Planner {
         let nominal = c.max_velocity_m_s * c.nominal_speed_fraction;
         let cruise = nominal;
         // Initial guesses, best first.
-        let mut guesses: Vec<(InitialGuess, Kinematics, Nanos, Vec<Vector3<f64>>, f64)> =
-            Vec::new();
+        let mut guesses: Vec<Guess> = Vec::new();
         if let (true, Some(active)) = (from_reference, &self.active) {
             let same_goal = (active.goal() - resolution.planned).norm() <= c.goal_tolerance_m
                 && active.kind() == kind;
