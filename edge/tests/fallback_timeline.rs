@@ -49,8 +49,7 @@ fn map() -> OccupancyMap {
     let mut map = OccupancyMap::new(OccupancyConfig::default()).unwrap();
     let lidar = Pose::new(FLYING, UnitQuaternion::identity()).unwrap();
     map.insert_scan(&points, &lidar, 0).unwrap();
-    map.insert_scan(&[] as &[Vector3<f32>], &lidar, 1)
-        .unwrap();
+    map.insert_scan(&[] as &[Vector3<f32>], &lidar, 1).unwrap();
     map
 }
 
