@@ -109,7 +109,9 @@ struct Item {
 }
 
 /// Slab test in a box's own frame with the ray's inverse direction; the
-/// entry distance and the entered axis, or `None`.
+/// entry distance and the entered axis, or `None`. Plain arrays: the
+/// result names an axis by index, and the six plane distances are spelled
+/// out so that the compiler keeps them in registers, branch-free.
 #[inline]
 fn slab(o: [f64; 3], inv: [f64; 3], h: [f64; 3], t_max: f64) -> Option<(f64, usize)> {
     // Branch-free slabs. An axis the ray is parallel to gives ±∞ for both
