@@ -285,14 +285,19 @@ impl Flight {
     /// camera frame is rendered only when the loop's tick will use one, and
     /// what comes out goes back to the world (MAVLink) or to the cloud
     /// pipeline (queries).
+    /// The VIO estimate of the body pose now, as the live world puts it in a
+    /// sensor header; only built for the steps that send a scan or a frame.
+    fn believed_pose(&self) -> fly0_edge::geometry::Pose {
+        self.world.vio().estimate(&self.world.vehicle().pose())
+    }
+
     fn step(&mut self) {
         let out = self.world.step();
         let now = self.world.now();
-        let believed = self.world.vio().estimate(&self.world.vehicle().pose());
         let header = self.config.sensor_pose == SensorPose::Header;
         let mut inputs: Vec<LoopInput> = out.mavlink.into_iter().map(LoopInput::Datagram).collect();
         if let Some(scan) = &out.lidar {
-            let mut message = publish::lidar_message(scan, &believed);
+            let mut message = publish::lidar_message(scan, &self.believed_pose());
             if !header {
                 message.world_from_body = None;
             }
@@ -315,7 +320,7 @@ impl Flight {
         if self.flight_loop.capture_wanted(now) {
             let frame = self.world.render_camera();
             let k = &self.config.world.camera.intrinsics;
-            let mut message = publish::camera_message(&frame, k, &believed);
+            let mut message = publish::camera_message(&frame, k, &self.believed_pose());
             if !header {
                 message.world_from_body = None;
             }
