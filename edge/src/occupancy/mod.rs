@@ -213,7 +213,7 @@ impl Default for OccupancyConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum RecenterError {
     /// The centre is NaN, infinite, or too far from the origin to index.
-    #[error("window centre {center} is not finite or too far from the origin")]
+    #[error("window centre {:?} is not finite or too far from the origin", .center.as_slice())]
     CenterOutOfRange {
         /// The centre received.
         center: Vector3<f64>,
