@@ -100,6 +100,8 @@
 mod distance;
 mod inflation;
 mod raycast;
+#[cfg(test)]
+mod reference;
 mod ring;
 pub mod synthetic;
 
@@ -1113,18 +1115,10 @@ impl OccupancyMap {
             .map_or(VoxelState::Unknown, |&v| self.model.state(v))
     }
 
-    /// Pass 1: transform, classify and ray cast every point into the scratch
-    /// marks, split over `trace_threads` threads (contiguous chunks of the
-    /// scan, each into its own scratch; merged afterwards).
-    /// Returns the number of tracers used.
-    fn trace_scan(
-        &mut self,
-        points: &[Vector3<f32>],
-        world_from_lidar: &Pose,
-        report: &mut ScanReport,
-    ) -> usize {
+    /// The scan's frame in the tracer's units.
+    fn scan_frame(&self, world_from_lidar: &Pose) -> ScanFrame {
         let inv = self.inv_voxel;
-        let frame = ScanFrame {
+        ScanFrame {
             // LiDAR frame (metres) → window-local voxel units, in f32.
             rot: (world_from_lidar
                 .rotation()
@@ -1136,7 +1130,20 @@ impl OccupancyMap {
             dims: self.dims.map(|c| c as f32),
             max_range_m: self.config.max_range_m,
             min_range_m: self.config.min_range_m,
-        };
+        }
+    }
+
+    /// Pass 1: transform, classify and ray cast every point into the scratch
+    /// marks, split over `trace_threads` threads (contiguous chunks of the
+    /// scan, each into its own scratch; merged afterwards).
+    /// Returns the number of tracers used.
+    fn trace_scan(
+        &mut self,
+        points: &[Vector3<f32>],
+        world_from_lidar: &Pose,
+        report: &mut ScanReport,
+    ) -> usize {
+        let frame = self.scan_frame(world_from_lidar);
         // Below this many points per extra thread, spawning costs more than it saves.
         const MIN_POINTS_PER_THREAD: usize = 2048;
         let threads = self

@@ -919,3 +919,109 @@ fn tracing_threads_do_not_change_the_result() {
     })
     .is_err());
 }
+
+/// Where two maps' stored state first differs, and in how many slots.
+fn state_difference(a: &OccupancyMap, b: &OccupancyMap) -> Option<String> {
+    let differing: Vec<usize> = (0..a.log_odds.len())
+        .filter(|&s| a.log_odds[s] != b.log_odds[s] || a.inflation[s] != b.inflation[s])
+        .collect();
+    let &first = differing.first()?;
+    Some(format!(
+        "{} slots differ; first: slot {first} (local {:?}) log-odds {} vs {}, inflation {} vs {}",
+        differing.len(),
+        a.ring.local_of_slot(first).as_slice(),
+        a.log_odds[first],
+        b.log_odds[first],
+        a.inflation[first],
+        b.inflation[first],
+    ))
+}
+
+/// Inserts each scan (recentring on its pose first) into a map with the
+/// shipped insertion and into one with the frozen pre-batching insertion
+/// (`reference.rs`), and requires the same report and the same log-odds,
+/// inflation counters and occupied count after every scan.
+fn assert_matches_reference(config: &OccupancyConfig, scans: &[(Vec<Vector3<f32>>, Pose)]) {
+    let mut shipped = OccupancyMap::new(config.clone()).expect("valid config");
+    let mut frozen = OccupancyMap::new(config.clone()).expect("valid config");
+    let mut updated = 0;
+    for (i, (points, pose)) in scans.iter().enumerate() {
+        let stamp = i as Nanos * 100_000_000;
+        shipped.recenter(pose.translation()).expect("finite centre");
+        frozen.recenter(pose.translation()).expect("finite centre");
+        let got = shipped
+            .insert_scan(points, pose, stamp)
+            .expect("monotonic stamps");
+        let want = reference::insert_scan(&mut frozen, points, pose, stamp);
+        assert_eq!(got, want, "report of scan {i}");
+        if let Some(diff) = state_difference(&shipped, &frozen) {
+            panic!("scan {i}: {diff}");
+        }
+        assert_eq!(shipped.occupied, frozen.occupied, "occupied after scan {i}");
+        assert!(shipped.marks.is_clear() && shipped.extra_marks.iter().all(|m| m.is_clear()));
+        updated += got.voxels_updated;
+    }
+    assert!(updated > 0, "the scans must reach the map");
+}
+
+/// The benchmark scan: a fresh map, then the same scan again (steady state),
+/// then from poses that move the window, with one and two tracing threads.
+#[test]
+fn insertion_matches_the_frozen_reference_on_the_bench_scan() {
+    let scan = synthetic::livox_like_scan(20_000, 1).expect("valid pose");
+    let mut scans = vec![(scan.points_in_lidar.clone(), scan.world_from_lidar); 3];
+    for (k, step) in [
+        Vector3::new(0.7, 0.0, 0.0),
+        Vector3::new(-0.3, 1.9, 0.4),
+        Vector3::new(2.5, -2.5, 3.0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let at = scan.world_from_lidar.translation() + step;
+        let moved = Pose::from_position_yaw(at, 0.3 * k as f64).expect("finite pose");
+        scans.push((scan.points_in_lidar.clone(), moved));
+    }
+    for threads in [1, 2] {
+        let config = OccupancyConfig {
+            trace_threads: threads,
+            ..OccupancyConfig::default()
+        };
+        assert_matches_reference(&config, &scans);
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Random scans into a small window, the sensor inside or outside it,
+    /// with non-finite, too-close and out-of-range points mixed in.
+    #[test]
+    fn insertion_matches_the_frozen_reference_on_random_scans(
+        seed in any::<u64>(),
+        n in 1usize..3000,
+        sensor in proptest::array::uniform3(-6.0f64..6.0),
+        yaw in -3.2f64..3.2,
+        reach in 0.5f32..14.0,
+    ) {
+        let mut points = scattered_scan(seed, n, reach);
+        points.extend([
+            Vector3::new(f32::NAN, 1.0, 0.0),
+            Vector3::new(0.01, 0.0, 0.0),
+            Vector3::new(40.0, -3.0, 1.0),
+            Vector3::new(0.0, 0.0, -2.0),
+        ]);
+        let at = Vector3::from(sensor);
+        let moved = pose(at, yaw);
+        // The window stays at the origin for the first scan, so the sensor
+        // may be outside it; then it follows the sensor.
+        let config = small_config();
+        let mut shipped = small_map();
+        let mut frozen = small_map();
+        let got = shipped.insert_scan(&points, &moved, 0).expect("first scan");
+        let want = reference::insert_scan(&mut frozen, &points, &moved, 0);
+        prop_assert_eq!(got, want);
+        prop_assert!(state_difference(&shipped, &frozen).is_none(), "{:?}", state_difference(&shipped, &frozen));
+        assert_matches_reference(&config, &[(points.clone(), moved), (points, pose(at * 0.5, -yaw))]);
+    }
+}
