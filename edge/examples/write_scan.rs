@@ -1,26 +1,50 @@
-//! Writes the synthetic Livox-Mid-360-like benchmark scan to a file, for the
-//! OctoMap side-by-side in `bench/octomap` (layout: `fly0_edge::occupancy::synthetic::ScanFile`).
+//! Writes a synthetic benchmark scan of the fixed scene to a file, for the
+//! OctoMap side-by-side in `bench/octomap` (layout:
+//! `fly0_edge::occupancy::synthetic::ScanFile`).
 //!
-//! Usage: `cargo run --release -p fly0-edge --example write_scan -- OUT.bin [POINTS] [SEED]`
+//! Usage:
+//! * `write_scan OUT.bin livox [POINTS] [SEED]`: a Livox-Mid-360-like scan
+//!   (default 20 000 points, seed 1);
+//! * `write_scan OUT.bin spinning [RINGS] [COLUMNS] [SEED]`: a spinning
+//!   LiDAR's organised scan over ±16.6° (default 64 × 1024, an Ouster
+//!   OS1-64; seed 1).
 
 use std::process::ExitCode;
 
-use fly0_edge::occupancy::synthetic::{livox_like_scan, ScanFile};
+use fly0_edge::occupancy::synthetic::{livox_like_scan, spinning_scan, ScanFile};
 use fly0_edge::occupancy::{OccupancyConfig, OccupancyMap};
+
+/// Half the vertical field of view of the spinning pattern, degrees.
+const SPINNING_HALF_FOV_DEG: f64 = 16.6;
+
+const USAGE: &str =
+    "usage: write_scan OUT.bin livox [POINTS] [SEED] | write_scan OUT.bin spinning [RINGS] [COLUMNS] [SEED]";
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let out = args
-        .next()
-        .ok_or("usage: write_scan OUT.bin [POINTS] [SEED]")?;
-    let n: usize = args.next().map_or(Ok(20_000), |s| s.parse())?;
-    let seed: u64 = args.next().map_or(Ok(1), |s| s.parse())?;
-    let scan = livox_like_scan(n, seed)?;
+    let out = args.next().ok_or(USAGE)?;
+    let pattern = args.next().ok_or(USAGE)?;
+    let mut number = |default: u64| -> Result<u64, Box<dyn std::error::Error>> {
+        Ok(args.next().map_or(Ok(default), |s| s.parse())?)
+    };
+    let scan = match pattern.as_str() {
+        "livox" => {
+            let n = number(20_000)? as usize;
+            livox_like_scan(n, number(1)?)?
+        }
+        "spinning" => {
+            let rings = number(64)? as usize;
+            let columns = number(1024)? as usize;
+            spinning_scan(rings, columns, SPINNING_HALF_FOV_DEG, number(1)?)?
+        }
+        other => return Err(format!("unknown pattern {other:?}; {USAGE}").into()),
+    };
     let config = OccupancyConfig::default();
     let mut map = OccupancyMap::new(config.clone())?;
     map.recenter(scan.world_from_lidar.translation())?;
     let ranges: Vec<f32> = scan.points_in_lidar.iter().map(|p| p.norm()).collect();
-    let mean = ranges.iter().sum::<f32>() / ranges.len().max(1) as f32;
+    let returns = ranges.iter().filter(|&&r| r > 0.0).count();
+    let mean = ranges.iter().sum::<f32>() / returns.max(1) as f32;
     let beyond = ranges
         .iter()
         .filter(|&&r| r as f64 > config.max_range_m)
@@ -33,10 +57,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     };
     std::fs::write(&out, file.to_bytes())?;
     println!(
-        "wrote {out}: {} points, mean range {mean:.1} m, {beyond} beyond {} m, window {:?}",
+        "wrote {out}: {} points ({returns} returns), mean range {mean:.1} m, {beyond} beyond {} m, window {:?}",
         ranges.len(),
         config.max_range_m,
-        file.window_m
+        (file.window_m.0.as_slice(), file.window_m.1.as_slice())
     );
     Ok(())
 }

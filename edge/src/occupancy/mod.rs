@@ -99,6 +99,7 @@
 
 mod distance;
 mod inflation;
+mod isa;
 mod raycast;
 #[cfg(test)]
 mod reference;
@@ -1167,7 +1168,7 @@ impl OccupancyMap {
                 .map(|((pts, marks), hits)| {
                     scope.spawn(move || {
                         let mut r = ScanReport::default();
-                        trace_points(pts, frame, RayTracer { marks, hits }, &mut r);
+                        trace_points_dispatched(pts, frame, RayTracer { marks, hits }, &mut r);
                         r
                     })
                 })
@@ -1177,7 +1178,7 @@ impl OccupancyMap {
                 marks: main,
                 hits: own_hits,
             };
-            trace_points(own_points, frame, tracer, &mut own);
+            trace_points_dispatched(own_points, frame, tracer, &mut own);
             let mut all = vec![own];
             // A panicking tracer (a bug) loses its part of the scan, not the map.
             all.extend(handles.into_iter().filter_map(|h| h.join().ok()));
@@ -1256,7 +1257,7 @@ impl OccupancyMap {
         let per_thread = jobs.len().div_ceil(threads).max(1);
         let layout = &layout;
         let results: Vec<PlaneResult> = if threads == 1 {
-            vec![update_planes(jobs, layout, &model)]
+            vec![update_planes_dispatched(jobs, layout, &model)]
         } else {
             let mut groups = Vec::with_capacity(threads);
             while !jobs.is_empty() {
@@ -1267,9 +1268,9 @@ impl OccupancyMap {
             let own = groups.next().unwrap_or_default();
             std::thread::scope(|scope| {
                 let handles: Vec<_> = groups
-                    .map(|g| scope.spawn(move || update_planes(g, layout, &model)))
+                    .map(|g| scope.spawn(move || update_planes_dispatched(g, layout, &model)))
                     .collect();
-                let mut all = vec![update_planes(own, layout, &model)];
+                let mut all = vec![update_planes_dispatched(own, layout, &model)];
                 all.extend(handles.into_iter().filter_map(|h| h.join().ok()));
                 all
             })
@@ -1319,10 +1320,36 @@ struct PlaneResult {
     transitions: Vec<(Vector3<i32>, bool)>,
 }
 
+/// [`update_planes`] compiled for the CPU's widest vector instructions (see `isa.rs`).
+fn update_planes_dispatched(
+    jobs: Vec<PlaneJob<'_>>,
+    layout: &PlaneLayout<'_>,
+    model: &LogOddsModel,
+) -> PlaneResult {
+    struct Update<'j, 'l> {
+        jobs: Vec<PlaneJob<'j>>,
+        layout: &'l PlaneLayout<'l>,
+        model: LogOddsModel,
+    }
+    impl isa::Kernel for Update<'_, '_> {
+        type Output = PlaneResult;
+        #[inline(always)]
+        fn run(self) -> PlaneResult {
+            update_planes(self.jobs, self.layout, &self.model)
+        }
+    }
+    isa::dispatch(Update {
+        jobs,
+        layout,
+        model: *model,
+    })
+}
+
 /// The update pass over a set of z planes: OR in the other tracers' marks,
 /// update each marked voxel once, clear the marks, report the voxels whose
 /// occupancy flipped. A row of the ring plane is the local row rotated by the
 /// ring origin, i.e. two contiguous runs, each updated by [`update_run`].
+#[inline(always)]
 fn update_planes(
     jobs: Vec<PlaneJob<'_>>,
     layout: &PlaneLayout<'_>,
@@ -1392,8 +1419,37 @@ struct ScanFrame {
     min_range_m: f64,
 }
 
+/// [`trace_points`] compiled for the CPU's widest vector instructions (see `isa.rs`).
+fn trace_points_dispatched(
+    points: &[Vector3<f32>],
+    frame: &ScanFrame,
+    tracer: RayTracer<'_>,
+    report: &mut ScanReport,
+) {
+    struct Trace<'p, 'f, 't, 'r> {
+        points: &'p [Vector3<f32>],
+        frame: &'f ScanFrame,
+        tracer: RayTracer<'t>,
+        report: &'r mut ScanReport,
+    }
+    impl isa::Kernel for Trace<'_, '_, '_, '_> {
+        type Output = ();
+        #[inline(always)]
+        fn run(self) {
+            trace_points(self.points, self.frame, self.tracer, self.report);
+        }
+    }
+    isa::dispatch(Trace {
+        points,
+        frame,
+        tracer,
+        report,
+    });
+}
+
 /// Transforms, classifies and casts `points` with `tracer`, counting them in
 /// `report` (all fields but the voxel counts).
+#[inline(always)]
 fn trace_points(
     points: &[Vector3<f32>],
     frame: &ScanFrame,
@@ -1438,20 +1494,21 @@ fn trace_points(
             report.beyond_max_range += 1;
         }
         if origin_inside && end_inside {
-            tracer.cast(origin, end, true);
+            tracer.queue(origin, end, true);
         } else if let Some((t0, t1)) = clip_segment(origin, end, dims) {
             let d = end - origin;
             let a = if t0 > 0.0 { origin + d * t0 } else { origin };
             let b = if end_inside { end } else { origin + d * t1 };
-            tracer.cast(a, b, end_inside);
+            tracer.queue(a, b, end_inside);
         }
     }
+    tracer.flush();
 }
 
 /// Applies one scan's marks to a contiguous run of stored log-odds, clears
 /// the marks, flags the voxels whose occupancy flipped and returns how many
 /// voxels were marked. Branch-free so that it vectorises.
-#[inline]
+#[inline(always)]
 fn update_run(
     marks: &mut [u8],
     stored: &mut [i8],

@@ -19,6 +19,8 @@
 use crate::geometry::{Componentwise, FloatComponentwise};
 use nalgebra::Vector3;
 
+use super::isa;
+
 /// Scratch mark: a ray passed through the voxel in this scan.
 pub(crate) const FREE_MARK: u8 = 1;
 /// Scratch mark: a ray ended in the voxel in this scan.
@@ -60,13 +62,30 @@ pub(crate) fn clip_segment(
     Some((t0, t1))
 }
 
-/// Per-scan scratch marks of one tracer (see the module docs). All zero
-/// between scans.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// A segment waiting in a tracer's queue: window-local voxel units, both
+/// ends in `[0, dims]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Segment {
+    a: [f32; 3],
+    b: [f32; 3],
+    /// Record `b`'s voxel as an endpoint.
+    hit_end: bool,
+}
+
+/// Per-scan scratch of one tracer (see the module docs): the marks, all zero
+/// between scans, and the queue of segments not traced yet, empty between
+/// scans.
+#[derive(Debug, Clone, PartialEq)]
 pub(crate) struct ScanMarks {
     pub(crate) dims: [i32; 3],
     /// One byte per window voxel, local layout (padded to a power of two).
     pub(crate) marks: Vec<u8>,
+    /// Queued segments by major axis (x, y, z).
+    queue: [Vec<Segment>; 3],
+    /// Scratch of the counting sort by slab count: the order of one axis'
+    /// queue, and the count of each slab count.
+    order: Vec<u32>,
+    counts: Vec<u32>,
 }
 
 impl ScanMarks {
@@ -77,16 +96,22 @@ impl ScanMarks {
             // A power of two, so that the traversal's stores index with a
             // mask and need no bounds check; only the first `n` are used.
             marks: vec![0; n.next_power_of_two()],
+            queue: Default::default(),
+            order: Vec::new(),
+            counts: Vec::new(),
         }
     }
 
     #[cfg(test)]
     pub(crate) fn is_clear(&self) -> bool {
-        self.marks.iter().all(|&m| m == 0)
+        self.marks.iter().all(|&m| m == 0) && self.queue.iter().all(Vec::is_empty)
     }
 
     pub(crate) fn clear(&mut self) {
         self.marks.fill(0);
+        for q in &mut self.queue {
+            q.clear();
+        }
     }
 
     /// Stamps the endpoints recorded by a tracer; called once per scan after
@@ -124,22 +149,115 @@ impl RayTracer<'_> {
     /// comparison. The major axis runs over exactly `|v1 - v0| + 1` slabs and
     /// the minors are clamped to their end values, so the traversal never
     /// leaves the box spanned by the end voxels, whatever the round-off.
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn cast(&mut self, a: Vector3<f32>, b: Vector3<f32>, hit_end: bool) {
+        self.queue(a, b, hit_end);
+        self.flush();
+    }
+
+    /// Queues the segment `a → b` for [`RayTracer::flush`], which traces it
+    /// as [`RayTracer::cast`] describes.
+    #[inline]
+    pub(crate) fn queue(&mut self, a: Vector3<f32>, b: Vector3<f32>, hit_end: bool) {
         let ad = (b - a).abs();
-        let (a, b) = (a.to_array(), b.to_array());
-        let dims = self.marks.dims;
-        let marks = &mut self.marks.marks[..];
-        let end = if ad.x >= ad.y && ad.x >= ad.z {
-            cast_along::<0, 1, 2>(marks, dims, a, b)
+        // The same major axis as a per-ray dispatch would pick (ties go to x, then y).
+        let axis = if ad.x >= ad.y && ad.x >= ad.z {
+            0
         } else if ad.y >= ad.z {
-            cast_along::<1, 0, 2>(marks, dims, a, b)
+            1
         } else {
-            cast_along::<2, 0, 1>(marks, dims, a, b)
+            2
         };
-        if hit_end {
-            self.hits.push(end as u32);
+        if let Some(q) = self.marks.queue.get_mut(axis) {
+            q.push(Segment {
+                a: a.to_array(),
+                b: b.to_array(),
+                hit_end,
+            });
         }
+    }
+
+    /// Traces every queued segment and empties the queue. The marks are a
+    /// set, so the order does not change the result: the segments of each
+    /// major axis are traced in order of slab count, [`LANES`] at a time in
+    /// lock-step (see [`lockstep_slabs`]).
+    pub(crate) fn flush(&mut self) {
+        isa::dispatch(Flush(self));
+    }
+
+    #[inline(always)]
+    fn flush_axis<const M: usize, const P: usize, const Q: usize>(&mut self) {
+        let ScanMarks {
+            dims,
+            marks,
+            queue,
+            order,
+            counts,
+        } = &mut *self.marks;
+        let dims = *dims;
+        let Some(segments) = queue.get_mut(M) else {
+            return;
+        };
+        if segments.is_empty() {
+            return;
+        }
+        // Counting sort by slab count, so that lanes traced together end together.
+        let slabs = |s: &Segment| (cell(s.b[M], dims[M]) - cell(s.a[M], dims[M])).unsigned_abs();
+        counts.clear();
+        counts.resize(dims[M].max(1) as usize + 1, 0);
+        for s in segments.iter() {
+            if let Some(c) = counts.get_mut(slabs(s) as usize) {
+                *c += 1;
+            }
+        }
+        let mut start = 0u32;
+        for c in counts.iter_mut() {
+            let n = *c;
+            *c = start;
+            start += n;
+        }
+        order.clear();
+        order.resize(segments.len(), 0);
+        for (i, s) in segments.iter().enumerate() {
+            if let Some(c) = counts.get_mut(slabs(s) as usize) {
+                if let Some(o) = order.get_mut(*c as usize) {
+                    *o = i as u32;
+                }
+                *c += 1;
+            }
+        }
+        let marks = &mut marks[..];
+        let mut groups = order.chunks_exact(LANES);
+        for group in groups.by_ref() {
+            let mut walks = [Walk::default(); LANES];
+            for (w, &i) in walks.iter_mut().zip(group) {
+                if let Some(s) = segments.get(i as usize) {
+                    *w = begin::<M, P, Q>(marks, dims, s.a, s.b);
+                }
+            }
+            let shared = walks.iter().map(|w| w.interior).min().unwrap_or(0);
+            if shared > 0 {
+                let mut lanes = Lanes::from_walks(&walks);
+                lockstep_slabs(marks, &mut lanes, shared);
+                lanes.advance(&mut walks, shared);
+            }
+            for (w, &i) in walks.iter().zip(group) {
+                let end = finish(marks, w);
+                if segments.get(i as usize).is_some_and(|s| s.hit_end) {
+                    self.hits.push(end as u32);
+                }
+            }
+        }
+        for &i in groups.remainder() {
+            if let Some(s) = segments.get(i as usize) {
+                let walk = begin::<M, P, Q>(marks, dims, s.a, s.b);
+                let end = finish(marks, &walk);
+                if s.hit_end {
+                    self.hits.push(end as u32);
+                }
+            }
+        }
+        segments.clear();
     }
 }
 
@@ -155,7 +273,7 @@ fn cell(v: f32, dim: i32) -> i32 {
 }
 
 /// A minor axis of one ray, mirrored so that its coordinate `u` increases.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 struct Minor {
     /// Fixed-point `u` where the ray enters the segment.
     start: i64,
@@ -330,23 +448,54 @@ fn interior_slabs(marks: &mut [u8], s: Interior) -> (isize, i64, i64) {
     (entry, pu, qu)
 }
 
-/// The slab traversal of [`RayTracer::cast`] with major axis `M` and minor
-/// axes `P`, `Q` fixed at compile time. Returns the local index of the end
-/// voxel.
+/// [`RayTracer::flush`] as a kernel of the instruction-set dispatch.
+struct Flush<'t, 'a>(&'t mut RayTracer<'a>);
+
+impl isa::Kernel for Flush<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run(self) {
+        self.0.flush_axis::<0, 1, 2>();
+        self.0.flush_axis::<1, 0, 2>();
+        self.0.flush_axis::<2, 0, 1>();
+    }
+}
+
+/// Where a ray's traversal stands between two slabs.
+#[derive(Clone, Copy, Default)]
+struct Walk {
+    /// Entry voxel of the next slab.
+    entry: isize,
+    /// Index of the next slab's major coordinate with mirrored minor cell 0.
+    base: isize,
+    /// Index step from one slab to the next.
+    step_m: isize,
+    /// Fixed-point minor coordinates where the next slab is entered.
+    pu: i64,
+    qu: i64,
+    p: Minor,
+    q: Minor,
+    /// Interior slabs left before the last one.
+    interior: usize,
+}
+
+/// Starts the slab traversal of [`RayTracer::cast`] with major axis `M` and
+/// minor axes `P`, `Q` fixed at compile time: marks the first slab (unless
+/// it is also the last) and returns where the walk stands.
 ///
-/// The hot loop keeps only what each slab needs: the two fixed-point minor
-/// coordinates, the slab base index and the entry voxel. A slab's exit voxel
-/// is `base + cell_p * stride_p + cell_q * stride_q`; the next entry is the
-/// exit moved one major step; both minors changed exactly when the exit is
-/// `stride_p + stride_q` away from the entry (the strides are distinct and
-/// non-zero because every window axis has at least two voxels).
+/// A slab's exit voxel is `base + cell_p * stride_p + cell_q * stride_q`;
+/// the next entry is the exit moved one major step; both minors changed
+/// exactly when the exit is `stride_p + stride_q` away from the entry (the
+/// strides are distinct and non-zero because every window axis has at least
+/// two voxels).
 #[inline(always)]
-fn cast_along<const M: usize, const P: usize, const Q: usize>(
+fn begin<const M: usize, const P: usize, const Q: usize>(
     marks: &mut [u8],
     dims: [i32; 3],
     a: [f32; 3],
     b: [f32; 3],
-) -> isize {
+) -> Walk {
     let mask = marks.len().wrapping_sub(1);
     let strides = [
         1isize,
@@ -370,37 +519,163 @@ fn cast_along<const M: usize, const P: usize, const Q: usize>(
     let p = Minor::new(a[P], b[P], dims[P], strides[P], inv_major_len, first);
     let q = Minor::new(a[Q], b[Q], dims[Q], strides[Q], inv_major_len, first);
     let step_m = dir as isize * strides[M];
-    let mut base = m0 as isize * strides[M] + p.offset + q.offset;
+    let base = m0 as isize * strides[M] + p.offset + q.offset;
     let cell_index = |u: i64, minor: &Minor| (u >> FIX_BITS) as isize * minor.stride;
     let entry = base + cell_index(p.start, &p) + cell_index(q.start, &q);
-    let n = (m1 - m0).unsigned_abs();
+    let n = (m1 - m0).unsigned_abs() as usize;
+    let walk = Walk {
+        entry,
+        base,
+        step_m,
+        pu: p.start,
+        qu: q.start,
+        p,
+        q,
+        interior: 0,
+    };
     if n == 0 {
-        return slab(marks, mask, &p, &q, entry, p.start, q.start, p.end, q.end);
+        // One slab, first and last: `finish` marks it.
+        return walk;
     }
     // First slab: entered at the segment's start.
     let (pu, qu) = (p.next, q.next);
-    let mut entry = slab(marks, mask, &p, &q, entry, p.start, q.start, pu, qu) + step_m;
-    base += step_m;
-    let (mut pu, mut qu) = (pu, qu);
-    if n > 1 {
+    let exit = slab(marks, mask, &p, &q, entry, p.start, q.start, pu, qu);
+    Walk {
+        entry: exit + step_m,
+        base: base + step_m,
+        pu,
+        qu,
+        interior: n - 1,
+        ..walk
+    }
+}
+
+/// Marks the interior slabs a walk has left and its last slab; returns the
+/// local index of the end voxel.
+#[inline(always)]
+fn finish(marks: &mut [u8], w: &Walk) -> isize {
+    let mask = marks.len().wrapping_sub(1);
+    let (mut entry, mut pu, mut qu) = (w.entry, w.pu, w.qu);
+    if w.interior > 0 {
         (entry, pu, qu) = interior_slabs(
             marks,
             Interior {
                 entry,
-                base,
-                base_end: base + (n as isize - 1) * step_m,
-                step_m,
+                base: w.base,
+                base_end: w.base + w.interior as isize * w.step_m,
+                step_m: w.step_m,
                 pu,
                 qu,
-                step_p: p.step,
-                step_q: q.step,
-                stride_p: p.stride,
-                stride_q: q.stride,
+                step_p: w.p.step,
+                step_q: w.q.step,
+                stride_p: w.p.stride,
+                stride_q: w.q.stride,
             },
         );
     }
     // Last slab: left at the segment's end.
-    slab(marks, mask, &p, &q, entry, pu, qu, p.end, q.end)
+    slab(marks, mask, &w.p, &w.q, entry, pu, qu, w.p.end, w.q.end)
+}
+
+/// Rays traced together by [`lockstep_slabs`].
+pub(crate) const LANES: usize = 8;
+
+/// The fractional part of a fixed-point coordinate.
+const FRAC_MASK: u32 = (1 << FIX_BITS) - 1;
+
+/// The interior slabs of [`LANES`] rays, one slab of every ray per step,
+/// in 32-bit lanes: the minor coordinates keep only their fractional part
+/// (a carry out of it is a cell change), voxel indices wrap modulo 2^32
+/// (they are window indices, < 2^26, at every store) and negative strides
+/// are two's complement. Per slab and ray: the same voxels as
+/// [`interior_slabs`], computed without a branch (the middle voxel is
+/// stored always, as the entry voxel again when only one minor changed), so
+/// that the per-lane arithmetic is the same for all lanes and vectorises.
+#[derive(Clone, Copy)]
+struct Lanes {
+    entry: [u32; LANES],
+    frac_p: [u32; LANES],
+    frac_q: [u32; LANES],
+    step_p: [u32; LANES],
+    step_q: [u32; LANES],
+    stride_p: [u32; LANES],
+    stride_q: [u32; LANES],
+    step_m: [u32; LANES],
+}
+
+impl Lanes {
+    fn from_walks(walks: &[Walk; LANES]) -> Self {
+        let lane =
+            |f: &dyn Fn(&Walk) -> u32| -> [u32; LANES] { std::array::from_fn(|l| f(&walks[l])) };
+        Lanes {
+            entry: lane(&|w| w.entry as u32),
+            frac_p: lane(&|w| (w.pu as u32) & FRAC_MASK),
+            frac_q: lane(&|w| (w.qu as u32) & FRAC_MASK),
+            step_p: lane(&|w| w.p.step as u32),
+            step_q: lane(&|w| w.q.step as u32),
+            stride_p: lane(&|w| w.p.stride as u32),
+            stride_q: lane(&|w| w.q.stride as u32),
+            step_m: lane(&|w| w.step_m as u32),
+        }
+    }
+
+    /// Moves each walk past the `slabs` interior slabs the lanes traced.
+    fn advance(&self, walks: &mut [Walk; LANES], slabs: usize) {
+        for (l, w) in walks.iter_mut().enumerate() {
+            let k = slabs as i64;
+            w.entry = self.entry[l] as isize;
+            w.pu += k * w.p.step;
+            w.qu += k * w.q.step;
+            w.base += slabs as isize * w.step_m;
+            w.interior -= slabs;
+        }
+    }
+}
+
+#[inline(always)]
+fn lockstep_slabs(marks: &mut [u8], lanes: &mut Lanes, slabs: usize) {
+    // `marks` is not empty, so `v & mask` is always in bounds.
+    let Some(mask) = marks.len().checked_sub(1) else {
+        return;
+    };
+    const ONE: u32 = 1 << FIX_BITS;
+    for _ in 0..slabs {
+        let mut voxels = [[0u32; LANES]; 3];
+        // One index into a dozen parallel lane arrays: the form the
+        // vectoriser turns into one vector operation per array.
+        #[allow(clippy::needless_range_loop)]
+        for l in 0..LANES {
+            let (fp_in, fq_in) = (lanes.frac_p[l], lanes.frac_q[l]);
+            let fp = fp_in + lanes.step_p[l];
+            let fq = fq_in + lanes.step_q[l];
+            let (cp, cq) = (fp >> FIX_BITS, fq >> FIX_BITS);
+            lanes.frac_p[l] = fp & FRAC_MASK;
+            lanes.frac_q[l] = fq & FRAC_MASK;
+            let entry = lanes.entry[l];
+            let exit = entry
+                .wrapping_add(lanes.stride_p[l] & cp.wrapping_neg())
+                .wrapping_add(lanes.stride_q[l] & cq.wrapping_neg());
+            // `middle`: distances to the two boundaries over the slopes,
+            // cross-multiplied (< 2^48).
+            let p_first = u64::from(ONE - fp_in) * u64::from(lanes.step_q[l])
+                < u64::from(ONE - fq_in) * u64::from(lanes.step_p[l]);
+            let side = if p_first {
+                lanes.stride_p[l]
+            } else {
+                lanes.stride_q[l]
+            };
+            let middle = entry.wrapping_add(side & (cp & cq).wrapping_neg());
+            voxels[0][l] = entry;
+            voxels[1][l] = exit;
+            voxels[2][l] = middle;
+            lanes.entry[l] = exit.wrapping_add(lanes.step_m[l]);
+        }
+        for l in 0..LANES {
+            marks[voxels[0][l] as usize & mask] = FREE_MARK;
+            marks[voxels[1][l] as usize & mask] = FREE_MARK;
+            marks[voxels[2][l] as usize & mask] = FREE_MARK;
+        }
+    }
 }
 
 #[cfg(test)]

@@ -143,16 +143,67 @@ impl SplitMix {
     }
 }
 
+/// The scene's first surface along the ray `origin + t d` (`d` a unit
+/// vector): the ground, a box or a cylinder; `None` beyond
+/// [`NO_RETURN_BEYOND_M`].
+fn first_hit(
+    origin: Vector3<f64>,
+    d: Vector3<f64>,
+    boxes: &[Aabb],
+    cylinders: &[Cylinder],
+) -> Option<f64> {
+    let mut t = f64::INFINITY;
+    if d.z < -1e-9 {
+        t = -origin.z / d.z;
+    }
+    for b in boxes {
+        if let Some(tb) = ray_aabb(origin, d, b) {
+            t = t.min(tb);
+        }
+    }
+    for c in cylinders {
+        if let Some(tc) = ray_cylinder(origin, d, c) {
+            t = t.min(tc);
+        }
+    }
+    (t <= NO_RETURN_BEYOND_M).then_some(t)
+}
+
+/// The sensor pose of both scan patterns: 2 m above ground with a little
+/// yaw, pitch and roll.
+fn sensor_pose() -> Result<Pose, PoseError> {
+    let rotation = UnitQuaternion::from_euler_angles(-0.02, 0.03, 0.4);
+    Pose::new(Vector3::new(0.3, -0.2, 2.0), rotation)
+}
+
+/// The return along LiDAR-frame direction `(azimuth, elevation)` with ±1 cm
+/// of range noise, if the scene has a surface within range.
+fn cast_return(
+    world_from_lidar: &Pose,
+    scene: &(Vec<Aabb>, Vec<Cylinder>),
+    rng: &mut SplitMix,
+    azimuth: f64,
+    elevation: f64,
+) -> Option<Vector3<f32>> {
+    let dir_lidar = Vector3::new(
+        elevation.cos() * azimuth.cos(),
+        elevation.cos() * azimuth.sin(),
+        elevation.sin(),
+    );
+    let d = world_from_lidar.transform_vector(dir_lidar);
+    let t = first_hit(world_from_lidar.translation(), d, &scene.0, &scene.1)?;
+    let range = t + 0.02 * (rng.next_unit() - 0.5);
+    Some((dir_lidar * range).map(|c| c as f32))
+}
+
 /// Generates `n_points` returns of the fixed scene (fewer only if 20 × as
 /// many rays all miss, which the scene does not allow). `seed` changes the
 /// ray pattern's phase and the range noise; the scene itself is fixed.
 pub fn livox_like_scan(n_points: usize, seed: u64) -> Result<SyntheticScan, PoseError> {
-    let rotation = UnitQuaternion::from_euler_angles(-0.02, 0.03, 0.4);
-    let world_from_lidar = Pose::new(Vector3::new(0.3, -0.2, 2.0), rotation)?;
-    let (boxes, cylinders) = scene();
+    let world_from_lidar = sensor_pose()?;
+    let scene = scene();
     let mut rng = SplitMix(seed);
     let phase = (rng.next_unit(), rng.next_unit());
-    let origin = world_from_lidar.translation();
     let (el_lo, el_hi) = (
         MIN_ELEVATION_DEG.to_radians(),
         MAX_ELEVATION_DEG.to_radians(),
@@ -168,31 +219,50 @@ pub fn livox_like_scan(n_points: usize, seed: u64) -> Result<SyntheticScan, Pose
         let v = (phase.1 + A2 * i as f64).fract();
         let azimuth = u * std::f64::consts::TAU;
         let elevation = el_lo + v * (el_hi - el_lo);
-        let dir_lidar = Vector3::new(
-            elevation.cos() * azimuth.cos(),
-            elevation.cos() * azimuth.sin(),
-            elevation.sin(),
-        );
-        let d = world_from_lidar.transform_vector(dir_lidar);
-        let mut t = f64::INFINITY;
-        if d.z < -1e-9 {
-            t = -origin.z / d.z;
+        if let Some(p) = cast_return(&world_from_lidar, &scene, &mut rng, azimuth, elevation) {
+            points_in_lidar.push(p);
         }
-        for b in &boxes {
-            if let Some(tb) = ray_aabb(origin, d, b) {
-                t = t.min(tb);
-            }
+    }
+    Ok(SyntheticScan {
+        points_in_lidar,
+        world_from_lidar,
+    })
+}
+
+/// A spinning multi-beam LiDAR's organised scan (an Ouster OS1-64 at 1024
+/// columns is `spinning_scan(64, 1024, 16.6, seed)`): `columns` azimuths
+/// evenly spaced over 360°, each with `rings` beams evenly spaced over
+/// ±`half_fov_deg` of elevation, column by column as the sensor sends them.
+/// Same scene and sensor pose as [`livox_like_scan`]. A beam with no return
+/// within [`NO_RETURN_BEYOND_M`] gives the all-zero point of the driver, so
+/// the scan always holds `rings × columns` points. `seed` changes the
+/// azimuth phase and the range noise.
+pub fn spinning_scan(
+    rings: usize,
+    columns: usize,
+    half_fov_deg: f64,
+    seed: u64,
+) -> Result<SyntheticScan, PoseError> {
+    let world_from_lidar = sensor_pose()?;
+    let scene = scene();
+    let mut rng = SplitMix(seed);
+    let phase = rng.next_unit();
+    let half_fov = half_fov_deg.to_radians();
+    let mut points_in_lidar = Vec::with_capacity(rings * columns);
+    for column in 0..columns {
+        let azimuth = (column as f64 + phase) / columns as f64 * std::f64::consts::TAU;
+        for ring in 0..rings {
+            let up = if rings > 1 {
+                ring as f64 / (rings - 1) as f64
+            } else {
+                0.5
+            };
+            let elevation = -half_fov + 2.0 * half_fov * up;
+            points_in_lidar.push(
+                cast_return(&world_from_lidar, &scene, &mut rng, azimuth, elevation)
+                    .unwrap_or_else(Vector3::zeros),
+            );
         }
-        for c in &cylinders {
-            if let Some(tc) = ray_cylinder(origin, d, c) {
-                t = t.min(tc);
-            }
-        }
-        if t > NO_RETURN_BEYOND_M {
-            continue;
-        }
-        let range = t + 0.02 * (rng.next_unit() - 0.5);
-        points_in_lidar.push((dir_lidar * range).map(|c| c as f32));
     }
     Ok(SyntheticScan {
         points_in_lidar,
@@ -381,5 +451,31 @@ mod tests {
         // Some returns beyond the 30 m default max range, most well inside it.
         let far = a.points_in_lidar.iter().filter(|p| p.norm() > 30.0).count();
         assert!(far > 0 && far < 1000, "far returns {far}");
+    }
+
+    #[test]
+    fn spinning_scan_is_organised_column_by_column() {
+        let scan = spinning_scan(16, 64, 16.6, 2).expect("valid pose");
+        assert_eq!(scan, spinning_scan(16, 64, 16.6, 2).expect("valid pose"));
+        assert_eq!(scan.points_in_lidar.len(), 16 * 64);
+        let returns: Vec<_> = scan
+            .points_in_lidar
+            .iter()
+            .filter(|p| p.norm() > 0.0)
+            .collect();
+        assert!(returns.len() > 16 * 64 * 3 / 4, "{} returns", returns.len());
+        for p in returns {
+            let el = (p.z / p.norm()).asin().to_degrees();
+            assert!((-16.61..=16.61).contains(&el), "elevation {el}");
+        }
+        // A column's beams share an azimuth and climb from the lowest ring.
+        let column = &scan.points_in_lidar[16..32];
+        let az = |p: &Vector3<f32>| p.y.atan2(p.x);
+        let returns: Vec<_> = column.iter().filter(|p| p.norm() > 0.0).collect();
+        for p in &returns {
+            assert!((az(p) - az(returns[0])).abs() < 1e-3);
+        }
+        let el = |p: &Vector3<f32>| p.z / p.norm();
+        assert!(returns.windows(2).all(|w| el(w[0]) < el(w[1])));
     }
 }

@@ -964,11 +964,20 @@ fn assert_matches_reference(config: &OccupancyConfig, scans: &[(Vec<Vector3<f32>
     assert!(updated > 0, "the scans must reach the map");
 }
 
-/// The benchmark scan: a fresh map, then the same scan again (steady state),
-/// then from poses that move the window, with one and two tracing threads.
-#[test]
-fn insertion_matches_the_frozen_reference_on_the_bench_scan() {
-    let scan = synthetic::livox_like_scan(20_000, 1).expect("valid pose");
+/// [`assert_matches_reference`] at every instruction-set level this CPU has.
+fn assert_matches_reference_at_every_isa(
+    config: &OccupancyConfig,
+    scans: &[(Vec<Vector3<f32>>, Pose)],
+) {
+    let levels = isa::Isa::available();
+    assert_eq!(levels.first(), Some(&isa::Isa::Baseline));
+    for level in levels {
+        isa::forced(level, || assert_matches_reference(config, scans));
+    }
+}
+
+/// A scan inserted again and again, then from poses that move the window.
+fn bench_sequence(scan: &synthetic::SyntheticScan) -> Vec<(Vec<Vector3<f32>>, Pose)> {
     let mut scans = vec![(scan.points_in_lidar.clone(), scan.world_from_lidar); 3];
     for (k, step) in [
         Vector3::new(0.7, 0.0, 0.0),
@@ -982,13 +991,30 @@ fn insertion_matches_the_frozen_reference_on_the_bench_scan() {
         let moved = Pose::from_position_yaw(at, 0.3 * k as f64).expect("finite pose");
         scans.push((scan.points_in_lidar.clone(), moved));
     }
+    scans
+}
+
+/// The 20 000-point benchmark scan: a fresh map, then the same scan again
+/// (steady state), then from poses that move the window, with one and two
+/// tracing threads, at every instruction-set level.
+#[test]
+fn insertion_matches_the_frozen_reference_on_the_bench_scan() {
+    let scans = bench_sequence(&synthetic::livox_like_scan(20_000, 1).expect("valid pose"));
     for threads in [1, 2] {
         let config = OccupancyConfig {
             trace_threads: threads,
             ..OccupancyConfig::default()
         };
-        assert_matches_reference(&config, &scans);
+        assert_matches_reference_at_every_isa(&config, &scans);
     }
+}
+
+/// The 65 536-point spinning benchmark scan (64 rings × 1024 columns), the
+/// same sequence, one tracing thread.
+#[test]
+fn insertion_matches_the_frozen_reference_on_the_spinning_bench_scan() {
+    let scan = synthetic::spinning_scan(64, 1024, 16.6, 1).expect("valid pose");
+    assert_matches_reference_at_every_isa(&OccupancyConfig::default(), &bench_sequence(&scan));
 }
 
 proptest! {
@@ -1018,10 +1044,11 @@ proptest! {
         let config = small_config();
         let mut shipped = small_map();
         let mut frozen = small_map();
-        let got = shipped.insert_scan(&points, &moved, 0).expect("first scan");
+        let level = *isa::Isa::available().last().expect("the baseline is always available");
+        let got = isa::forced(level, || shipped.insert_scan(&points, &moved, 0)).expect("first scan");
         let want = reference::insert_scan(&mut frozen, &points, &moved, 0);
         prop_assert_eq!(got, want);
         prop_assert!(state_difference(&shipped, &frozen).is_none(), "{:?}", state_difference(&shipped, &frozen));
-        assert_matches_reference(&config, &[(points.clone(), moved), (points, pose(at * 0.5, -yaw))]);
+        assert_matches_reference_at_every_isa(&config, &[(points.clone(), moved), (points, pose(at * 0.5, -yaw))]);
     }
 }
