@@ -99,9 +99,16 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "%s: cannot read scan file %s\n", argv[0], argv[1]);
     return 1;
   }
+  // Points closer than the Rust map's min range (0.1 m: the sensor's blind
+  // zone and the driver's all-zero "no return" points) are dropped, as the
+  // Rust map drops them; OctoMap would insert them as hits at the sensor.
+  const double min_range = 0.1;
   octomap::Pointcloud cloud;
   cloud.reserve(s.xyz.size() / 3);
-  for (size_t i = 0; i + 2 < s.xyz.size(); i += 3) cloud.push_back(s.xyz[i], s.xyz[i + 1], s.xyz[i + 2]);
+  for (size_t i = 0; i + 2 < s.xyz.size(); i += 3) {
+    const octomap::point3d p(s.xyz[i], s.xyz[i + 1], s.xyz[i + 2]);
+    if (p.norm() >= min_range) cloud.push_back(p);
+  }
   // world_from_lidar; octomath::Quaternion takes (w, x, y, z).
   const octomap::pose6d frame(octomath::Vector3(s.t[0], s.t[1], s.t[2]),
                               octomath::Quaternion(s.q[3], s.q[0], s.q[1], s.q[2]));

@@ -81,8 +81,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         steady.push(t.elapsed().as_secs_f64() * 1e3);
     }
     println!(
-        "scan: {path}, {} points, {runs} runs per case, trace_threads {threads}",
-        points.len()
+        "scan: {path}, {} points, {runs} runs per case, trace_threads {threads}, hot loops {}",
+        points.len(),
+        fly0_edge::occupancy::hot_loop_instruction_set()
     );
     println!("fresh-map report:  {first:?}");
     println!("steady report:     {report:?}");

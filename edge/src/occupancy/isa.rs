@@ -26,6 +26,15 @@ pub(crate) enum Isa {
 }
 
 impl Isa {
+    /// Its name, for benchmark reports.
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Isa::Baseline => "baseline",
+            Isa::X86V3 => "x86-64-v3 (AVX2)",
+            Isa::X86V4 => "x86-64-v4 (AVX-512)",
+        }
+    }
+
     /// The levels this CPU can run, lowest first.
     #[cfg(test)]
     pub(crate) fn available() -> Vec<Isa> {

@@ -47,12 +47,19 @@
 //! * **Ray casting** (`raycast.rs`). The voxels of the Amanatides–Woo 3D
 //!   DDA, walked slab by slab along the ray's major axis with fixed-point
 //!   minor coordinates, so the inner loop has no data-dependent branch. A
-//!   scan is first traced into a scratch byte per voxel (a plain store per
-//!   voxel visited, nothing read from the map), then applied in one
-//!   vectorised pass that updates each touched voxel exactly once.
+//!   scan's points are first classified and their clipped segments queued;
+//!   the queue is then traced into a scratch byte per voxel (a plain store
+//!   per voxel visited, nothing read from the map): per major axis, in order
+//!   of slab count, eight rays at a time in lock-step lanes whose arithmetic
+//!   the compiler vectorises. `isa.rs` compiles the tracer and the update
+//!   pass for x86-64-v3 (AVX2) and x86-64-v4 (AVX-512) besides the baseline
+//!   and runs the widest level the CPU has. The scratch is then applied in
+//!   one vectorised pass that updates each touched voxel exactly once.
 //!   [`OccupancyConfig::trace_threads`] splits the rays (each thread with
 //!   its own scratch, merged as a union) and then the update pass over
-//!   threads; the result is the same for any thread count.
+//!   threads. The map's content is the same for any thread count and any
+//!   instruction-set level: tests compare it voxel by voxel with a frozen
+//!   copy of the earlier one-ray-at-a-time insertion (`reference.rs`).
 //! * **Max range.** Default 30 m. Points further away are cast as free up to
 //!   30 m and leave no endpoint (OctoMap's `maxrange` semantics). 30 m exceeds
 //!   the window's half-diagonal (≈ 22.7 m), so the range limit never hides a
@@ -147,6 +154,13 @@ pub const MAX_TRACE_THREADS: usize = 8;
 /// Largest inflation radius and distance-search radius, in voxels.
 const MAX_KERNEL_RADIUS_VOX: f64 = 16.0;
 const MAX_DISTANCE_RADIUS_VOX: f64 = 32.0;
+
+/// The instruction-set level the map's hot loops run at on this CPU
+/// ("baseline", "x86-64-v3 (AVX2)" or "x86-64-v4 (AVX-512)"), for benchmark
+/// reports. The map's content does not depend on it.
+pub fn hot_loop_instruction_set() -> &'static str {
+    isa::detected().name()
+}
 
 /// Map parameters. `Default` holds the paper's values (appendix *Fixed
 /// constants*) plus the choices documented on each field.
@@ -1447,14 +1461,30 @@ fn trace_points_dispatched(
     });
 }
 
-/// Transforms, classifies and casts `points` with `tracer`, counting them in
-/// `report` (all fields but the voxel counts).
+/// Transforms, classifies and queues `points` with `tracer`, then traces
+/// them, counting them in `report` (all fields but the voxel counts).
 #[inline(always)]
 fn trace_points(
     points: &[Vector3<f32>],
     frame: &ScanFrame,
     mut tracer: RayTracer<'_>,
     report: &mut ScanReport,
+) {
+    classify_points(points, frame, report, |a, b, hit_end| {
+        tracer.queue(a, b, hit_end)
+    });
+    tracer.flush();
+}
+
+/// Transforms and classifies `points`, counting them in `report` (all
+/// fields but the voxel counts), and hands each segment to cast, window-local
+/// and clipped to the window, to `segment(a, b, hit_end)`.
+#[inline(always)]
+fn classify_points(
+    points: &[Vector3<f32>],
+    frame: &ScanFrame,
+    report: &mut ScanReport,
+    mut segment: impl FnMut(Vector3<f32>, Vector3<f32>, bool),
 ) {
     let ScanFrame {
         rot,
@@ -1494,15 +1524,14 @@ fn trace_points(
             report.beyond_max_range += 1;
         }
         if origin_inside && end_inside {
-            tracer.queue(origin, end, true);
+            segment(origin, end, true);
         } else if let Some((t0, t1)) = clip_segment(origin, end, dims) {
             let d = end - origin;
             let a = if t0 > 0.0 { origin + d * t0 } else { origin };
             let b = if end_inside { end } else { origin + d * t1 };
-            tracer.queue(a, b, end_inside);
+            segment(a, b, end_inside);
         }
     }
-    tracer.flush();
 }
 
 /// Applies one scan's marks to a contiguous run of stored log-odds, clears

@@ -15,6 +15,17 @@
 //!
 //! Scratch layout: window-local, x fastest (`lx + dims.x * (ly + dims.y * lz)`),
 //! so the traversal never wraps; the update pass maps local to ring slots.
+//!
+//! A scan's segments are queued and traced together ([`RayTracer::flush`]):
+//! the marks are a set, so the order is free. Segments are grouped by major
+//! axis (so that the axes are compile-time constants), counting-sorted by
+//! slab count and taken [`LANES`] at a time: each ray's first slab is
+//! marked on its own, then all lanes step through the interior slabs they
+//! share in lock-step ([`lockstep_slabs`]: 32-bit lanes, no branch, the
+//! same arithmetic in every lane, which the compiler turns into vector
+//! instructions), and each ray finishes its remaining interior slabs and
+//! its last slab on its own. Per ray the voxels are exactly those of the
+//! one-ray-at-a-time traversal (`RayTracer::cast`, kept for tests).
 
 use crate::geometry::{Componentwise, FloatComponentwise};
 use nalgebra::Vector3;
@@ -134,11 +145,20 @@ pub(crate) struct RayTracer<'a> {
 }
 
 impl RayTracer<'_> {
-    /// Marks every voxel the segment `a → b` passes through free, and records
-    /// `b`'s voxel as an endpoint when `hit_end`. Both ends must already lie
-    /// in `[0, dims]` (see [`clip_segment`]).
+    /// Traces one segment at once, as [`RayTracer::queue`] and
+    /// [`RayTracer::flush`] do (tests).
+    #[cfg(test)]
+    pub(crate) fn cast(&mut self, a: Vector3<f32>, b: Vector3<f32>, hit_end: bool) {
+        self.queue(a, b, hit_end);
+        self.flush();
+    }
+
+    /// Queues the segment `a → b`: the next [`RayTracer::flush`] marks every
+    /// voxel it passes through free, and records `b`'s voxel as an endpoint
+    /// when `hit_end`. Both ends must already lie in `[0, dims]` (see
+    /// [`clip_segment`]).
     ///
-    /// This visits the voxels of the Amanatides–Woo traversal, organised by
+    /// The voxels are those of the Amanatides–Woo traversal, organised by
     /// slabs of the *major* axis (the one with the largest extent): the minor
     /// axes change by at most one cell per slab, so a slab holds its entry
     /// voxel, its exit voxel and, in the rare slab where both minor axes
@@ -149,14 +169,6 @@ impl RayTracer<'_> {
     /// comparison. The major axis runs over exactly `|v1 - v0| + 1` slabs and
     /// the minors are clamped to their end values, so the traversal never
     /// leaves the box spanned by the end voxels, whatever the round-off.
-    #[cfg(test)]
-    pub(crate) fn cast(&mut self, a: Vector3<f32>, b: Vector3<f32>, hit_end: bool) {
-        self.queue(a, b, hit_end);
-        self.flush();
-    }
-
-    /// Queues the segment `a → b` for [`RayTracer::flush`], which traces it
-    /// as [`RayTracer::cast`] describes.
     #[inline]
     pub(crate) fn queue(&mut self, a: Vector3<f32>, b: Vector3<f32>, hit_end: bool) {
         let ad = (b - a).abs();
@@ -262,30 +274,30 @@ impl RayTracer<'_> {
 }
 
 /// Fractional bits of the fixed-point minor coordinates (1/2^24 voxel).
-const FIX_BITS: u32 = 24;
+pub(super) const FIX_BITS: u32 = 24;
 const FIX_ONE: f64 = (1u64 << FIX_BITS) as f64;
 
 /// Floor of a window-local coordinate, clamped to `[0, dim)`. Coordinates are
 /// `>= 0` up to round-off, so truncation is floor; `max` also maps NaN to 0.
 #[inline(always)]
-fn cell(v: f32, dim: i32) -> i32 {
+pub(super) fn cell(v: f32, dim: i32) -> i32 {
     (v.max(0.0) as i32).min(dim - 1)
 }
 
 /// A minor axis of one ray, mirrored so that its coordinate `u` increases.
 #[derive(Clone, Copy, Default)]
-struct Minor {
+pub(super) struct Minor {
     /// Fixed-point `u` where the ray enters the segment.
-    start: i64,
+    pub(super) start: i64,
     /// Fixed-point `u` at the first major boundary.
-    next: i64,
+    pub(super) next: i64,
     /// Fixed-point increase of `u` per major slab (`0 ..= 2^24`).
-    step: i64,
+    pub(super) step: i64,
     /// Fixed-point `u` at the segment's end.
-    end: i64,
+    pub(super) end: i64,
     /// Index of mirrored cell 0 and index stride per mirrored cell.
-    offset: isize,
-    stride: isize,
+    pub(super) offset: isize,
+    pub(super) stride: isize,
 }
 
 impl Minor {
@@ -298,7 +310,14 @@ impl Minor {
     /// inside the window and below `end` without a per-slab clamp; the lag
     /// is at most two units per slab (< 1e-4 voxel over the longest ray).
     #[inline(always)]
-    fn new(a: f32, b: f32, dim: i32, stride: isize, inv_major_len: f64, first: f64) -> Self {
+    pub(super) fn new(
+        a: f32,
+        b: f32,
+        dim: i32,
+        stride: isize,
+        inv_major_len: f64,
+        first: f64,
+    ) -> Self {
         let neg = b < a;
         let dim_f = f64::from(dim);
         let mirror = |v: f32| {
@@ -337,7 +356,7 @@ fn store(marks: &mut [u8], mask: usize, i: isize) {
 /// exit voxel. The general form, used for the first and the last slab.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn slab(
+pub(super) fn slab(
     marks: &mut [u8],
     mask: usize,
     p: &Minor,
@@ -374,17 +393,17 @@ fn middle(p: &Minor, q: &Minor, entry: isize, pu_in: i64, qu_in: i64, cp: i64, c
 
 /// State of the interior slabs of one ray (all but the first and the last),
 /// where both ends of every slab lie on major-axis boundaries.
-struct Interior {
-    entry: isize,
-    base: isize,
-    base_end: isize,
-    step_m: isize,
-    pu: i64,
-    qu: i64,
-    step_p: i64,
-    step_q: i64,
-    stride_p: isize,
-    stride_q: isize,
+pub(super) struct Interior {
+    pub(super) entry: isize,
+    pub(super) base: isize,
+    pub(super) base_end: isize,
+    pub(super) step_m: isize,
+    pub(super) pu: i64,
+    pub(super) qu: i64,
+    pub(super) step_p: i64,
+    pub(super) step_q: i64,
+    pub(super) stride_p: isize,
+    pub(super) stride_q: isize,
 }
 
 /// [`middle`] for the hot loop, out of line: it is needed in few slabs, and
@@ -412,7 +431,7 @@ fn middle_of(
 /// multiplies for the exit voxel, two stores, one rarely taken branch for the
 /// middle voxel. Returns the last entry voxel and minor coordinates.
 #[inline(never)]
-fn interior_slabs(marks: &mut [u8], s: Interior) -> (isize, i64, i64) {
+pub(super) fn interior_slabs(marks: &mut [u8], s: Interior) -> (isize, i64, i64) {
     let mask = marks.len().wrapping_sub(1);
     let Interior {
         mut entry,
