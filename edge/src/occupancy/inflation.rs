@@ -38,12 +38,23 @@ use super::ring::{RingAddress, VoxelBox};
 /// on the radius is inside (conservative against float round-off).
 const BOUNDARY_SLACK: f64 = 1e-9;
 
+/// Counters kept past the last slot (always zero), so that a kernel row
+/// can be updated as one [`ROW_LANES`]-wide block (see [`Kernel::apply`]).
+pub(crate) const COUNTS_PADDING: usize = ROW_LANES;
+
+/// Width of the block a kernel row is updated in: kernels up to 3 voxels of
+/// extent (rows of up to 7) fit; larger ones take the general path.
+const ROW_LANES: usize = 8;
+
 /// One row of the kernel: offsets `(dx, dy, dz)` with `|dx| <= dx_max`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct KernelRow {
     pub(crate) dy: i32,
     pub(crate) dz: i32,
     pub(crate) dx_max: i32,
+    /// Lane `i` of a block starting at offset `-extent` is in the row: all
+    /// ones, else zero (the mask `delta` is added under).
+    lanes: [u16; ROW_LANES],
 }
 
 /// The set of voxel offsets covered by the inflation of one occupied voxel.
@@ -82,7 +93,20 @@ impl Kernel {
                     continue;
                 }
                 let dx_max = ((rest.sqrt() + 0.5).floor() as i32).min(extent);
-                rows.push(KernelRow { dy, dz, dx_max });
+                let lanes = std::array::from_fn(|i| {
+                    let dx = i as i32 - extent;
+                    if dx.abs() <= dx_max {
+                        u16::MAX
+                    } else {
+                        0
+                    }
+                });
+                rows.push(KernelRow {
+                    dy,
+                    dz,
+                    dx_max,
+                    lanes,
+                });
                 len += (2 * dx_max + 1) as usize;
             }
         }
@@ -112,7 +136,14 @@ impl Kernel {
 
     /// Adds `delta` (wrapping) to the counter of every voxel covered by the
     /// kernel centred on window-local voxel `centre`, restricted to the
-    /// window-local box `region`.
+    /// window-local box `region`. `counts` holds [`COUNTS_PADDING`] zeros
+    /// past the last slot.
+    ///
+    /// Usually the kernel's box lies inside `region` and does not wrap in
+    /// the ring along x: then each row is updated as one block of
+    /// [`ROW_LANES`] counters from `-extent` (the lanes outside the row add
+    /// zero), which the compiler does in one vector add. Otherwise row by
+    /// row, voxel by voxel.
     pub(crate) fn apply(
         &self,
         counts: &mut [u16],
@@ -122,6 +153,47 @@ impl Kernel {
         delta: u16,
     ) {
         let x_table = ring.x_table();
+        let e = self.extent;
+        let inside = |c: i32, min: i32, max: i32| c - e >= min.max(0) && c + e < max;
+        let ring_x = x_table.get(centre.x as usize).copied();
+        if let Some(rx) = ring_x.filter(|&rx| {
+            2 * e < ROW_LANES as i32
+                && inside(centre.x, region.min.x, region.max.x)
+                && inside(centre.y, region.min.y, region.max.y)
+                && inside(centre.z, region.min.z, region.max.z)
+                && rx >= e as usize
+                && rx + (e as usize) < x_table.len()
+        }) {
+            // The whole kernel box is in the region: the slot share of each
+            // of its y rows and z planes, looked up once.
+            let share = |table: &[usize], c: i32| -> [usize; ROW_LANES] {
+                std::array::from_fn(|i| {
+                    let l = c - e + i as i32;
+                    if i as i32 <= 2 * e {
+                        table.get(l as usize).copied().unwrap_or(0)
+                    } else {
+                        0
+                    }
+                })
+            };
+            let y_share = share(ring.y_table(), centre.y);
+            let z_share = share(ring.z_table(), centre.z);
+            let x_start = rx - e as usize;
+            for row in &self.rows {
+                let (iy, iz) = ((row.dy + e) as usize, (row.dz + e) as usize);
+                let (Some(y), Some(z)) = (y_share.get(iy), z_share.get(iz)) else {
+                    continue;
+                };
+                let start = y + z + x_start;
+                let Some(block) = counts.get_mut(start..start + ROW_LANES) else {
+                    continue;
+                };
+                for (c, &lane) in block.iter_mut().zip(&row.lanes) {
+                    *c = c.wrapping_add(delta & lane);
+                }
+            }
+            return;
+        }
         for row in &self.rows {
             let ly = centre.y + row.dy;
             let lz = centre.z + row.dz;

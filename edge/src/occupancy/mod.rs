@@ -615,7 +615,7 @@ impl OccupancyMap {
             kernel: Kernel::new(derived.inflation_vox),
             offsets: OffsetTable::new(derived.distance_vox),
             log_odds: vec![UNKNOWN; n],
-            inflation: vec![0; n],
+            inflation: vec![0; n + inflation::COUNTS_PADDING],
             marks: ScanMarks::new(dims.to_array()),
             extra_marks: (1..config.trace_threads)
                 .map(|_| ScanMarks::new(dims.to_array()))
@@ -1405,16 +1405,24 @@ fn update_planes(
             if transitions.iter().fold(0u8, |acc, &t| acc | t) == 0 {
                 continue;
             }
-            for (lx, t) in transitions.iter_mut().enumerate() {
-                if std::mem::take(t) == 0 {
+            // Transitions are rare even in a row that has one: skip eight
+            // flags at a time.
+            for (k, flags) in transitions.chunks_mut(8).enumerate() {
+                if flags.iter().fold(0u8, |acc, &t| acc | t) == 0 {
                     continue;
                 }
-                let ring_x = if lx < split { lx + ox } else { lx - split };
-                let now_occupied = stored.get(ring_x).is_some_and(|&v| model.is_occupied(v));
-                result.transitions.push((
-                    Vector3::<i32>::new(lx as i32, ly as i32, job.lz),
-                    now_occupied,
-                ));
+                for (i, t) in flags.iter_mut().enumerate() {
+                    if std::mem::take(t) == 0 {
+                        continue;
+                    }
+                    let lx = 8 * k + i;
+                    let ring_x = if lx < split { lx + ox } else { lx - split };
+                    let now_occupied = stored.get(ring_x).is_some_and(|&v| model.is_occupied(v));
+                    result.transitions.push((
+                        Vector3::<i32>::new(lx as i32, ly as i32, job.lz),
+                        now_occupied,
+                    ));
+                }
             }
         }
     }
