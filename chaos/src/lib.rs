@@ -45,6 +45,9 @@ pub mod timeline;
 pub mod toxic;
 
 pub use error::{Error, Result};
+/// The TCP proxy's read size: the largest chunk one `Link::on_data` call sees
+/// (a lock-step model of the path offers messages in chunks of this size).
+pub use proxy::tcp::READ_CHUNK as TCP_READ_CHUNK;
 pub use server::{Chaos, ProxyPatch, ProxySpec, ProxyView, TimelineStatus};
 pub use timeline::Scenario;
 pub use toxic::{Protocol, Stream, Toxic, ToxicKind, ToxicSpec};

@@ -20,10 +20,19 @@ pub fn run_episodes(
     profile: Profile,
     threads: Option<usize>,
     sensor_pose: SensorPose,
+    network: Option<&Path>,
     out: &Path,
 ) -> Result<()> {
     let episodes = fly0_sim::episode::load(episodes_file)
         .with_context(|| format!("reading {}", episodes_file.display()))?;
+    let network = network
+        .map(|path| -> Result<_> {
+            let scenario = fly0_chaos::Scenario::load(path)?;
+            let timeline =
+                fly0_chaos::timeline::Timeline::new(scenario, fly0_chaos::Protocol::Tcp)?;
+            Ok(std::sync::Arc::new(timeline))
+        })
+        .transpose()?;
     let threads = threads
         .or_else(|| std::thread::available_parallelism().ok().map(|n| n.get()))
         .unwrap_or(1);
@@ -33,6 +42,7 @@ pub fn run_episodes(
         threads,
         flight: FlightConfig {
             sensor_pose,
+            network: network.clone(),
             ..single_threaded_flight()
         },
         base_dir: episodes_file
@@ -42,9 +52,12 @@ pub fn run_episodes(
     let started = Instant::now();
     let total = episodes.len() * seeds as usize;
     eprintln!(
-        "{} episodes × {seeds} seeds on {threads} threads, profile {}",
+        "{} episodes × {seeds} seeds on {threads} threads, profile {}, network {}",
         episodes.len(),
-        options.profile.name
+        options.profile.name,
+        network
+            .as_ref()
+            .map_or("clean", |t| t.scenario.name.as_str())
     );
     let runs = run_all(&episodes, &options, |done, total, run| {
         progress_bar(done, total, &run.metrics);

@@ -263,6 +263,11 @@ enum Cmd {
         /// `header`: the VIO pose at capture, as the live world sends).
         #[arg(long, value_enum, default_value = "associated")]
         sensor_pose: SensorPoseArg,
+        /// Lock-step: a network scenario (a `fly0-chaos` timeline file, TOML
+        /// or JSON, e.g. chaos/scenarios/outage-10s.toml) played on every
+        /// flight's edge–cloud link from its start, in virtual time.
+        #[arg(long)]
+        network: Option<PathBuf>,
     },
     /// The demo flight: the default scene and a two-clause instruction.
     Demo {
@@ -560,7 +565,13 @@ fn main() -> Result<()> {
             live,
             limit,
             sensor_pose,
+            network,
         } => {
+            if live && network.is_some() {
+                anyhow::bail!(
+                    "--network is lock-step only; a live run puts fly0-chaos on the real link"
+                );
+            }
             if live {
                 commands::run_episodes_live(&episodes, &profile, limit, &out)?;
             } else {
@@ -571,6 +582,7 @@ fn main() -> Result<()> {
                     profile,
                     threads,
                     sensor_pose.into(),
+                    network.as_deref(),
                     &out,
                 )?;
             }

@@ -9,6 +9,7 @@ use fly0_edge::mission::{Mode, Transition};
 use fly0_edge::pilot::{Pilot, PilotCounters, ReplyHandling, Tick};
 use fly0_edge::time::{to_secs, Nanos};
 
+use super::network::NetworkCounters;
 use super::FlightSpec;
 use crate::world::World;
 
@@ -82,6 +83,8 @@ pub struct FlightLog {
     pub replans: u64,
     /// The edge's counters at the end.
     pub counters: PilotCounters,
+    /// The network path's counters, with a network scenario.
+    pub network: Option<NetworkCounters>,
 }
 
 impl FlightLog {
@@ -99,6 +102,7 @@ impl FlightLog {
             path_length_m: 0.0,
             replans: 0,
             counters: PilotCounters::default(),
+            network: None,
         }
     }
 

@@ -27,20 +27,30 @@
 //! simulated model's latency, and the job's own rules (deadline shedding
 //! and abandonment, repair, retry backoff) decide what the reply is and
 //! when it is ready, exactly as in the service.
+//!
+//! The link: a fixed one-way delay ([`FlightConfig::link_delay_s`]), and
+//! with [`FlightConfig::network`] a `fly0-chaos` scenario on top of it,
+//! played by the proxy's own fault model in virtual time
+//! ([`NetworkPath`]): queries and replies are delayed, sliced, held and
+//! lost as the scenario says, and the edge's own deadlines decide what a
+//! missing or late reply means.
 
 mod log;
 mod model;
+pub mod network;
 mod tape;
 #[cfg(test)]
 mod tests;
 
 pub use log::{EndReason, FlightLog, LogSample};
 pub use model::LockstepModel;
+pub use network::{NetworkCounters, NetworkPath};
 pub use tape::{Tape, TapeError, TapeInput, TapeOutput, TapeStep};
 
 use fly0_edge::geometry::Componentwise;
 use std::sync::Arc;
 
+use fly0_chaos::timeline::Timeline;
 use fly0_cloud::{Config as CloudConfig, Grounder, Metrics};
 use fly0_edge::flight_loop::{FlightLoop, LoopConfig, LoopInput, MissionRefusal};
 use fly0_edge::pilot::{Pilot, PilotConfig};
@@ -101,6 +111,9 @@ pub struct FlightConfig {
     pub cloud: CloudConfig,
     /// One-way edge–cloud link delay (s).
     pub link_delay_s: f64,
+    /// A network scenario on the edge–cloud link, from the flight's start
+    /// (`None`: a clean link).
+    pub network: Option<Arc<Timeline>>,
     /// Period of the log's samples (s).
     pub sample_period_s: f64,
     /// Which pose the camera and LiDAR messages carry.
@@ -131,6 +144,7 @@ impl Default for FlightConfig {
             pilot: PilotConfig::default(),
             cloud: CloudConfig::default(),
             link_delay_s: 0.025,
+            network: None,
             sample_period_s: 0.02,
             sensor_pose: SensorPose::default(),
         }
@@ -146,6 +160,13 @@ struct InFlight {
     reply: GroundingReply,
 }
 
+/// A reply the cloud finishes at `ready_at`, to be put on the network
+/// path then.
+struct AtCloud {
+    ready_at: Nanos,
+    reply: GroundingReply,
+}
+
 /// A flight in progress.
 pub struct Flight {
     spec: FlightSpec,
@@ -155,6 +176,9 @@ pub struct Flight {
     grounder: Grounder,
     model: Arc<LockstepModel>,
     in_flight: Vec<InFlight>,
+    /// With a network scenario: the path, and the replies not yet sent.
+    network: Option<NetworkPath<GroundingQuery, GroundingReply>>,
+    at_cloud: Vec<AtCloud>,
     next_sample: Nanos,
     log: FlightLog,
     tape: Option<Tape>,
@@ -193,12 +217,18 @@ impl Flight {
         let grounder =
             Grounder::with_endpoint(&cloud, model.clone(), Arc::new(Metrics::default()))?;
         let log = FlightLog::new(&spec);
+        let network = config
+            .network
+            .clone()
+            .map(|timeline| NetworkPath::new(timeline, spec.seed, secs(config.link_delay_s)));
         Ok(Flight {
             world,
             flight_loop,
             grounder,
             model,
             in_flight: Vec::new(),
+            network,
+            at_cloud: Vec::new(),
             next_sample: 0,
             log,
             tape: None,
@@ -262,6 +292,7 @@ impl Flight {
         }
         let pilot = mission_pilot(&self.flight_loop);
         self.log.finish(reason, &self.world, pilot);
+        self.log.network = self.network.as_ref().map(NetworkPath::counters);
         (self.log, self.tape)
     }
 
@@ -306,6 +337,7 @@ impl Flight {
         if let Some((stamp, pose)) = &out.vio {
             inputs.push(LoopInput::Vio(publish::pose_message(*stamp, pose)));
         }
+        self.network_step(now);
         let (due, waiting) = std::mem::take(&mut self.in_flight)
             .into_iter()
             .partition(|f| f.arrives_at <= now);
@@ -341,8 +373,53 @@ impl Flight {
         for tick in &output.ticks {
             self.log.on_tick(now, tick, pilot);
         }
-        for query in &output.queries {
-            self.ground(now, query);
+        for query in output.queries {
+            self.send_query(now, query);
+        }
+    }
+
+    /// With a network scenario, the path at `now`: what a released
+    /// direction delivers, and the replies the cloud has finished since the
+    /// last step go on the path at the instant each was ready.
+    fn network_step(&mut self, now: Nanos) {
+        let Some(network) = &mut self.network else {
+            return;
+        };
+        let released = network.advance(now);
+        let (mut ready, later): (Vec<AtCloud>, Vec<AtCloud>) = std::mem::take(&mut self.at_cloud)
+            .into_iter()
+            .partition(|r| r.ready_at <= now);
+        self.at_cloud = later;
+        // One stream: the replies go on it in the order they were ready.
+        ready.sort_by_key(|r| r.ready_at);
+        for (arrives_at, reply) in released.replies {
+            self.in_flight.push(InFlight { arrives_at, reply });
+        }
+        for r in ready {
+            let bytes = r.reply.encode().len();
+            if let Some((arrives_at, reply)) = network.send_reply(r.ready_at, r.reply, bytes) {
+                self.in_flight.push(InFlight { arrives_at, reply });
+            }
+        }
+        for (receipt, query) in released.queries {
+            self.ground(now, receipt, &query);
+        }
+    }
+
+    /// A query leaves the edge: over the clean link it reaches the cloud a
+    /// link delay later; over a network scenario when (and if) the path
+    /// delivers it.
+    fn send_query(&mut self, now: Nanos, query: GroundingQuery) {
+        let receipt = match &mut self.network {
+            None => Some((now + secs(self.config.link_delay_s), query)),
+            Some(network) => {
+                let (jpeg, meta) = query.encode();
+                let bytes = jpeg.len() + meta.len();
+                network.send_query(now, query, bytes)
+            }
+        };
+        if let Some((receipt, query)) = receipt {
+            self.ground(now, receipt, &query);
         }
     }
 
@@ -354,22 +431,28 @@ impl Flight {
         self.flight_loop.handle(now, input);
     }
 
-    /// Runs the cloud's grounding job on a query in virtual time: it
-    /// arrives a link delay after it was sent, the job's model calls take
-    /// the simulated model's latencies, and the reply comes back a link
-    /// delay after the job finished.
-    fn ground(&mut self, now: Nanos, query: &GroundingQuery) {
-        let link = secs(self.config.link_delay_s);
-        let receipt = now + link;
+    /// Runs the cloud's grounding job in virtual time on a query that
+    /// reaches the cloud at `receipt`: the job's model calls take the
+    /// simulated model's latencies, and the reply leaves when the job
+    /// finishes — over the clean link it arrives a link delay later, over a
+    /// network scenario the path decides.
+    fn ground(&mut self, now: Nanos, receipt: Nanos, query: &GroundingQuery) {
         let mut model: &LockstepModel = &self.model;
         let (grounded, ready_at) = self
             .grounder
             .ground_in_virtual_time(query, receipt, &mut model);
         self.log.on_query(now, ready_at - receipt);
-        self.in_flight.push(InFlight {
-            arrives_at: ready_at + link,
-            reply: grounded.reply,
-        });
+        if self.network.is_some() {
+            self.at_cloud.push(AtCloud {
+                ready_at,
+                reply: grounded.reply,
+            });
+        } else {
+            self.in_flight.push(InFlight {
+                arrives_at: ready_at + secs(self.config.link_delay_s),
+                reply: grounded.reply,
+            });
+        }
     }
 
     fn sample(&mut self) {

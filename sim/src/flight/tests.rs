@@ -2,6 +2,7 @@ use super::*;
 use crate::mllm::{Profile, SimMllm};
 use crate::scene::{Class, SceneKind, SceneObject};
 use fly0_edge::mission::Mode;
+use fly0_edge::time::secs;
 
 /// A yard: a red car 14 m north of the start, a tree off to the side.
 fn yard() -> Scene {
@@ -107,4 +108,89 @@ fn the_flight_loop_replays_its_tape_from_wire_bytes() {
     for (step, (again, first)) in tape.steps.iter().zip(replayed.iter().zip(taped)) {
         assert_eq!(again, first, "diverged at {} ns", step.at);
     }
+}
+
+fn shipped_scenario(name: &str) -> Arc<Timeline> {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../chaos/scenarios")
+        .join(format!("{name}.toml"));
+    let scenario = fly0_chaos::Scenario::load(&path).unwrap();
+    Arc::new(Timeline::new(scenario, fly0_chaos::Protocol::Tcp).unwrap())
+}
+
+fn fly_over(instruction: &str, seed: u64, network: Arc<Timeline>) -> FlightLog {
+    let mllm = SimMllm::new(Profile::default_profile(), seed);
+    let config = FlightConfig {
+        network: Some(network),
+        ..FlightConfig::default()
+    };
+    Flight::new(spec(instruction, seed), config, mllm)
+        .unwrap()
+        .run(|_| {})
+}
+
+/// The network path adds nothing of its own: a scenario with no toxic
+/// flies the clean link's flight sample for sample.
+#[test]
+fn a_scenario_without_faults_flies_exactly_as_the_clean_link() {
+    let clean = fly("fly to the front of the red car", 3);
+    let normal = fly_over(
+        "fly to the front of the red car",
+        3,
+        shipped_scenario("normal"),
+    );
+    assert_eq!(clean.samples, normal.samples);
+    assert_eq!(clean.decisions, normal.decisions);
+    assert_eq!(clean.end, normal.end);
+    assert_eq!(clean.network, None);
+    let path = normal.network.unwrap();
+    assert_eq!(u64::from(path.queries_sent), normal.counters.queries);
+    assert_eq!(
+        (path.queries_lost, path.replies_lost, path.queries_held),
+        (0, 0, 0)
+    );
+}
+
+/// A 30 s blackhole from 2 s: queries are held, nothing reaches the edge
+/// while it lasts, the edge hovers and its failsafe starts after the
+/// service has been silent for T_fail, without a collision.
+#[test]
+fn an_outage_past_t_fail_starts_the_failsafe_and_nothing_arrives_during_it() {
+    const SECOND: Nanos = 1_000_000_000;
+    let scenario = fly0_chaos::Scenario::parse(
+        "name = \"outage-2s-30s\"\n\
+         [[steps]]\nduration_ms = 2000\n\
+         [[steps]]\nduration_ms = 30000\n\
+         [[steps.toxics]]\nname = \"up\"\ntype = \"blackhole\"\nstream = \"upstream\"\n\
+         [[steps.toxics]]\nname = \"down\"\ntype = \"blackhole\"\nstream = \"downstream\"\n",
+    )
+    .unwrap();
+    let timeline = Arc::new(Timeline::new(scenario, fly0_chaos::Protocol::Tcp).unwrap());
+    let log = fly_over("fly to the front of the red car", 3, timeline);
+    let failsafe = log
+        .transitions
+        .iter()
+        .find(|t| {
+            matches!(
+                t.reason,
+                fly0_edge::mission::TransitionReason::ServiceLost { .. }
+            )
+        })
+        .unwrap_or_else(|| panic!("no failsafe: {:?}", log.transitions));
+    assert!(
+        (2 * SECOND..32 * SECOND).contains(&failsafe.at),
+        "failsafe at {} ns",
+        failsafe.at
+    );
+    assert!(
+        log.decisions
+            .iter()
+            .all(|d| !(2 * SECOND + secs(0.1)..32 * SECOND).contains(&d.t_nanos)),
+        "a reply arrived through the blackhole: {:?}",
+        log.decisions
+    );
+    assert_ne!(log.end, Some(EndReason::Collision));
+    let path = log.network.unwrap();
+    assert!(path.queries_held >= 1, "{path:?}");
+    assert_eq!(path.queries_lost, 0, "a blackhole holds, it does not lose");
 }

@@ -662,6 +662,10 @@ fn flight_record(
     let last_t = samples.last().map_or(0, |s| s.t_nanos);
     let end_t_nanos = truth.virtual_at(end_wall).unwrap_or(last_t).max(last_t);
     let collided = truth.summary.is_some_and(|s| s.collision_steps > 0);
+    let last_counters = statuses
+        .last()
+        .and_then(|(_, s)| s.pilot.as_ref())
+        .map(|p| &p.counters);
     Ok(FlightRecord {
         episode_id: episode.id.clone(),
         seed: 0,
@@ -672,10 +676,12 @@ fn flight_record(
         anchors,
         goal_age_s,
         fallback_events,
-        semantic_queries: statuses
-            .last()
-            .and_then(|(_, s)| s.pilot.as_ref())
-            .map_or(0, |p| p.counters.queries as u32),
+        semantic_queries: last_counters.map_or(0, |c| c.queries as u32),
+        queries_unanswered: last_counters.map_or(0, |c| c.queries_unanswered as u32),
+        replies_discarded: last_counters.map_or(0, |c| c.replies_discarded as u32),
+        // The path is the real network: not observed here.
+        queries_lost: None,
+        replies_lost: None,
         // Not on the status stream.
         replans: 0,
         end_t_nanos,

@@ -103,6 +103,18 @@ pub struct EpisodeMetrics {
     pub fallback_events: u32,
     /// Semantic queries.
     pub semantic_queries: u32,
+    /// Queries the edge gave up on with no reply before its deadline.
+    #[serde(default)]
+    pub queries_unanswered: u32,
+    /// Replies the edge discarded (late, unknown, ended clause).
+    #[serde(default)]
+    pub replies_discarded: u32,
+    /// Queries the network path lost (lock-step with a network scenario).
+    #[serde(default)]
+    pub queries_lost: Option<u32>,
+    /// Replies the network path lost (lock-step with a network scenario).
+    #[serde(default)]
+    pub replies_lost: Option<u32>,
     /// Clause endpoints reached in order.
     pub clauses_reached: usize,
 }
@@ -313,6 +325,10 @@ pub fn evaluate(episode: &Episode, record: &FlightRecord) -> Result<EpisodeMetri
         goal_age_p95_s: percentile(&record.goal_age_s, 95.0),
         fallback_events: record.fallback_events,
         semantic_queries: record.semantic_queries,
+        queries_unanswered: record.queries_unanswered,
+        replies_discarded: record.replies_discarded,
+        queries_lost: record.queries_lost,
+        replies_lost: record.replies_lost,
         clauses_reached,
     })
 }

@@ -95,6 +95,19 @@ pub struct FlightRecord {
     /// Semantic queries sent to the cloud.
     #[serde(default)]
     pub semantic_queries: u32,
+    /// Queries the edge gave up on with no reply before its deadline.
+    #[serde(default)]
+    pub queries_unanswered: u32,
+    /// Replies the edge discarded: late, unknown, or for an ended clause.
+    #[serde(default)]
+    pub replies_discarded: u32,
+    /// Queries the network path lost; `None` where the path is not
+    /// observed (a clean lock-step link, a live flight).
+    #[serde(default)]
+    pub queries_lost: Option<u32>,
+    /// Replies the network path lost; `None` where it is not observed.
+    #[serde(default)]
+    pub replies_lost: Option<u32>,
     /// Planner replans.
     #[serde(default)]
     pub replans: u32,

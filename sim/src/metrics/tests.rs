@@ -84,6 +84,10 @@ fn fly(corners: &[[f64; 3]], speed: f64, clearance: f64) -> FlightRecord {
         goal_age_s: Vec::new(),
         fallback_events: 0,
         semantic_queries: 0,
+        queries_unanswered: 0,
+        replies_discarded: 0,
+        queries_lost: None,
+        replies_lost: None,
         replans: 0,
     }
 }
@@ -385,6 +389,10 @@ fn metrics(
         goal_age_p95_s: Some(1.5),
         fallback_events: 0,
         semantic_queries: 15,
+        queries_unanswered: 0,
+        replies_discarded: 0,
+        queries_lost: None,
+        replies_lost: None,
         clauses_reached: 1,
     }
 }
@@ -465,6 +473,10 @@ proptest! {
             goal_age_s: vec![0.5],
             fallback_events: 0,
             semantic_queries: 0,
+            queries_unanswered: 0,
+            replies_discarded: 0,
+            queries_lost: None,
+            replies_lost: None,
             replans: 3,
         };
         if let Ok(m) = evaluate(&episode(), &record) {
@@ -537,6 +549,10 @@ fn flying_the_reference_path_scores_a_perfect_episode() {
             goal_age_s: Vec::new(),
             fallback_events: 0,
             semantic_queries: 0,
+            queries_unanswered: 0,
+            replies_discarded: 0,
+            queries_lost: None,
+            replies_lost: None,
             replans: 0,
         };
         let m = evaluate(e, &record).unwrap();
