@@ -245,7 +245,7 @@ pub fn record_of(episode: &Episode, seed: u64, log: &FlightLog) -> FlightRecord 
             .filter(|t| is_fallback(&t.reason))
             .count() as u32,
         semantic_queries: log.counters.queries as u32,
-        queries_unanswered: log.counters.queries_unanswered as u32,
+        queries_given_up: log.counters.deadline_misses as u32,
         replies_discarded: log.counters.replies_discarded as u32,
         queries_lost: log.network.map(|n| n.queries_lost),
         replies_lost: log.network.map(|n| n.replies_lost),

@@ -677,7 +677,7 @@ fn flight_record(
         goal_age_s,
         fallback_events,
         semantic_queries: last_counters.map_or(0, |c| c.queries as u32),
-        queries_unanswered: last_counters.map_or(0, |c| c.queries_unanswered as u32),
+        queries_given_up: last_counters.map_or(0, |c| c.deadline_misses as u32),
         replies_discarded: last_counters.map_or(0, |c| c.replies_discarded as u32),
         // The path is the real network: not observed here.
         queries_lost: None,

@@ -103,9 +103,9 @@ pub struct EpisodeMetrics {
     pub fallback_events: u32,
     /// Semantic queries.
     pub semantic_queries: u32,
-    /// Queries the edge gave up on with no reply before its deadline.
+    /// Queries the edge gave up on (no reply by its deadline).
     #[serde(default)]
-    pub queries_unanswered: u32,
+    pub queries_given_up: u32,
     /// Replies the edge discarded (late, unknown, ended clause).
     #[serde(default)]
     pub replies_discarded: u32,
@@ -325,7 +325,7 @@ pub fn evaluate(episode: &Episode, record: &FlightRecord) -> Result<EpisodeMetri
         goal_age_p95_s: percentile(&record.goal_age_s, 95.0),
         fallback_events: record.fallback_events,
         semantic_queries: record.semantic_queries,
-        queries_unanswered: record.queries_unanswered,
+        queries_given_up: record.queries_given_up,
         replies_discarded: record.replies_discarded,
         queries_lost: record.queries_lost,
         replies_lost: record.replies_lost,

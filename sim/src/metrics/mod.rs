@@ -95,9 +95,10 @@ pub struct FlightRecord {
     /// Semantic queries sent to the cloud.
     #[serde(default)]
     pub semantic_queries: u32,
-    /// Queries the edge gave up on with no reply before its deadline.
+    /// Queries the edge gave up on: no reply by its deadline, or the
+    /// query ended with none (`PilotCounters::deadline_misses`).
     #[serde(default)]
-    pub queries_unanswered: u32,
+    pub queries_given_up: u32,
     /// Replies the edge discarded: late, unknown, or for an ended clause.
     #[serde(default)]
     pub replies_discarded: u32,
