@@ -11,6 +11,8 @@
 //! With no ids, every episode is flown and only the one-line verdicts and
 //! the count of each end reason are printed. `SEED=2` flies the chosen ids
 //! with the seed `fly0-sim run` gives seed index 2 (default 0).
+//! `NETWORK=chaos/scenarios/outage-10s.toml` flies them over that network
+//! scenario, as `fly0-sim run --network` does.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -35,6 +37,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let ids = &args[1..];
     let mut flight = FlightConfig::default();
     flight.world.camera.threads = 1;
+    if let Ok(path) = std::env::var("NETWORK") {
+        let scenario = fly0_chaos::Scenario::load(Path::new(&path))?;
+        let timeline = fly0_chaos::timeline::Timeline::new(scenario, fly0_chaos::Protocol::Tcp)?;
+        flight.network = Some(std::sync::Arc::new(timeline));
+    }
     let options = RunOptions {
         seeds: 1,
         profile: Profile::default_profile(),
