@@ -66,10 +66,20 @@ struct Waiting<T> {
     bytes: usize,
 }
 
-/// One direction of the connection: its fault state and its backlog.
+/// What one direction did with its messages.
+#[derive(Debug, Clone, Copy, Default)]
+struct Counts {
+    sent: u32,
+    held: u32,
+    lost: u32,
+}
+
+/// One direction of the connection: its fault state, its backlog and its
+/// counts.
 struct Direction<T> {
     link: Link,
     held: Vec<Waiting<T>>,
+    counts: Counts,
 }
 
 impl<T> Direction<T> {
@@ -77,6 +87,7 @@ impl<T> Direction<T> {
         Direction {
             link: Link::new(Protocol::Tcp, stream, rng),
             held: Vec::new(),
+            counts: Counts::default(),
         }
     }
 }
@@ -108,7 +119,7 @@ pub struct NetworkPath<Q, R> {
     /// is refused, so nothing gets through.
     refused: bool,
     pieces: Vec<Piece>,
-    counters: NetworkCounters,
+    connections_closed: u32,
 }
 
 impl<Q, R> std::fmt::Debug for NetworkPath<Q, R> {
@@ -116,7 +127,7 @@ impl<Q, R> std::fmt::Debug for NetworkPath<Q, R> {
         f.debug_struct("NetworkPath")
             .field("scenario", &self.timeline.scenario.name)
             .field("step", &self.step)
-            .field("counters", &self.counters)
+            .field("counters", &self.counters())
             .finish_non_exhaustive()
     }
 }
@@ -146,7 +157,7 @@ impl<Q, R> NetworkPath<Q, R> {
             step: None,
             refused: false,
             pieces: Vec::new(),
-            counters: NetworkCounters::default(),
+            connections_closed: 0,
         };
         path.open(0);
         path
@@ -154,7 +165,16 @@ impl<Q, R> NetworkPath<Q, R> {
 
     /// The counters so far.
     pub fn counters(&self) -> NetworkCounters {
-        self.counters
+        let (up, down) = (self.up.counts, self.down.counts);
+        NetworkCounters {
+            queries_sent: up.sent,
+            queries_held: up.held,
+            queries_lost: up.lost,
+            replies_sent: down.sent,
+            replies_held: down.held,
+            replies_lost: down.lost,
+            connections_closed: self.connections_closed,
+        }
     }
 
     /// The scenario's name.
@@ -183,72 +203,72 @@ impl<Q, R> NetworkPath<Q, R> {
             self.close(now);
         }
         self.refused = refused;
-        let mut released = Released {
-            queries: Vec::new(),
-            replies: Vec::new(),
-        };
-        if !self.up.held.is_empty() && !self.up.link.is_held() {
-            for w in std::mem::take(&mut self.up.held) {
-                match self.offer(Stream::Upstream, now, w.bytes) {
-                    Fate::At(t) => released.queries.push((t, w.message)),
-                    Fate::Held => self.up.held.push(w),
-                    Fate::Lost => self.counters.queries_lost += 1,
-                }
-            }
+        Released {
+            queries: self.release(now, |p| &mut p.up),
+            replies: self.release(now, |p| &mut p.down),
         }
-        if !self.down.held.is_empty() && !self.down.link.is_held() {
-            for w in std::mem::take(&mut self.down.held) {
-                match self.offer(Stream::Downstream, now, w.bytes) {
-                    Fate::At(t) => released.replies.push((t, w.message)),
-                    Fate::Held => self.down.held.push(w),
-                    Fate::Lost => self.counters.replies_lost += 1,
-                }
-            }
-        }
-        released
     }
 
     /// The edge sends a query of `bytes` at `now`: its arrival at the cloud,
     /// or `None` if it is held (a later [`NetworkPath::advance`] releases
     /// it) or lost.
     pub fn send_query(&mut self, now: Nanos, query: Q, bytes: usize) -> Option<(Nanos, Q)> {
-        self.counters.queries_sent += 1;
-        match self.offer(Stream::Upstream, now, bytes) {
-            Fate::At(t) => Some((t, query)),
-            Fate::Held => {
-                self.counters.queries_held += 1;
-                self.up.held.push(Waiting {
-                    message: query,
-                    bytes,
-                });
-                None
-            }
-            Fate::Lost => {
-                self.counters.queries_lost += 1;
-                None
-            }
-        }
+        self.send(now, query, bytes, |p| &mut p.up)
     }
 
     /// The cloud sends a reply of `bytes` at `now`: its arrival at the edge,
     /// or `None` if it is held or lost.
     pub fn send_reply(&mut self, now: Nanos, reply: R, bytes: usize) -> Option<(Nanos, R)> {
-        self.counters.replies_sent += 1;
-        match self.offer(Stream::Downstream, now, bytes) {
-            Fate::At(t) => Some((t, reply)),
+        self.send(now, reply, bytes, |p| &mut p.down)
+    }
+
+    /// A new message on the direction `dir` selects.
+    fn send<T>(
+        &mut self,
+        now: Nanos,
+        message: T,
+        bytes: usize,
+        dir: fn(&mut Self) -> &mut Direction<T>,
+    ) -> Option<(Nanos, T)> {
+        dir(self).counts.sent += 1;
+        let stream = dir(self).link.stream();
+        let fate = self.offer(stream, now, bytes);
+        let direction = dir(self);
+        match fate {
+            Fate::At(t) => Some((t, message)),
             Fate::Held => {
-                self.counters.replies_held += 1;
-                self.down.held.push(Waiting {
-                    message: reply,
-                    bytes,
-                });
+                direction.counts.held += 1;
+                direction.held.push(Waiting { message, bytes });
                 None
             }
             Fate::Lost => {
-                self.counters.replies_lost += 1;
+                direction.counts.lost += 1;
                 None
             }
         }
+    }
+
+    /// Offers the backlog of the direction `dir` selects again, in order,
+    /// once the direction is no longer held: what it delivers.
+    fn release<T>(
+        &mut self,
+        now: Nanos,
+        dir: fn(&mut Self) -> &mut Direction<T>,
+    ) -> Vec<(Nanos, T)> {
+        let mut delivered = Vec::new();
+        let direction = dir(self);
+        if direction.held.is_empty() || direction.link.is_held() {
+            return delivered;
+        }
+        let stream = direction.link.stream();
+        for w in std::mem::take(&mut direction.held) {
+            match self.offer(stream, now, w.bytes) {
+                Fate::At(t) => delivered.push((t, w.message)),
+                Fate::Held => dir(self).held.push(w),
+                Fate::Lost => dir(self).counts.lost += 1,
+            }
+        }
+        delivered
     }
 
     /// Opens connection `id` with the toxics of the current step.
@@ -273,9 +293,9 @@ impl<Q, R> NetworkPath<Q, R> {
 
     /// Closes the connection: what either direction held is lost.
     fn close(&mut self, now: Nanos) {
-        self.counters.connections_closed += 1;
-        self.counters.queries_lost += self.up.held.len() as u32;
-        self.counters.replies_lost += self.down.held.len() as u32;
+        self.connections_closed += 1;
+        self.up.counts.lost += self.up.held.len() as u32;
+        self.down.counts.lost += self.down.held.len() as u32;
         self.up.held.clear();
         self.down.held.clear();
         self.open(now);
