@@ -15,6 +15,8 @@
 //! * [`edge_to_cloud`] / [`cloud_to_edge`] — the grounding query and reply,
 //!   their wire encodings and [`PROTOCOL_VERSION`];
 //! * [`sensors`] — the camera, LiDAR and pose streams to the edge;
+//! * [`ros2`] — the ROS 2 messages (CDR) a drone's sensor stack publishes
+//!   and ROS tools read, and their zenoh keys;
 //! * [`config_error`] — the one error type of every Fly0 config (field,
 //!   value, rule) and the shared checks;
 //! * [`zenoh_settings`] — the `[zenoh]` settings every process shares, and
@@ -33,6 +35,7 @@ pub mod keys;
 mod parse;
 pub mod prompt;
 pub mod relation;
+pub mod ros2;
 pub mod routing;
 pub mod schema;
 pub mod sensors;
