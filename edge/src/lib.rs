@@ -40,6 +40,10 @@ pub mod replay;
 // PX4 transport (sockets, serial) is behind the `service` feature.
 pub mod px4;
 pub mod recorder;
+// JPEG decoding of untrusted bytes.
+pub mod jpeg;
+// ROS 2 sensor messages in and the drone's intent out (sans-I/O).
+pub mod ros2;
 
 // Fixtures of this crate's types for tests (not part of the shipped API).
 #[cfg(any(test, feature = "test-support"))]

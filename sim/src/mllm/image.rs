@@ -4,9 +4,6 @@
 
 use base64::Engine as _;
 use thiserror::Error;
-use zune_jpeg::zune_core::colorspace::ColorSpace;
-use zune_jpeg::zune_core::options::DecoderOptions;
-use zune_jpeg::JpegDecoder;
 
 /// The largest side accepted: a vLLM server would resize anything larger;
 /// the bound keeps a hostile header from making the decoder allocate
@@ -82,39 +79,19 @@ pub fn data_url_bytes(url: &str) -> Result<Vec<u8>, ImageError> {
         .map_err(|e| ImageError::Base64(e.to_string()))
 }
 
-/// Decodes a baseline or progressive JPEG to RGB.
+/// Decodes a baseline or progressive JPEG to RGB (the edge's decoder of
+/// untrusted JPEG bytes, with this server's size bound).
 pub fn decode_jpeg(bytes: &[u8]) -> Result<RgbImage, ImageError> {
-    if !bytes.starts_with(&[0xFF, 0xD8, 0xFF]) {
-        return Err(ImageError::NotJpeg);
-    }
-    let options = DecoderOptions::default()
-        .jpeg_set_out_colorspace(ColorSpace::RGB)
-        .set_max_width(MAX_SIDE_PX)
-        .set_max_height(MAX_SIDE_PX);
-    // The decoder is a dependency fed with untrusted bytes; a panic inside
-    // it must become a refusal, never a crashed server or runner.
-    let decoded = std::panic::catch_unwind(|| {
-        let mut decoder = JpegDecoder::new_with_options(std::io::Cursor::new(bytes), options);
-        let pixels = decoder.decode();
-        (pixels, decoder.info())
-    });
-    let (pixels, info) = decoded.map_err(|_| ImageError::Decode("decoder failure".into()))?;
-    let pixels = pixels.map_err(|e| ImageError::Decode(format!("{e:?}")))?;
-    let info = info.ok_or_else(|| ImageError::Decode("no image header".into()))?;
-    let (width, height) = (usize::from(info.width), usize::from(info.height));
-    if width > MAX_SIDE_PX || height > MAX_SIDE_PX {
-        return Err(ImageError::TooLarge { width, height });
-    }
-    if width == 0 || height == 0 || pixels.len() != width * height * 3 {
-        return Err(ImageError::Decode(format!(
-            "{} bytes of pixels for {width}x{height}",
-            pixels.len()
-        )));
-    }
+    use fly0_edge::jpeg::{decode_rgb, JpegDecodeError};
+    let image = decode_rgb(bytes, MAX_SIDE_PX).map_err(|e| match e {
+        JpegDecodeError::NotJpeg => ImageError::NotJpeg,
+        JpegDecodeError::TooLarge { width, height, .. } => ImageError::TooLarge { width, height },
+        JpegDecodeError::Decode(detail) => ImageError::Decode(detail),
+    })?;
     Ok(RgbImage {
-        width,
-        height,
-        rgb: pixels,
+        width: image.width,
+        height: image.height,
+        rgb: image.rgb,
     })
 }
 
