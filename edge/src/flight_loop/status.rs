@@ -63,6 +63,11 @@ counters! {
     sensor_backlog_dropped,
     /// Decoded camera frames or scans refused: no pose, bad size.
     sensor_refused,
+    /// ROS 2 colour or depth images overtaken before their partner came
+    /// (they never became a frame).
+    ros2_images_unpaired,
+    /// ROS 2 output messages zenoh refused to publish.
+    ros2_output_failed,
     /// Grounding queries handed to zenoh.
     queries_sent,
     /// Grounding queries zenoh refused to send.

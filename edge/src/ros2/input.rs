@@ -11,9 +11,10 @@
 //!   kept for a short window: a frame or scan gets the body pose
 //!   interpolated at its own header stamp (linear position, spherical
 //!   orientation), so a frame taken while flying at 5 m/s is placed where
-//!   it was taken, not where the drone was when the message arrived. No
-//!   odometry around the stamp: no header pose, and the loop falls back to
-//!   its newest estimate.
+//!   it was taken, not where the drone was when the message arrived; a
+//!   frame newer than the newest odometry is placed at constant velocity
+//!   from the two newest samples. No odometry near the stamp: no header
+//!   pose, and the loop falls back to its newest estimate.
 //! * **Stamps.** Header stamps become the capture stamps
 //!   (`stamp_nanos`). The loop still stamps each input with its own
 //!   receive time (the sender's clock is another machine's).
@@ -207,32 +208,35 @@ impl Ros2Input {
         })
     }
 
-    /// The body pose at `stamp`, interpolated between the odometry samples
-    /// around it; `None` outside them (beyond `max_pose_gap_s`).
+    /// The body pose at `stamp`: interpolated between the odometry samples
+    /// around it, or extrapolated at constant velocity from the two newest
+    /// when the frame is newer than the odometry (a 30 Hz VIO is up to
+    /// 33 ms behind a frame that has just arrived); `None` when the samples
+    /// are further than `max_pose_gap_s` from the stamp or from each other.
     pub fn pose_at(&self, stamp: i64) -> Option<Pose> {
         let gap = self.timing.max_pose_gap_s;
         let after = self.poses.partition_point(|(s, _)| *s < stamp);
-        let next = self.poses.get(after);
-        let previous = after.checked_sub(1).and_then(|i| self.poses.get(i));
-        match (previous, next) {
-            (_, Some((s, pose))) if *s == stamp => Some(*pose),
-            (Some((s0, p0)), Some((s1, p1))) => {
-                if nanos_s(s1 - s0) > gap {
-                    return None;
-                }
-                let t = (stamp - s0) as f64 / (s1 - s0) as f64;
-                let translation = p0.translation().lerp(&p1.translation(), t);
-                let rotation = p0
-                    .rotation()
-                    .try_slerp(&p1.rotation(), t, 1e-9)
-                    .unwrap_or_else(|| p0.rotation());
-                Pose::new(translation, rotation).ok()
-            }
-            (Some((s, pose)), None) | (None, Some((s, pose))) => {
-                (nanos_s((stamp - s).abs()) <= gap).then_some(*pose)
-            }
-            (None, None) => None,
+        let sample = |i: usize| self.poses.get(i);
+        let (a, b) = match (after.checked_sub(1).and_then(sample), sample(after)) {
+            (_, Some((s, pose))) if *s == stamp => return Some(*pose),
+            (Some(a), Some(b)) => (a, b),
+            // Newer than every sample: the two newest, if it is close.
+            (Some(b), None) => match after.checked_sub(2).and_then(sample) {
+                Some(a) if nanos_s(stamp - b.0) <= gap => (a, b),
+                _ => return (nanos_s(stamp - b.0) <= gap).then_some(b.1),
+            },
+            // Older than every sample: only a stamp right before the first.
+            (None, Some((s, pose))) => return (nanos_s(s - stamp) <= gap).then_some(*pose),
+            (None, None) => return None,
+        };
+        let ((s0, p0), (s1, p1)) = (a, b);
+        if nanos_s(s1 - s0) > gap || nanos_s(stamp - s1) > gap {
+            return None;
         }
+        let t = (stamp - s0) as f64 / (s1 - s0) as f64;
+        let translation = p0.translation() + (p1.translation() - p0.translation()) * t;
+        let step = p0.rotation().inverse() * p1.rotation();
+        Pose::new(translation, p0.rotation() * step.powf(t)).ok()
     }
 
     fn header_pose(&self, stamp: i64) -> Option<BodyPose> {

@@ -224,8 +224,10 @@ fn a_frame_takes_the_pose_interpolated_at_its_stamp() {
     assert!((pose.translation_m[0] - 0.4).abs() < 1e-9);
     let [w, _, _, z] = pose.rotation_wxyz;
     assert!((2.0 * z.atan2(w) - 0.4).abs() < 1e-9, "yaw 0.4 rad");
-    // Just past the newest sample: its pose; far past it: none.
-    assert!(ros.pose_at(60 * MS).is_some());
+    // Just past the newest sample: at constant velocity; far past it: none.
+    let ahead = ros.pose_at(60 * MS).expect("10 ms ahead");
+    assert!((ahead.translation().x - 1.2).abs() < 1e-9);
+    assert!((ahead.yaw_rad() - 1.2).abs() < 1e-9);
     assert!(ros.pose_at(500 * MS).is_none());
     // Samples 1 s apart are too far apart to interpolate between.
     ros.odometry(&odometry(1050 * MS, 2.0, 0.0)).unwrap();

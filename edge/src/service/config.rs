@@ -126,10 +126,25 @@ impl RecorderSection {
     }
 }
 
+/// Where the sensor streams come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensorSource {
+    /// Fly0's own encoding on `fly0/uav/{uav}/sensor/{camera,lidar,vio}`.
+    #[default]
+    Fly0,
+    /// ROS 2 topics through `zenoh-bridge-ros2dds` (`[ros2]` names them).
+    Ros2Bridge,
+    /// ROS 2 topics through `rmw_zenoh` (`[ros2]` names them).
+    RmwZenoh,
+}
+
 /// The sensor inputs.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorSection {
+    /// Fly0's own streams, or a ROS 2 sensor stack (`[ros2]`).
+    pub source: SensorSource,
     /// A camera frame or scan without a pose in its header takes the latest
     /// VIO/PX4 estimate, if it is no older than this (s); otherwise it is
     /// dropped (a pose from seconds ago would misplace every point).
@@ -142,9 +157,155 @@ pub struct SensorSection {
 impl Default for SensorSection {
     fn default() -> Self {
         SensorSection {
+            source: SensorSource::Fly0,
             max_estimate_age_s: LoopConfig::DEFAULT_MAX_ESTIMATE_AGE_S,
             max_queued: 32,
         }
+    }
+}
+
+/// Where the sensor mounts come from on a ROS 2 drone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MountSource {
+    /// `/tf_static`: body → camera and body → LiDAR, waited for at start.
+    #[default]
+    TfStatic,
+    /// `pilot.camera_position_m` and `pilot.lidar_position_m`.
+    Config,
+}
+
+/// The ROS 2 side (`sensors.source = "ros2-bridge" | "rmw-zenoh"`): topic
+/// names as ROS knows them, frames, and the outputs for RViz or Foxglove.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Section {
+    /// `ROS_DOMAIN_ID` (rmw_zenoh keys start with it).
+    pub domain_id: u32,
+    /// Colour image: `sensor_msgs/Image`, or `CompressedImage` (JPEG) when
+    /// `colour_compressed`.
+    pub colour_topic: String,
+    /// Whether the colour topic is a JPEG `CompressedImage`.
+    pub colour_compressed: bool,
+    /// Depth aligned to the colour image (`16UC1` mm or `32FC1` m).
+    pub depth_topic: String,
+    /// The colour camera's `CameraInfo`.
+    pub camera_info_topic: String,
+    /// `sensor_msgs/PointCloud2`.
+    pub lidar_topic: String,
+    /// `nav_msgs/Odometry` (VIO or LIO).
+    pub odometry_topic: String,
+    /// `tf2_msgs/TFMessage` with the sensor mounts.
+    pub tf_static_topic: String,
+    /// Where the mounts come from.
+    pub mounts: MountSource,
+    /// How long the start waits for the mounts on `/tf_static` (s).
+    pub tf_wait_s: f64,
+    /// Largest colour–depth stamp difference of one frame (s).
+    pub max_pair_gap_s: f64,
+    /// Largest odometry gap a frame's pose is interpolated across (s).
+    pub max_pose_gap_s: f64,
+    /// The frame ids the inputs must carry.
+    pub frames: crate::ros2::Ros2Frames,
+    /// Publish the outputs below.
+    pub publish_outputs: bool,
+    /// `geometry_msgs/PoseStamped`: the vehicle.
+    pub pose_topic: String,
+    /// `geometry_msgs/PoseStamped`: the active anchor.
+    pub anchor_topic: String,
+    /// `geometry_msgs/PoseStamped`: the goal.
+    pub goal_topic: String,
+    /// `nav_msgs/Path`: the planned trajectory.
+    pub path_topic: String,
+    /// `visualization_msgs/MarkerArray`: anchor, goal and mode.
+    pub markers_topic: String,
+}
+
+impl Default for Ros2Section {
+    fn default() -> Self {
+        let timing = crate::ros2::input::InputTiming::default();
+        Ros2Section {
+            domain_id: 0,
+            colour_topic: "/camera/color/image_raw".into(),
+            colour_compressed: false,
+            depth_topic: "/camera/aligned_depth_to_color/image_raw".into(),
+            camera_info_topic: "/camera/color/camera_info".into(),
+            lidar_topic: "/lidar/points".into(),
+            odometry_topic: "/odom".into(),
+            tf_static_topic: "/tf_static".into(),
+            mounts: MountSource::TfStatic,
+            tf_wait_s: 10.0,
+            max_pair_gap_s: timing.max_pair_gap_s,
+            max_pose_gap_s: timing.max_pose_gap_s,
+            frames: crate::ros2::Ros2Frames::default(),
+            publish_outputs: true,
+            pose_topic: "/fly0/pose".into(),
+            anchor_topic: "/fly0/anchor".into(),
+            goal_topic: "/fly0/goal".into(),
+            path_topic: "/fly0/path".into(),
+            markers_topic: "/fly0/markers".into(),
+        }
+    }
+}
+
+impl Ros2Section {
+    /// The key convention of `source`, or none for Fly0's own streams.
+    pub fn convention(&self, source: SensorSource) -> Option<fly0_proto::ros2::keys::Convention> {
+        use fly0_proto::ros2::keys::Convention;
+        match source {
+            SensorSource::Fly0 => None,
+            SensorSource::Ros2Bridge => Some(Convention::Ros2Bridge),
+            SensorSource::RmwZenoh => Some(Convention::RmwZenoh {
+                domain: self.domain_id,
+            }),
+        }
+    }
+
+    /// The pairing and interpolation windows.
+    pub fn timing(&self) -> crate::ros2::input::InputTiming {
+        crate::ros2::input::InputTiming {
+            max_pair_gap_s: self.max_pair_gap_s,
+            max_pose_gap_s: self.max_pose_gap_s,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        for (field, value) in [
+            ("ros2.tf_wait_s", self.tf_wait_s),
+            ("ros2.max_pair_gap_s", self.max_pair_gap_s),
+            ("ros2.max_pose_gap_s", self.max_pose_gap_s),
+        ] {
+            positive_finite(field, value)?;
+        }
+        let f = &self.frames;
+        for (field, topic) in [
+            ("ros2.colour_topic", &self.colour_topic),
+            ("ros2.depth_topic", &self.depth_topic),
+            ("ros2.camera_info_topic", &self.camera_info_topic),
+            ("ros2.lidar_topic", &self.lidar_topic),
+            ("ros2.odometry_topic", &self.odometry_topic),
+            ("ros2.tf_static_topic", &self.tf_static_topic),
+            ("ros2.pose_topic", &self.pose_topic),
+            ("ros2.anchor_topic", &self.anchor_topic),
+            ("ros2.goal_topic", &self.goal_topic),
+            ("ros2.path_topic", &self.path_topic),
+            ("ros2.markers_topic", &self.markers_topic),
+            ("ros2.frames.world", &f.world),
+            ("ros2.frames.body", &f.body),
+            ("ros2.frames.camera", &f.camera),
+            ("ros2.frames.lidar", &f.lidar),
+        ] {
+            // A ROS name: non-empty, and a zenoh key chunk (no wildcards).
+            let valid = !topic.trim_start_matches('/').is_empty()
+                && !topic.contains(['*', '$', '?', '#', ' '])
+                && !topic.contains("//");
+            check(valid, field, format!("{topic:?}"), || {
+                Rule::Other(
+                    "a ROS 2 name: non-empty, no wildcards, spaces or empty segments".into(),
+                )
+            })?;
+        }
+        Ok(())
     }
 }
 
@@ -189,6 +350,8 @@ pub struct ServiceConfig {
     pub recorder: RecorderSection,
     /// Sensor inputs.
     pub sensors: SensorSection,
+    /// The ROS 2 topics, frames and outputs (`sensors.source`).
+    pub ros2: Ros2Section,
     /// Loop timing.
     #[serde(rename = "loop")]
     pub timing: LoopSection,
@@ -331,6 +494,7 @@ impl ServiceConfig {
             1,
         )?;
         at_least("sensors.max_queued", self.sensors.max_queued, 1)?;
+        self.ros2.validate()?;
         Ok(Settings {
             uav,
             config: self,

@@ -20,10 +20,13 @@
 //! * [`shell`]: the thread that owns the loop, and the exit;
 //! * [`zenoh_io`]: the session, its declarations and the grounding `get`;
 //! * [`replicas`]: the live cloud replicas and which one a query goes to;
+//! * [`ros2_io`]: the ROS 2 sensor topics, the `/tf_static` mounts and the
+//!   ROS 2 outputs (`sensors.source = "ros2-bridge" | "rmw-zenoh"`);
 //! * [`zenoh_error`]: the zenoh errors, typed.
 
 pub mod config;
 pub mod replicas;
+pub mod ros2_io;
 pub mod shell;
 pub mod zenoh_error;
 pub mod zenoh_io;
@@ -40,9 +43,10 @@ pub use zenoh_io::{Inbox, Input};
 use crate::flight_loop::{FlightLoop, LoopConfig, LoopCounters};
 use crate::px4::{ConnectionAddress, LinkError, Transport};
 use crate::recorder::{Recorder, RecorderError};
+use config::MountSource;
 use fly0_proto::ConfigError;
 use zenoh_error::IoError;
-use zenoh_io::ZenohIo;
+use zenoh_io::{SensorInputs, ZenohIo};
 
 pub use crate::flight_loop::ExitAction;
 
@@ -66,6 +70,9 @@ pub enum StartError {
         /// Why.
         source: RecorderError,
     },
+    /// The sensor mounts on `/tf_static`.
+    #[error("sensor mounts: {0}")]
+    Mounts(#[from] ros2_io::MountError),
     /// A thread could not be started.
     #[error("cannot start a thread: {0}")]
     Thread(#[from] std::io::Error),
@@ -83,16 +90,45 @@ pub fn loop_config(settings: &Settings) -> LoopConfig {
         exit_timeout_s: c.timing.exit_timeout_s,
         pose_period_s: c.recorder.pose_period_s,
         map_period_s: c.recorder.map_period_s,
-        recording: c.recorder.path.is_some(),
+        // The ROS 2 outputs are made from the records as well.
+        recording: c.recorder.path.is_some() || ros2_outputs(settings).is_some(),
     }
+}
+
+/// The ROS 2 key convention, when the sensors come from ROS 2.
+fn ros2_convention(settings: &Settings) -> Option<fly0_proto::ros2::keys::Convention> {
+    let c = &settings.config;
+    c.ros2.convention(c.sensors.source)
+}
+
+/// The outputs' encoder, when the edge publishes ROS 2 outputs.
+pub fn ros2_outputs(settings: &Settings) -> Option<crate::ros2::outputs::Ros2Outputs> {
+    let c = &settings.config;
+    (ros2_convention(settings).is_some() && c.ros2.publish_outputs)
+        .then(|| crate::ros2::outputs::Ros2Outputs::new(c.ros2.frames.world.clone()))
 }
 
 /// Opens the recorder, the PX4 transport and the zenoh session. The
 /// returned [`Inbox`] feeds the loop: send [`Input::Shutdown`] through it
 /// to stop.
+///
+/// On a ROS 2 drone with `ros2.mounts = "tf-static"`, the camera and LiDAR
+/// mounts are read from `/tf_static` first (up to `ros2.tf_wait_s`), and
+/// replace the configured ones.
 pub fn open(settings: &Settings) -> Result<(Service, Inbox), StartError> {
     let c = &settings.config;
     let zenoh_config = c.zenoh.to_zenoh()?;
+    let session = ZenohIo::session(zenoh_config)?;
+    let mut settings = settings.clone();
+    let convention = ros2_convention(&settings);
+    if let (Some(convention), MountSource::TfStatic) = (convention, c.ros2.mounts) {
+        let mounts = ros2_io::wait_for_mounts(&session, &c.ros2, convention)?;
+        settings.pilot.body_from_camera = mounts.body_from_camera;
+        settings.pilot.body_from_lidar = mounts.body_from_lidar;
+        settings.pilot.validate()?;
+    }
+    let settings = &settings;
+    let c = &settings.config;
     let counters = Arc::new(LoopCounters::default());
     let flight_loop = FlightLoop::new(loop_config(settings), counters.clone())?;
     let recorder = match &c.recorder.path {
@@ -115,7 +151,14 @@ pub fn open(settings: &Settings) -> Result<(Service, Inbox), StartError> {
     );
     let (tx, rx) = mpsc::channel();
     let inbox = Inbox::new(tx, c.sensors.max_queued, counters);
-    let io = ZenohIo::open(zenoh_config, &settings.uav, inbox.clone())?;
+    let sensors = match convention {
+        Some(convention) => SensorInputs::Ros2 {
+            section: &c.ros2,
+            convention,
+        },
+        None => SensorInputs::Fly0,
+    };
+    let io = ZenohIo::declare(session, &settings.uav, inbox.clone(), sensors)?;
     let service = Service::new(
         settings,
         flight_loop,

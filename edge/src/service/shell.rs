@@ -40,6 +40,7 @@ use crate::flight_loop::{
 use crate::pilot::ReplyHandling;
 use crate::px4::{Received, TransportReader, TransportWriter};
 use crate::recorder::{Recorder, RecorderError};
+use crate::ros2::outputs::{OutputTopic, Ros2Outputs};
 use crate::time::Nanos;
 
 /// Shortest wait on the channel (0 would spin while the loop is due).
@@ -59,6 +60,7 @@ pub struct Service {
     rx: Receiver<Input>,
     counters: Arc<LoopCounters>,
     recorder: Option<Recorder<BufWriter<File>>>,
+    ros2_outputs: Option<Ros2Outputs>,
     reply_to_decision: LatencyWindow,
 }
 
@@ -103,6 +105,7 @@ impl Service {
             rx,
             counters,
             recorder,
+            ros2_outputs: super::ros2_outputs(settings),
             reply_to_decision: LatencyWindow::default(),
         })
     }
@@ -201,10 +204,22 @@ impl Service {
             }
             for record in &out.records {
                 self.record(record);
+                if let Some(outputs) = &self.ros2_outputs {
+                    for (topic, bytes) in outputs.from_record(record) {
+                        self.publish_ros2(topic, bytes);
+                    }
+                }
             }
             if let Some(mut status) = out.status.take() {
                 status.reply_to_decision = self.reply_to_decision.summary();
                 self.publish_status(&status);
+                if let Some((topic, bytes)) = self
+                    .ros2_outputs
+                    .as_ref()
+                    .and_then(|o| o.from_status(&status))
+                {
+                    self.publish_ros2(topic, bytes);
+                }
             }
             let mut unsent = Vec::new();
             for query in &out.queries {
@@ -252,6 +267,17 @@ impl Service {
         if let Err(error) = self.io.publish_status(json) {
             if bump(&self.counters.status_failed) == 0 {
                 tracing::warn!(%error, "status not published");
+            }
+        }
+    }
+
+    fn publish_ros2(&self, topic: OutputTopic, bytes: Vec<u8>) {
+        let Some(publishers) = self.io.ros2_outputs() else {
+            return;
+        };
+        if let Err(error) = publishers.publish(topic, bytes) {
+            if bump(&self.counters.ros2_output_failed) == 0 {
+                tracing::warn!(%error, ?topic, "ROS 2 output not published (later ones are counted)");
             }
         }
     }

@@ -21,7 +21,11 @@ use fly0_proto::keys::{self, KeyId, Sensor};
 use fly0_proto::sensors::{CameraMessage, LidarMessage, PoseMessage};
 use zenoh::Wait;
 
+use fly0_proto::ros2::keys::Convention;
+
+use super::config::Ros2Section;
 use super::replicas::LiveReplicas;
+use super::ros2_io::{self, Ros2Publishers};
 use super::zenoh_error::{io_error, IoError};
 use crate::clock::monotonic_now;
 use crate::flight_loop::{bump, LoopCounters, LoopInput, ReplyFailure};
@@ -99,6 +103,20 @@ impl Inbox {
     }
 }
 
+/// Which sensor streams the edge subscribes to.
+#[derive(Debug, Clone, Copy)]
+pub enum SensorInputs<'a> {
+    /// Fly0's own (`fly0/uav/{uav}/sensor/…`).
+    Fly0,
+    /// A ROS 2 sensor stack.
+    Ros2 {
+        /// Topics, frames and outputs.
+        section: &'a Ros2Section,
+        /// The bridge's or rmw_zenoh's keys.
+        convention: Convention,
+    },
+}
+
 /// The open session and what is declared on it.
 pub struct ZenohIo {
     session: zenoh::Session,
@@ -107,6 +125,7 @@ pub struct ZenohIo {
     replicas: LiveReplicas,
     inbox: Inbox,
     counters: Arc<LoopCounters>,
+    ros2_outputs: Option<Ros2Publishers>,
     // Held to keep the declarations alive; undeclared on drop.
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     _mission: zenoh::query::Queryable<()>,
@@ -141,7 +160,7 @@ impl Drop for Unanswered {
     }
 }
 
-fn log_malformed(
+pub(super) fn log_malformed(
     counter: &AtomicU64,
     sensor: &'static str,
     key: &str,
@@ -155,64 +174,39 @@ fn log_malformed(
 }
 
 impl ZenohIo {
-    /// Opens the session and declares everything for `uav`.
-    pub fn open(config: zenoh::Config, uav: &KeyId, inbox: Inbox) -> Result<Self, IoError> {
-        let session = zenoh::open(config)
+    /// Opens a session with `config`.
+    pub fn session(config: zenoh::Config) -> Result<zenoh::Session, IoError> {
+        zenoh::open(config)
             .wait()
-            .map_err(io_error("opening the session"))?;
+            .map_err(io_error("opening the session"))
+    }
+
+    /// Declares everything for `uav` on `session`: the sensor subscribers
+    /// of `sensors` (Fly0's own streams, or the ROS 2 topics with their
+    /// output publishers), the mission queryable, the replica watch and the
+    /// status publisher.
+    pub fn declare(
+        session: zenoh::Session,
+        uav: &KeyId,
+        inbox: Inbox,
+        sensors: SensorInputs<'_>,
+    ) -> Result<Self, IoError> {
         let counters = inbox.counters.clone();
-        let mut subscribers = Vec::new();
-        for sensor in [Sensor::Camera, Sensor::Lidar, Sensor::Vio] {
-            let key = keys::sensor(uav, sensor);
-            let inbox = inbox.clone();
-            let counters = counters.clone();
-            let subscriber = session
-                .declare_subscriber(key.clone())
-                .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    let received = monotonic_now();
-                    let key = sample.key_expr().as_str();
-                    let input = match sensor {
-                        Sensor::Camera => match CameraMessage::decode(&bytes) {
-                            Ok(m) => Some((
-                                Input::Loop(LoopInput::Camera(Box::new(m)), received),
-                                &counters.camera_received,
-                            )),
-                            Err(e) => {
-                                log_malformed(&counters.camera_malformed, "camera", key, &e);
-                                None
-                            }
-                        },
-                        Sensor::Lidar => match LidarMessage::decode(&bytes) {
-                            Ok(m) => Some((
-                                Input::Loop(LoopInput::Lidar(m), received),
-                                &counters.lidar_received,
-                            )),
-                            Err(e) => {
-                                log_malformed(&counters.lidar_malformed, "LiDAR", key, &e);
-                                None
-                            }
-                        },
-                        Sensor::Vio => match PoseMessage::decode(&bytes) {
-                            Ok(m) => Some((
-                                Input::Loop(LoopInput::Vio(m), received),
-                                &counters.vio_received,
-                            )),
-                            Err(e) => {
-                                log_malformed(&counters.vio_malformed, "VIO", key, &e);
-                                None
-                            }
-                        },
-                    };
-                    if let Some((input, received_counter)) = input {
-                        bump(received_counter);
-                        inbox.send(input);
-                    }
-                })
-                .wait()
-                .map_err(io_error("declaring a sensor subscriber"))?;
-            subscribers.push(subscriber);
-        }
+        let (mut subscribers, ros2_outputs) = match sensors {
+            SensorInputs::Fly0 => (fly0_subscribers(&session, uav, &inbox, &counters)?, None),
+            SensorInputs::Ros2 {
+                section,
+                convention,
+            } => {
+                let subscribers =
+                    ros2_io::declare_inputs(&session, section, convention, &inbox, &counters)?;
+                let outputs = section
+                    .publish_outputs
+                    .then(|| Ros2Publishers::declare(&session, section, convention))
+                    .transpose()?;
+                (subscribers, outputs)
+            }
+        };
         let mission_inbox = inbox.clone();
         let mission = session
             .declare_queryable(keys::mission(uav))
@@ -239,6 +233,7 @@ impl ZenohIo {
             replicas,
             inbox,
             counters,
+            ros2_outputs,
             _subscribers: subscribers,
             _mission: mission,
         })
@@ -303,6 +298,16 @@ impl ZenohIo {
         &self.replicas
     }
 
+    /// The ROS 2 output publishers, when the edge publishes them.
+    pub fn ros2_outputs(&self) -> Option<&Ros2Publishers> {
+        self.ros2_outputs.as_ref()
+    }
+
+    /// The session (for the start's `/tf_static` wait and tests).
+    pub fn zenoh_session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
     /// Publishes one status payload.
     pub fn publish_status(&self, json: Vec<u8>) -> Result<(), IoError> {
         self.status
@@ -318,8 +323,10 @@ impl ZenohIo {
             status,
             _subscribers,
             _mission,
+            ros2_outputs,
             ..
         } = self;
+        drop(ros2_outputs);
         drop(_subscribers);
         drop(_mission);
         drop(status);
@@ -327,4 +334,66 @@ impl ZenohIo {
             tracing::warn!(error = %e, "closing the zenoh session");
         }
     }
+}
+
+/// The subscribers of Fly0's own sensor streams.
+fn fly0_subscribers(
+    session: &zenoh::Session,
+    uav: &KeyId,
+    inbox: &Inbox,
+    counters: &Arc<LoopCounters>,
+) -> Result<Vec<zenoh::pubsub::Subscriber<()>>, IoError> {
+    let mut subscribers = Vec::new();
+    for sensor in [Sensor::Camera, Sensor::Lidar, Sensor::Vio] {
+        let key = keys::sensor(uav, sensor);
+        let inbox = inbox.clone();
+        let counters = counters.clone();
+        let subscriber = session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let received = monotonic_now();
+                let key = sample.key_expr().as_str();
+                let input = match sensor {
+                    Sensor::Camera => match CameraMessage::decode(&bytes) {
+                        Ok(m) => Some((
+                            Input::Loop(LoopInput::Camera(Box::new(m)), received),
+                            &counters.camera_received,
+                        )),
+                        Err(e) => {
+                            log_malformed(&counters.camera_malformed, "camera", key, &e);
+                            None
+                        }
+                    },
+                    Sensor::Lidar => match LidarMessage::decode(&bytes) {
+                        Ok(m) => Some((
+                            Input::Loop(LoopInput::Lidar(m), received),
+                            &counters.lidar_received,
+                        )),
+                        Err(e) => {
+                            log_malformed(&counters.lidar_malformed, "LiDAR", key, &e);
+                            None
+                        }
+                    },
+                    Sensor::Vio => match PoseMessage::decode(&bytes) {
+                        Ok(m) => Some((
+                            Input::Loop(LoopInput::Vio(m), received),
+                            &counters.vio_received,
+                        )),
+                        Err(e) => {
+                            log_malformed(&counters.vio_malformed, "VIO", key, &e);
+                            None
+                        }
+                    },
+                };
+                if let Some((input, received_counter)) = input {
+                    bump(received_counter);
+                    inbox.send(input);
+                }
+            })
+            .wait()
+            .map_err(io_error("declaring a sensor subscriber"))?;
+        subscribers.push(subscriber);
+    }
+    Ok(subscribers)
 }
