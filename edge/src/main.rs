@@ -14,6 +14,15 @@
 //! every anchor decision against the recording: exit 0 when all match, 4
 //! when one differs, 2 when the file holds no replayable flight.
 //!
+//! ```text
+//! fly0-edge ros2-probe --config edge.toml --zenoh-connect tcp/127.0.0.1:7447 [--count 20] [--data]
+//! ```
+//!
+//! reads the configured ROS 2 sensor topics through the service's own
+//! subscribers and decoders (mounts from `/tf_static` first, as `run`
+//! does) and prints each input as a JSON line, then the refusal counters:
+//! check a drone's topic mapping, frames and encodings before flying it.
+//!
 //! Exit codes of `run`:
 //!
 //! | code | meaning |
@@ -55,6 +64,24 @@ enum Cmd {
     /// Re-run the interface core on a recorded flight and check every
     /// anchor decision against the recording.
     Replay(ReplayArgs),
+    /// Read the ROS 2 sensor topics as `run` would and print what they
+    /// decode to (one JSON line per input), without flying.
+    Ros2Probe(ProbeArgs),
+}
+
+#[derive(Args)]
+struct ProbeArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Stop after this many inputs (camera frames, scans, odometry poses).
+    #[arg(long, default_value_t = 20)]
+    count: usize,
+    /// Stop after this long in any case (s).
+    #[arg(long, default_value_t = 30.0)]
+    timeout_s: f64,
+    /// Print the pixels, depths and points too, not only their summary.
+    #[arg(long)]
+    data: bool,
 }
 
 #[derive(Args)]
@@ -194,6 +221,15 @@ fn main() -> ExitCode {
     let args = match &cli.command {
         Some(Cmd::Run(args)) => args,
         Some(Cmd::Replay(args)) => return ExitCode::from(replay(args)),
+        Some(Cmd::Ros2Probe(args)) => {
+            return match ros2_probe(args) {
+                Ok(code) => ExitCode::from(code),
+                Err(error) => {
+                    eprintln!("fly0-edge ros2-probe: {error:#}");
+                    ExitCode::from(EXIT_START)
+                }
+            }
+        }
         None => &cli.run,
     };
     match run(args) {
@@ -203,6 +239,95 @@ fn main() -> ExitCode {
             ExitCode::from(EXIT_START)
         }
     }
+}
+
+fn ros2_probe(args: &ProbeArgs) -> Result<u8> {
+    use fly0_edge::flight_loop::{LoopCounters, LoopInput};
+    use fly0_edge::service::config::MountSource;
+    use fly0_edge::service::ros2_io;
+    use fly0_edge::service::zenoh_io::ZenohIo;
+    use serde_json::json;
+
+    let settings = match args.run.settings() {
+        Ok(settings) => settings,
+        Err(error) => {
+            eprintln!("fly0-edge ros2-probe: {error:#}");
+            return Ok(EXIT_USAGE);
+        }
+    };
+    let c = &settings.config;
+    let Some(convention) = c.ros2.convention(c.sensors.source) else {
+        eprintln!("fly0-edge ros2-probe: sensors.source is \"fly0\"; set \"ros2-bridge\" or \"rmw-zenoh\"");
+        return Ok(EXIT_USAGE);
+    };
+    let session = ZenohIo::session(c.zenoh.to_zenoh()?)?;
+    let pose = |p: &fly0_edge::geometry::Pose| json!({ "translation": p.translation().as_slice(), "rotation_xyzw": p.rotation_xyzw() });
+    if c.ros2.mounts == MountSource::TfStatic {
+        let m = ros2_io::wait_for_mounts(&session, &c.ros2, convention)?;
+        println!(
+            "{}",
+            json!({ "mounts": { "camera": pose(&m.body_from_camera), "lidar": pose(&m.body_from_lidar) } })
+        );
+    }
+    let counters = std::sync::Arc::new(LoopCounters::default());
+    let (tx, rx) = std::sync::mpsc::channel();
+    let inbox = service::Inbox::new(tx, usize::MAX, counters.clone());
+    let _subscribers = ros2_io::declare_inputs(&session, &c.ros2, convention, &inbox, &counters)?;
+    let header = |p: &Option<fly0_proto::sensors::BodyPose>| {
+        p.map(|p| json!({ "translation": p.translation_m, "rotation_wxyz": p.rotation_wxyz }))
+    };
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs_f64(args.timeout_s);
+    let mut seen = 0;
+    while seen < args.count {
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        let Ok(Input::Loop(input, _)) = rx.recv_timeout(left) else {
+            break;
+        };
+        seen += 1;
+        let line = match input {
+            LoopInput::Camera(m) => {
+                let mut v = json!({ "camera": {
+                    "stamp_nanos": m.stamp_nanos, "width": m.width, "height": m.height,
+                    "k": [m.k.fx, m.k.fy, m.k.cx, m.k.cy], "world_from_body": header(&m.world_from_body),
+                    "rgb_sum": m.rgb.iter().map(|&v| u64::from(v)).sum::<u64>(),
+                    "depth_mm_sum": m.depth_mm.iter().map(|&v| u64::from(v)).sum::<u64>(),
+                }});
+                if args.data {
+                    v["camera"]["rgb"] = json!(m.rgb);
+                    v["camera"]["depth_mm"] = json!(m.depth_mm);
+                }
+                v
+            }
+            LoopInput::Lidar(m) => {
+                let mut v = json!({ "lidar": {
+                    "stamp_nanos": m.stamp_nanos, "count": m.points.len(),
+                    "world_from_body": header(&m.world_from_body),
+                }});
+                if args.data {
+                    v["lidar"]["points"] = json!(m.points);
+                }
+                v
+            }
+            LoopInput::Vio(m) => json!({ "odometry": {
+                "stamp_nanos": m.stamp_nanos, "world_from_body": header(&Some(m.world_from_body)),
+            }}),
+            _ => continue,
+        };
+        println!("{line}");
+    }
+    let k = counters.snapshot();
+    println!(
+        "{}",
+        json!({ "counters": {
+            "camera_received": k.camera_received, "camera_malformed": k.camera_malformed,
+            "lidar_received": k.lidar_received, "lidar_malformed": k.lidar_malformed,
+            "odometry_received": k.vio_received, "odometry_malformed": k.vio_malformed,
+            "images_unpaired": k.ros2_images_unpaired,
+        }})
+    );
+    drop(_subscribers);
+    let _ = zenoh::Wait::wait(session.close());
+    Ok(0)
 }
 
 fn replay(args: &ReplayArgs) -> u8 {

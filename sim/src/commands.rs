@@ -140,6 +140,7 @@ pub fn run_episodes_live(
             sim_exe: sim_exe.clone(),
             bin_dir: bin_dir.clone(),
             base_port: None,
+            ros2: false,
         };
         let result = run_live(&options, &stop, |_| {})
             .with_context(|| format!("episode {id} (logs in {})", options.out.display()))?;
@@ -242,6 +243,7 @@ pub fn demo_live(
     out: &Path,
     timeout_s: f64,
     base_port: Option<u16>,
+    ros2: bool,
 ) -> Result<()> {
     use fly0_sim::live::{run_live, LiveFlight, LiveOptions, Progress};
     let (sim_exe, bin_dir) = executables()?;
@@ -257,6 +259,7 @@ pub fn demo_live(
         sim_exe,
         bin_dir,
         base_port,
+        ros2,
     };
     println!("Fly0 demo — live: fly0-sim world, fly0-sim mllm ({profile}), fly0-cloud, fly0-edge");
     println!("as separate processes, zenoh on loopback, MAVLink over UDP, wall clock");
@@ -295,6 +298,12 @@ pub fn demo_live(
         "ended {:?} after {:.1} s of flight ({:.1} s in all, {} status messages)",
         result.final_mode, result.flight_wall_s, result.total_wall_s, result.statuses
     );
+    for capture in &result.ros2_outputs {
+        println!(
+            "ROS 2 output {} ({}): {} messages",
+            capture.key, capture.type_name, capture.count
+        );
+    }
     print_metrics(m);
     println!(
         "semantic queries {}  fallback events {}  false lock {} (anchors in the edge's VIO frame)",

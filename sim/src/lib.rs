@@ -26,6 +26,7 @@
 //! * [`live`]: the demo as separate processes in real time, and the
 //!   world's ground-truth log;
 //! * [`publish`]: its sensors on zenoh for the `fly0-edge` service;
+//! * [`publish_ros2`]: the same sensors as ROS 2 messages (`world --ros2`);
 //! * [`plot`]: the top-down picture of a flight;
 //! * [`episode`]: benchmark episodes (JSONL format, ground truth by the
 //!   paper's rule, reachability, the seeded generator);
@@ -49,6 +50,7 @@ pub mod metrics;
 pub mod mllm;
 pub mod plot;
 pub mod publish;
+pub mod publish_ros2;
 pub mod realtime;
 pub mod rng;
 pub mod runner;

@@ -27,6 +27,7 @@ use fly0_sim::autopilot::udp::UdpLink;
 use fly0_sim::camera::{render, write_depth_png, write_instance_png, write_rgb_png, CameraConfig};
 use fly0_sim::live::truth::{Both, TruthWriter};
 use fly0_sim::publish::SensorPublisher;
+use fly0_sim::publish_ros2::Ros2SensorPublisher;
 use fly0_sim::realtime::{run_with_sink, RealtimeOptions, SensorSink};
 use fly0_sim::scene::file::{load, save};
 use fly0_sim::scene::generate::generate;
@@ -168,6 +169,11 @@ enum Cmd {
         /// goes on zenoh or MAVLink.
         #[arg(long)]
         truth_log: Option<PathBuf>,
+        /// Publish the sensors as ROS 2 messages (CDR) under the
+        /// zenoh-bridge-ros2dds convention, on the edge's default `[ros2]`
+        /// topics, instead of Fly0's own encoding.
+        #[arg(long)]
+        ros2: bool,
         /// Where the vehicle starts: X,Y,Z (m, world ENU; Z 0 is on the ground).
         #[arg(long, value_delimiter = ',', allow_negative_numbers = true,
               default_values_t = [0.0, 0.0, 0.0])]
@@ -293,6 +299,11 @@ enum Cmd {
         /// With --live: use the six ports from this one on (default: free ones).
         #[arg(long, requires = "live")]
         base_port: Option<u16>,
+        /// With --live: fly a ROS 2 drone — the world publishes ROS 2
+        /// messages, the edge reads only those and publishes its ROS 2
+        /// outputs (captured under OUT/ros2/).
+        #[arg(long, requires = "live")]
+        ros2: bool,
     },
 }
 
@@ -389,6 +400,7 @@ fn main() -> Result<()> {
             zenoh_connect,
             zenoh_listen,
             truth_log,
+            ros2,
             start,
             start_yaw_deg,
         } => {
@@ -416,17 +428,26 @@ fn main() -> Result<()> {
                 UdpLink::bind(listen, Some(remote)).with_context(|| format!("binding {listen}"))?;
             tracing::info!("scene {name}: MAVLink on {listen}, sending to {remote}");
             // Without an endpoint the command behaves as before: no zenoh.
-            let mut publisher = if zenoh_connect.is_empty() && zenoh_listen.is_empty() {
-                None
-            } else {
-                let uav = KeyId::new(uav.clone()).with_context(|| format!("--uav {uav}"))?;
-                let zenoh = ZenohSettings {
-                    connect: zenoh_connect,
-                    listen: zenoh_listen,
-                    ..ZenohSettings::default()
+            let (mut publisher, mut ros2_publisher) =
+                if zenoh_connect.is_empty() && zenoh_listen.is_empty() {
+                    (None, None)
+                } else {
+                    let uav = KeyId::new(uav.clone()).with_context(|| format!("--uav {uav}"))?;
+                    let zenoh = ZenohSettings {
+                        connect: zenoh_connect,
+                        listen: zenoh_listen,
+                        ..ZenohSettings::default()
+                    };
+                    if ros2 {
+                        let p = Ros2SensorPublisher::open(&zenoh)
+                            .context("starting the ROS 2 sensor publisher")?;
+                        (None, Some(p))
+                    } else {
+                        let p = SensorPublisher::open(&zenoh, &uav)
+                            .context("starting the sensor publisher")?;
+                        (Some(p), None)
+                    }
                 };
-                Some(SensorPublisher::open(&zenoh, &uav).context("starting the sensor publisher")?)
-            };
             let mut truth = truth_log
                 .as_deref()
                 .map(TruthWriter::create)
@@ -446,7 +467,11 @@ fn main() -> Result<()> {
                     stop: Some(stop),
                 },
                 Some(&mut Both(
-                    publisher.as_mut().map(|p| p as &mut dyn SensorSink),
+                    match (publisher.as_mut(), ros2_publisher.as_mut()) {
+                        (Some(p), _) => Some(p as &mut dyn SensorSink),
+                        (None, Some(p)) => Some(p as &mut dyn SensorSink),
+                        (None, None) => None,
+                    },
                     truth.as_mut().map(|t| t as &mut dyn SensorSink),
                 )),
             )?;
@@ -457,6 +482,14 @@ fn main() -> Result<()> {
                 let c = publisher.counters();
                 println!(
                     "published {} frames, {} scans, {} VIO poses ({} failed)",
+                    c.camera, c.lidar, c.vio, c.failed
+                );
+                publisher.close();
+            }
+            if let Some(publisher) = ros2_publisher {
+                let c = publisher.counters();
+                println!(
+                    "published {} frames, {} scans, {} odometry poses as ROS 2 messages ({} failed)",
                     c.camera, c.lidar, c.vio, c.failed
                 );
                 publisher.close();
@@ -595,9 +628,10 @@ fn main() -> Result<()> {
             live,
             timeout_s,
             base_port,
+            ros2,
         } => {
             if live {
-                commands::demo_live(instruction, &profile, &out, timeout_s, base_port)?;
+                commands::demo_live(instruction, &profile, &out, timeout_s, base_port, ros2)?;
             } else {
                 commands::demo(instruction, profile_named(&profile)?, seed, &out)?;
             }

@@ -50,7 +50,7 @@ pub enum PublishError {
     },
 }
 
-fn zenoh_error(what: &'static str) -> impl FnOnce(zenoh::Error) -> PublishError {
+pub(crate) fn zenoh_error(what: &'static str) -> impl FnOnce(zenoh::Error) -> PublishError {
     move |e| PublishError::Zenoh {
         what,
         detail: e.to_string(),

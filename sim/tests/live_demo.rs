@@ -40,6 +40,7 @@ fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
         sim_exe,
         bin_dir,
         base_port: None,
+        ros2: false,
     };
     let never = AtomicBool::new(false);
     let mut lines = 0;

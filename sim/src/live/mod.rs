@@ -130,6 +130,11 @@ pub struct LiveOptions {
     pub bin_dir: PathBuf,
     /// Use the six ports from this one on instead of free ones.
     pub base_port: Option<u16>,
+    /// Fly a ROS 2 drone: the world publishes ROS 2 messages
+    /// (`world --ros2`), the edge reads only those
+    /// (`sensors.source = "ros2-bridge"`) and publishes its ROS 2 outputs,
+    /// which are captured under `out/ros2/`.
+    pub ros2: bool,
 }
 
 /// A status line's worth of progress.
@@ -200,6 +205,22 @@ pub struct LiveResult {
     pub statuses: usize,
     /// The edge's reply-arrival → decision latency, from its last status.
     pub reply_to_decision: Option<fly0_edge::flight_loop::status::LatencySummary>,
+    /// With `ros2`: per output key, the messages received and the file
+    /// holding the last one (CDR bytes as they came off zenoh).
+    pub ros2_outputs: Vec<Ros2Capture>,
+}
+
+/// One ROS 2 output of the edge, as captured during a live flight.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Ros2Capture {
+    /// The zenoh key (the bridge's topic name).
+    pub key: String,
+    /// Its ROS 2 type.
+    pub type_name: String,
+    /// Messages received.
+    pub count: u64,
+    /// The last one, written as received.
+    pub last: Option<PathBuf>,
 }
 
 fn file_err(path: &Path, e: impl std::fmt::Display) -> LiveError {
@@ -386,7 +407,10 @@ fn start_backends(
             format!("127.0.0.1:{}", ports.edge_mavlink),
             s("--truth-log"),
             out.join("truth.jsonl").display().to_string(),
-        ],
+        ]
+        .into_iter()
+        .chain(options.ros2.then(|| s("--ros2")))
+        .collect::<Vec<_>>(),
         &log_env(),
         &logs.join("world.log"),
     )?;
@@ -457,7 +481,12 @@ pub fn run_live(
         .map_err(|e| LiveError::Zenoh(e.to_string()))?;
 
     let edge_config = options.out.join("edge.toml");
-    write(&edge_config, EDGE_CONFIG)?;
+    write(&edge_config, &edge_config_text(options.ros2))?;
+    let ros2_subscribers = if options.ros2 {
+        ros2_output_subscribers(&session)?
+    } else {
+        Vec::new()
+    };
     let mcap = options.out.join("flight.mcap");
     let s = |v: &str| v.to_owned();
     let edge_start_wall = wall_now_nanos();
@@ -541,6 +570,7 @@ pub fn run_live(
     }
     children.stop();
     drop(subscriber);
+    let ros2_outputs = save_ros2_outputs(ros2_subscribers, &options.out.join("ros2"))?;
     // Closing zenoh is best effort: the flight is over either way.
     let _ = session.close().wait();
     outcome?;
@@ -573,7 +603,90 @@ pub fn run_live(
         edge_usage: edge_usage(&usage),
         reply_to_decision: statuses.iter().rev().find_map(|(_, s)| s.reply_to_decision),
         statuses: statuses.len(),
+        ros2_outputs,
     })
+}
+
+/// The example edge configuration, reading ROS 2 sensors when `ros2`.
+fn edge_config_text(ros2: bool) -> String {
+    if ros2 {
+        let with = EDGE_CONFIG.replacen("[sensors]\n", "[sensors]\nsource = \"ros2-bridge\"\n", 1);
+        debug_assert_ne!(
+            with, EDGE_CONFIG,
+            "the example config has a [sensors] table"
+        );
+        with
+    } else {
+        EDGE_CONFIG.to_owned()
+    }
+}
+
+/// The messages of one output seen so far: how many, and the last.
+type Seen = std::sync::Arc<std::sync::Mutex<(u64, Option<Vec<u8>>)>>;
+
+type Ros2Subscriber = (String, &'static str, Seen, zenoh::pubsub::Subscriber<()>);
+
+/// Subscribers to the edge's ROS 2 outputs (its default `[ros2]` topics).
+fn ros2_output_subscribers(session: &zenoh::Session) -> Result<Vec<Ros2Subscriber>, LiveError> {
+    use fly0_edge::ros2::outputs::OutputTopic;
+    let section = fly0_edge::service::config::Ros2Section::default();
+    OutputTopic::ALL
+        .iter()
+        .map(|&topic| {
+            let name = match topic {
+                OutputTopic::Pose => &section.pose_topic,
+                OutputTopic::Anchor => &section.anchor_topic,
+                OutputTopic::Goal => &section.goal_topic,
+                OutputTopic::Path => &section.path_topic,
+                OutputTopic::Markers => &section.markers_topic,
+            };
+            let key = fly0_proto::ros2::keys::Convention::Ros2Bridge.publish_key(
+                name,
+                topic.type_name(),
+                "",
+            );
+            let seen = Seen::default();
+            let into = seen.clone();
+            let subscriber = session
+                .declare_subscriber(key.clone())
+                .callback(move |sample| {
+                    let mut seen = into.lock().unwrap_or_else(|p| p.into_inner());
+                    seen.0 += 1;
+                    seen.1 = Some(sample.payload().to_bytes().into_owned());
+                })
+                .wait()
+                .map_err(|e| LiveError::Zenoh(e.to_string()))?;
+            Ok((key, topic.type_name(), seen, subscriber))
+        })
+        .collect()
+}
+
+/// Ends the subscribers: counts, and writes the last message of each.
+fn save_ros2_outputs(
+    subscribers: Vec<Ros2Subscriber>,
+    dir: &Path,
+) -> Result<Vec<Ros2Capture>, LiveError> {
+    let mut captures = Vec::new();
+    for (key, type_name, seen, subscriber) in subscribers {
+        drop(subscriber);
+        let (count, last) = std::mem::take(&mut *seen.lock().unwrap_or_else(|p| p.into_inner()));
+        let last = match last {
+            Some(bytes) => {
+                std::fs::create_dir_all(dir).map_err(|e| file_err(dir, e))?;
+                let path = dir.join(format!("{}.cdr", key.replace('/', "_")));
+                std::fs::write(&path, bytes).map_err(|e| file_err(&path, e))?;
+                Some(path)
+            }
+            None => None,
+        };
+        captures.push(Ros2Capture {
+            key,
+            type_name: type_name.to_owned(),
+            count,
+            last,
+        });
+    }
+    Ok(captures)
 }
 
 fn edge_usage(samples: &[ProcSample]) -> Option<EdgeUsage> {
