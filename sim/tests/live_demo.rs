@@ -16,6 +16,8 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+mod common;
+
 use fly0_edge::mission::Mode;
 use fly0_sim::live::{run_live, LiveFlight, LiveOptions};
 
@@ -84,6 +86,68 @@ fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
         assert!(check.matches(), "{check:#?}");
     }
     assert!(non_empty(&result.picture), "{}", result.picture.display());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The same flight on a ROS 2 drone: the world publishes only ROS 2
+/// messages (bridge keys, CDR), the edge reads only those — its mounts from
+/// `/tf_static`, each frame's pose from the odometry — and publishes its
+/// ROS 2 outputs, which decode with `rosbags` (`ros2_outputs.py`).
+#[test]
+fn live_demo_flies_a_ros2_drone_and_its_ros2_outputs_decode_with_rosbags() {
+    let python = common::python::python_with("rosbags");
+    let sim_exe = PathBuf::from(env!("CARGO_BIN_EXE_fly0-sim"));
+    let bin_dir = sim_exe.parent().unwrap().to_path_buf();
+    let out = std::env::temp_dir().join(format!("fly0-live-ros2-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let options = LiveOptions {
+        flight: LiveFlight::demo("fly to the front of the red car").unwrap(),
+        profile: "qwen2.5-vl-32b".into(),
+        out: out.clone(),
+        timeout: Duration::from_secs(120),
+        sim_exe,
+        bin_dir,
+        base_port: None,
+        ros2: true,
+    };
+    let never = AtomicBool::new(false);
+    let result = run_live(&options, &never, |_| {})
+        .unwrap_or_else(|e| panic!("live ROS 2 demo failed: {e}\nlogs in {}", out.display()));
+    let m = &result.metrics;
+    assert_eq!(result.final_mode, Some(Mode::MissionComplete), "{m:?}");
+    assert!(!m.collision && m.success, "{m:?}");
+    let mut args = Vec::new();
+    for capture in &result.ros2_outputs {
+        assert!(
+            capture.count > 0,
+            "no {} message arrived: {:?}",
+            capture.key,
+            result.ros2_outputs
+        );
+        let file = capture.last.as_ref().unwrap();
+        args.push(format!(
+            "{}={}={}",
+            capture.key,
+            capture.type_name,
+            file.display()
+        ));
+    }
+    assert_eq!(args.len(), 5, "pose, anchor, goal, path, markers");
+    let decoded = std::process::Command::new(python)
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/ros2_outputs.py"
+        ))
+        .args(&args)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&decoded.stdout);
+    assert!(
+        decoded.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&decoded.stderr)
+    );
+    eprintln!("{stdout}");
     let _ = std::fs::remove_dir_all(&out);
 }
 

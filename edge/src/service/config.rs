@@ -690,6 +690,51 @@ mod tests {
         assert_eq!(s.config.sensors, defaults.sensors);
         assert_eq!(s.config.timing, defaults.timing);
         assert_eq!(s.config.recorder, defaults.recorder);
+        assert_eq!(s.config.ros2, defaults.ros2);
+    }
+
+    #[test]
+    fn a_ros2_drone_names_its_source_topics_and_frames() {
+        let text = r#"
+            [zenoh]
+            connect = ["tcp/127.0.0.1:7447"]
+            [sensors]
+            source = "rmw-zenoh"
+            [ros2]
+            domain_id = 7
+            lidar_topic = "/os_cloud_node/points"
+            mounts = "config"
+            [ros2.frames]
+            lidar = "os_sensor"
+        "#;
+        let s = ServiceConfig::from_toml(text)
+            .unwrap()
+            .into_settings()
+            .unwrap();
+        let c = &s.config;
+        assert_eq!(c.sensors.source, SensorSource::RmwZenoh);
+        assert_eq!(
+            c.ros2.convention(c.sensors.source),
+            Some(fly0_proto::ros2::keys::Convention::RmwZenoh { domain: 7 })
+        );
+        assert_eq!(c.ros2.frames.lidar, "os_sensor");
+        assert_eq!(c.ros2.frames.body, "base_link");
+        assert_eq!(c.ros2.mounts, MountSource::Config);
+        for (key, bad) in [
+            ("lidar_topic", r#""/lidar/*""#),
+            ("odometry_topic", r#""""#),
+            ("colour_topic", r#""/camera//image""#),
+            ("max_pose_gap_s", "0.0"),
+        ] {
+            let text =
+                format!("[zenoh]\nconnect = [\"tcp/127.0.0.1:7447\"]\n[ros2]\n{key} = {bad}\n");
+            let err = ServiceConfig::from_toml(&text)
+                .unwrap()
+                .into_settings()
+                .unwrap_err();
+            assert_eq!(err.field(), Some(format!("ros2.{key}").as_str()), "{err}");
+        }
+        assert!(ServiceConfig::from_toml("[sensors]\nsource = \"ros1\"\n").is_err());
     }
 
     #[test]

@@ -610,11 +610,8 @@ pub fn run_live(
 /// The example edge configuration, reading ROS 2 sensors when `ros2`.
 fn edge_config_text(ros2: bool) -> String {
     if ros2 {
-        let with = EDGE_CONFIG.replacen("[sensors]\n", "[sensors]\nsource = \"ros2-bridge\"\n", 1);
-        debug_assert_ne!(
-            with, EDGE_CONFIG,
-            "the example config has a [sensors] table"
-        );
+        let with = EDGE_CONFIG.replacen("\nsource = \"fly0\"\n", "\nsource = \"ros2-bridge\"\n", 1);
+        debug_assert_ne!(with, EDGE_CONFIG, "the example config names sensors.source");
         with
     } else {
         EDGE_CONFIG.to_owned()
