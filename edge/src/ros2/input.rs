@@ -3,7 +3,9 @@
 //! * **RGB-D.** A colour image (`Image` rgb8/bgr8/mono8, or a JPEG
 //!   `CompressedImage`) and an aligned depth image (`16UC1` mm or `32FC1` m)
 //!   with stamps within `max_pair_gap_s` become one Fly0 camera frame, with
-//!   the intrinsics of the latest `CameraInfo` of the same size. Drivers
+//!   the intrinsics of the latest `CameraInfo` of the same size. Fly0
+//!   projects with a pinhole: a `CameraInfo` with distortion is refused
+//!   (the rectified topics have none). Drivers
 //!   publish the two streams separately and either may arrive first; the
 //!   newest few of each wait for their partner, and one that is overtaken
 //!   is counted as unpaired.
@@ -68,6 +70,15 @@ pub enum Ros2InputError {
         w: u32,
         /// The colour image's height.
         h: u32,
+    },
+    /// The camera info declares lens distortion: Fly0 projects with a
+    /// pinhole model, so it needs the rectified image.
+    #[error("camera info declares distortion {model:?} {d:?}: subscribe to the rectified image (image_rect…) and its camera info")]
+    Distorted {
+        /// The distortion model.
+        model: String,
+        /// Its coefficients.
+        d: Vec<f64>,
     },
     /// The intrinsics are not a finite pinhole with positive focal lengths.
     #[error("camera info: K = {0:?} is not a pinhole matrix")]
@@ -255,6 +266,12 @@ impl Ros2Input {
             && one == 1.0;
         if !pinhole {
             return Err(Ros2InputError::Intrinsics(info.k));
+        }
+        if info.d.iter().any(|&c| c != 0.0) {
+            return Err(Ros2InputError::Distorted {
+                model: info.distortion_model.to_owned(),
+                d: info.d.clone(),
+            });
         }
         self.k = Some((info.width, info.height, PinholeK { fx, fy, cx, cy }));
         Ok(())

@@ -172,6 +172,14 @@ fn mismatched_frames_sizes_and_intrinsics_are_refused() {
         k: [2.0, 0.1, 1.0, 0.0, 2.5, 1.0, 0.0, 0.0, 1.0],
         ..CameraInfo::decode(&info_bytes).unwrap()
     };
+    let distorted = CameraInfo {
+        d: vec![0.1, -0.05, 0.0, 0.0, 0.0],
+        ..CameraInfo::decode(&info_bytes).unwrap()
+    };
+    assert!(matches!(
+        ros.camera_info(&distorted.encode()),
+        Err(Ros2InputError::Distorted { .. })
+    ));
     assert!(matches!(
         ros.camera_info(&skewed.encode()),
         Err(Ros2InputError::Intrinsics(_))
