@@ -49,17 +49,9 @@ fn ros_pose(pose: &Pose) -> RosPose {
 }
 
 /// The sensor messages of one world, as CDR payloads.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Ros2Encoder {
     section: Ros2Section,
-}
-
-impl Default for Ros2Encoder {
-    fn default() -> Self {
-        Ros2Encoder {
-            section: Ros2Section::default(),
-        }
-    }
 }
 
 impl Ros2Encoder {
