@@ -269,6 +269,14 @@ fn ros2_probe(args: &ProbeArgs) -> Result<u8> {
             json!({ "mounts": { "camera": pose(&m.body_from_camera), "lidar": pose(&m.body_from_lidar) } })
         );
     }
+    if c.ros2.publish_outputs {
+        use fly0_edge::ros2::outputs::OutputTopic;
+        let outputs: Vec<_> = OutputTopic::ALL
+            .iter()
+            .map(|&t| json!({ "type": t.type_name(), "key": c.ros2.output_key(t, convention) }))
+            .collect();
+        println!("{}", json!({ "outputs": outputs }));
+    }
     let counters = std::sync::Arc::new(LoopCounters::default());
     let (tx, rx) = std::sync::mpsc::channel();
     let inbox = service::Inbox::new(tx, usize::MAX, counters.clone());

@@ -1,10 +1,12 @@
 """ROS 2 messages serialised by `rosbags` (with the real message definitions
 of its ROS 2 Jazzy type store), published with the PyPI zenoh client on the
-keys zenoh-bridge-ros2dds uses; `fly0-edge ros2-probe` reads them through the
-edge's own subscribers and decoders, and its output must equal the reference
-decode made here from the same messages with rosbags and numpy.
+keys zenoh-bridge-ros2dds uses, or those rmw_zenoh uses (domain, DDS type
+name, the type's RIHS01 hash from rosbags, and an attachment as rmw_zenoh
+sends one); `fly0-edge ros2-probe` reads them through the edge's own
+subscribers and decoders, and its output must equal the reference decode
+made here from the same messages with rosbags and numpy.
 
-Usage: python ros2_bridge.py PROBE_EXE CONFIG PORT
+Usage: python ros2_bridge.py PROBE_EXE CONFIG PORT ros2-bridge|rmw-zenoh
 Exits 0 when every check passes; prints what differs otherwise.
 """
 
@@ -18,8 +20,21 @@ import numpy as np
 import zenoh
 from rosbags.typesys import Stores, get_typestore
 
-probe_exe, config, port = sys.argv[1], sys.argv[2], int(sys.argv[3])
+probe_exe, config, port, convention = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
 ts = get_typestore(Stores.ROS2_JAZZY)
+DOMAIN = 0
+
+
+def key(topic, msgtype):
+    """The zenoh key of a ROS 2 topic under the convention."""
+    if convention == "ros2-bridge":
+        return topic.strip("/")
+    package, _, name = msgtype.split("/")
+    return f"{DOMAIN}/{topic.strip('/')}/{package}::msg::dds_::{name}_/{ts.hash_rihs01(msgtype)}"
+
+
+# rmw_zenoh's attachment: sequence number, source timestamp, publisher gid.
+ATTACHMENT = (7).to_bytes(8, "little") + (1_700_000_000 * 10**9).to_bytes(8, "little") + bytes(range(16))
 T = ts.types
 Time = T["builtin_interfaces/msg/Time"]
 Header = T["std_msgs/msg/Header"]
@@ -129,33 +144,42 @@ session = zenoh.open(zenoh.Config.from_json5(json.dumps({
     "mode": "peer", "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
     "scouting": {"multicast": {"enabled": False}},
 })))
+TF, INFO, IMAGE, CLOUD, ODOM = ("tf2_msgs/msg/TFMessage", "sensor_msgs/msg/CameraInfo", "sensor_msgs/msg/Image",
+                                "sensor_msgs/msg/PointCloud2", "nav_msgs/msg/Odometry")
 payloads = [
-    ("tf_static", cdr(tf, "tf2_msgs/msg/TFMessage")),
-    ("camera/color/camera_info", cdr(info, "sensor_msgs/msg/CameraInfo")),
+    (key("/tf_static", TF), cdr(tf, TF)),
+    (key("/camera/color/camera_info", INFO), cdr(info, INFO)),
     # Bad input: a truncated cloud and an image in another frame; both refused and counted
     # (sent first: the probe stops after the four good inputs).
-    ("lidar/points", cdr(cloud, "sensor_msgs/msg/PointCloud2")[:-40]),
-    ("camera/color/image_raw", cdr(Image(header=header("camera_link", *STAMP), height=H, width=W, encoding="bgr8",
-                                         is_bigendian=0, step=W * 3 + 4, data=bgr.reshape(-1)),
-                                   "sensor_msgs/msg/Image")),
-    *[("odom", cdr(o, "nav_msgs/msg/Odometry")) for o in odometry_msgs],
+    (key("/lidar/points", CLOUD), cdr(cloud, CLOUD)[:-40]),
+    (key("/camera/color/image_raw", IMAGE), cdr(Image(header=header("camera_link", *STAMP), height=H, width=W,
+                                                      encoding="bgr8", is_bigendian=0, step=W * 3 + 4,
+                                                      data=bgr.reshape(-1)), IMAGE)),
+    *[(key("/odom", ODOM), cdr(o, ODOM)) for o in odometry_msgs],
     # Big-endian CDR for the depth image: the encapsulation says so.
-    ("camera/aligned_depth_to_color/image_raw", cdr(depth, "sensor_msgs/msg/Image", little_endian=False)),
-    ("camera/color/image_raw", cdr(colour, "sensor_msgs/msg/Image")),
-    ("lidar/points", cdr(cloud, "sensor_msgs/msg/PointCloud2")),
+    (key("/camera/aligned_depth_to_color/image_raw", IMAGE), cdr(depth, IMAGE, little_endian=False)),
+    (key("/camera/color/image_raw", IMAGE), cdr(colour, IMAGE)),
+    (key("/lidar/points", CLOUD), cdr(cloud, CLOUD)),
 ]
 
 stop = threading.Event()
 
 
+def put(k, payload):
+    if convention == "rmw-zenoh":
+        session.put(k, payload, attachment=ATTACHMENT)
+    else:
+        session.put(k, payload)
+
+
 def publish():
     # Repeat the mounts until the probe has them (a late joiner), then send the rest once.
     while not stop.is_set() and not started.is_set():
-        session.put("tf_static", payloads[0][1])
+        put(*payloads[0])
         time.sleep(0.1)
     time.sleep(1.0)  # the probe declares its sensor subscribers after the mounts
-    for key, payload in payloads[1:]:
-        session.put(key, payload)
+    for k, payload in payloads[1:]:
+        put(k, payload)
         time.sleep(0.05)
 
 
@@ -221,6 +245,15 @@ if scans:
     want = np.array(expect_points, dtype=np.float32)
     check("scan points", got.shape == want.shape and np.array_equal(got, want), f"{got.shape} vs {want.shape}")
     check("scan pose", np.allclose((s["world_from_body"] or {}).get("translation", [0] * 3), [2.0, 2.0, 3.0]), s)
+outputs = by_kind.get("outputs", [[]])[0]
+check("five outputs", len(outputs) == 5, outputs)
+# Under rmw_zenoh an output key carries the DDS type name and the type hash:
+# both must be what rosbags computes from the message definitions.
+for output in outputs:
+    parts = output["key"].split("/")
+    topic = "/" + "/".join(parts if convention == "ros2-bridge" else parts[1:-2])
+    want = key(topic, output["type"])
+    check(f"output key of {output['type']}", output["key"] == want, f"{output['key']} vs {want}")
 counters = by_kind.get("counters", [{}])[0]
 check("truncated cloud counted", counters.get("lidar_malformed") == 1, counters)
 check("wrong-frame image counted", counters.get("camera_malformed") == 1, counters)
@@ -229,4 +262,4 @@ if failures:
     print("\n".join(failures))
     print("probe output:", json.dumps(lines)[:3000])
     sys.exit(1)
-print(f"ros2 bridge: {len(lines)} probe lines, every check passed")
+print(f"{convention}: {len(lines)} probe lines, every check passed")

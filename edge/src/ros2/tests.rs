@@ -422,3 +422,45 @@ fn outputs_decode_back_to_what_the_loop_recorded() {
         assert!(topic.type_hash().starts_with("RIHS01_") && topic.type_hash().len() == 7 + 64);
     }
 }
+
+#[test]
+fn a_jpeg_colour_image_pairs_like_a_raw_one_and_bad_jpegs_are_refused() {
+    let mut ros = input();
+    ros.camera_info(&info(2)).unwrap();
+    let rgb: Vec<u8> = vec![200, 30, 30, 200, 30, 30, 30, 200, 30, 30, 200, 30];
+    let size = fly0_proto::ImageSize {
+        width: 2,
+        height: 2,
+    };
+    let jpeg = crate::pilot::encode_jpeg(&rgb, size, 100).unwrap();
+    let compressed = |format, data| {
+        CompressedImage {
+            header: header("camera_color_optical_frame", 5 * MS),
+            format,
+            data,
+        }
+        .encode()
+    };
+    assert_eq!(
+        ros.compressed_colour(&compressed("jpeg", &jpeg)).unwrap(),
+        None
+    );
+    let frame = ros.depth(&depth(5 * MS, 2)).unwrap().expect("paired");
+    assert_eq!((frame.width, frame.height), (2, 2));
+    for (got, want) in frame.rgb.iter().zip(&rgb) {
+        assert!(got.abs_diff(*want) <= 40, "{:?} vs {rgb:?}", frame.rgb);
+    }
+    // image_transport's format string names the codec after the pixel format.
+    let named = compressed("rgb8; jpeg compressed bgr8", &jpeg);
+    assert_eq!(ros.compressed_colour(&named).unwrap(), None);
+    let cut = compressed("jpeg", &jpeg[..jpeg.len() / 2]);
+    assert!(matches!(
+        ros.compressed_colour(&cut),
+        Err(Ros2InputError::Jpeg(_))
+    ));
+    let png = compressed("png", &jpeg);
+    assert!(matches!(
+        ros.compressed_colour(&png),
+        Err(Ros2InputError::CompressedFormat(_))
+    ));
+}

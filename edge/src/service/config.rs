@@ -261,6 +261,31 @@ impl Ros2Section {
         }
     }
 
+    /// The ROS 2 topic name of an output.
+    pub fn output_topic(&self, topic: crate::ros2::outputs::OutputTopic) -> &str {
+        use crate::ros2::outputs::OutputTopic;
+        match topic {
+            OutputTopic::Pose => &self.pose_topic,
+            OutputTopic::Anchor => &self.anchor_topic,
+            OutputTopic::Goal => &self.goal_topic,
+            OutputTopic::Path => &self.path_topic,
+            OutputTopic::Markers => &self.markers_topic,
+        }
+    }
+
+    /// The zenoh key an output is published on under `convention`.
+    pub fn output_key(
+        &self,
+        topic: crate::ros2::outputs::OutputTopic,
+        convention: fly0_proto::ros2::keys::Convention,
+    ) -> String {
+        convention.publish_key(
+            self.output_topic(topic),
+            topic.type_name(),
+            topic.type_hash(),
+        )
+    }
+
     /// The pairing and interpolation windows.
     pub fn timing(&self) -> crate::ros2::input::InputTiming {
         crate::ros2::input::InputTiming {

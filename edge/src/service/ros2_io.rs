@@ -270,14 +270,7 @@ impl Ros2Publishers {
     ) -> Result<Self, IoError> {
         let mut publishers = Vec::new();
         for topic in OutputTopic::ALL {
-            let name = match topic {
-                OutputTopic::Pose => &ros2.pose_topic,
-                OutputTopic::Anchor => &ros2.anchor_topic,
-                OutputTopic::Goal => &ros2.goal_topic,
-                OutputTopic::Path => &ros2.path_topic,
-                OutputTopic::Markers => &ros2.markers_topic,
-            };
-            let key = convention.publish_key(name, topic.type_name(), topic.type_hash());
+            let key = ros2.output_key(topic, convention);
             let publisher = session
                 .declare_publisher(key)
                 .wait()

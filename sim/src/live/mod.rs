@@ -630,18 +630,7 @@ fn ros2_output_subscribers(session: &zenoh::Session) -> Result<Vec<Ros2Subscribe
     OutputTopic::ALL
         .iter()
         .map(|&topic| {
-            let name = match topic {
-                OutputTopic::Pose => &section.pose_topic,
-                OutputTopic::Anchor => &section.anchor_topic,
-                OutputTopic::Goal => &section.goal_topic,
-                OutputTopic::Path => &section.path_topic,
-                OutputTopic::Markers => &section.markers_topic,
-            };
-            let key = fly0_proto::ros2::keys::Convention::Ros2Bridge.publish_key(
-                name,
-                topic.type_name(),
-                "",
-            );
+            let key = section.output_key(topic, fly0_proto::ros2::keys::Convention::Ros2Bridge);
             let seen = Seen::default();
             let into = seen.clone();
             let subscriber = session
