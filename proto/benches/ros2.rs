@@ -7,7 +7,7 @@
 //! `LidarMessage::decode` / `CameraMessage::decode` of the same data.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use fly0_proto::ros2::msgs::{point_datatype, Header, Image, PointCloud2, PointField, Time};
+use fly0_proto::ros2::msgs::{Header, Image, PointCloud2, PointField, Time};
 use fly0_proto::ros2::Ros2Message;
 use fly0_proto::sensors::{CameraMessage, LidarMessage, PinholeK};
 use std::hint::black_box;
@@ -43,16 +43,7 @@ fn lidar(c: &mut Criterion) {
             data.extend_from_slice(&v.to_le_bytes());
         }
     }
-    let fields: Vec<PointField<'_>> = ["x", "y", "z", "intensity"]
-        .iter()
-        .zip(0u32..)
-        .map(|(&name, i)| PointField {
-            name,
-            offset: 4 * i,
-            datatype: point_datatype::FLOAT32,
-            count: 1,
-        })
-        .collect();
+    let fields = PointField::xyzi_float32();
     let ros = PointCloud2 {
         header: header(),
         height: 1,

@@ -70,6 +70,25 @@ pub struct PublishCounters {
     pub failed: u64,
 }
 
+/// Puts one message; a refusal is counted in `counters.failed` (the first
+/// one logged). Returns whether it was sent.
+pub(crate) fn put_counted(
+    publisher: &zenoh::pubsub::Publisher<'static>,
+    bytes: Vec<u8>,
+    counters: &mut PublishCounters,
+) -> bool {
+    match publisher.put(bytes).wait() {
+        Ok(()) => true,
+        Err(error) => {
+            if counters.failed == 0 {
+                tracing::warn!(%error, "sensor message not published (later ones counted)");
+            }
+            counters.failed += 1;
+            false
+        }
+    }
+}
+
 /// A pose as the sensor header carries it.
 pub fn body_pose(pose: &Pose) -> BodyPose {
     let q = pose.rotation();
@@ -219,16 +238,7 @@ impl SensorPublisher {
             Kind::Lidar => &self.lidar,
             Kind::Vio => &self.vio,
         };
-        match publisher.put(bytes).wait() {
-            Ok(()) => true,
-            Err(error) => {
-                if self.counters.failed == 0 {
-                    tracing::warn!(%error, "sensor message not published (later ones counted)");
-                }
-                self.counters.failed += 1;
-                false
-            }
-        }
+        put_counted(publisher, bytes, &mut self.counters)
     }
 
     /// Undeclares the publishers and closes the session.

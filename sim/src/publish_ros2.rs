@@ -19,14 +19,14 @@ use fly0_edge::service::config::Ros2Section;
 use fly0_edge::time::Nanos;
 use fly0_proto::ros2::keys::Convention;
 use fly0_proto::ros2::msgs::{
-    point_datatype, CameraInfo, Header, Image, Odometry, PointCloud2, PointField, Pose as RosPose,
-    Quaternion, Ros2Message, TfMessage, Time, TransformStamped, Vector3,
+    CameraInfo, Header, Image, Odometry, PointCloud2, PointField, Pose as RosPose, Quaternion,
+    Ros2Message, TfMessage, Time, TransformStamped, Vector3,
 };
 use fly0_proto::ZenohSettings;
 use zenoh::qos::CongestionControl;
 use zenoh::Wait;
 
-use crate::publish::{depth_mm, zenoh_error, PublishCounters, PublishError};
+use crate::publish::{depth_mm, put_counted, zenoh_error, PublishCounters, PublishError};
 use crate::realtime::SensorSink;
 use crate::world::{StepOutput, World};
 
@@ -110,16 +110,7 @@ impl Ros2Encoder {
 
     /// One scan as a `PointCloud2` (x y z intensity, float32, unordered).
     pub fn lidar(&self, scan: &crate::lidar::LidarScan) -> Vec<u8> {
-        let fields: Vec<PointField<'_>> = ["x", "y", "z", "intensity"]
-            .iter()
-            .zip(0u32..)
-            .map(|(&name, i)| PointField {
-                name,
-                offset: 4 * i,
-                datatype: point_datatype::FLOAT32,
-                count: 1,
-            })
-            .collect();
+        let fields = PointField::xyzi_float32();
         let mut data = Vec::with_capacity(scan.points_in_lidar.len() * 16);
         for p in &scan.points_in_lidar {
             for v in [p.x, p.y, p.z, INTENSITY] {
@@ -259,17 +250,7 @@ impl Ros2SensorPublisher {
     }
 
     fn put(&mut self, topic: Topic, bytes: Vec<u8>) -> bool {
-        let publisher = &self.publishers[topic as usize];
-        match publisher.put(bytes).wait() {
-            Ok(()) => true,
-            Err(error) => {
-                if self.counters.failed == 0 {
-                    tracing::warn!(%error, "ROS 2 message not published (later ones counted)");
-                }
-                self.counters.failed += 1;
-                false
-            }
-        }
+        put_counted(&self.publishers[topic as usize], bytes, &mut self.counters)
     }
 
     /// Undeclares the publishers and closes the session.

@@ -23,27 +23,8 @@ use fly0_sim::live::{run_live, LiveFlight, LiveOptions};
 
 #[test]
 fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
-    let sim_exe = PathBuf::from(env!("CARGO_BIN_EXE_fly0-sim"));
-    let bin_dir = sim_exe.parent().unwrap().to_path_buf();
-    for name in ["fly0-edge", "fly0-cloud"] {
-        assert!(
-            bin_dir.join(name).is_file(),
-            "{} missing: run `cargo build -p fly0-edge -p fly0-cloud` first",
-            bin_dir.join(name).display()
-        );
-    }
     let out = std::env::temp_dir().join(format!("fly0-live-demo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let options = LiveOptions {
-        flight: LiveFlight::demo("fly to the front of the red car").unwrap(),
-        profile: "qwen2.5-vl-32b".into(),
-        out: out.clone(),
-        timeout: Duration::from_secs(120),
-        sim_exe,
-        bin_dir,
-        base_port: None,
-        ros2: false,
-    };
+    let options = demo_options(&out, false);
     let never = AtomicBool::new(false);
     let mut lines = 0;
     let result = run_live(&options, &never, |p| {
@@ -96,20 +77,8 @@ fn live_demo_flies_to_the_front_of_the_red_car_with_real_processes() {
 #[test]
 fn live_demo_flies_a_ros2_drone_and_its_ros2_outputs_decode_with_rosbags() {
     let python = common::python::python_with("rosbags");
-    let sim_exe = PathBuf::from(env!("CARGO_BIN_EXE_fly0-sim"));
-    let bin_dir = sim_exe.parent().unwrap().to_path_buf();
     let out = std::env::temp_dir().join(format!("fly0-live-ros2-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
-    let options = LiveOptions {
-        flight: LiveFlight::demo("fly to the front of the red car").unwrap(),
-        profile: "qwen2.5-vl-32b".into(),
-        out: out.clone(),
-        timeout: Duration::from_secs(120),
-        sim_exe,
-        bin_dir,
-        base_port: None,
-        ros2: true,
-    };
+    let options = demo_options(&out, true);
     let never = AtomicBool::new(false);
     let result = run_live(&options, &never, |_| {})
         .unwrap_or_else(|e| panic!("live ROS 2 demo failed: {e}\nlogs in {}", out.display()));
@@ -149,6 +118,30 @@ fn live_demo_flies_a_ros2_drone_and_its_ros2_outputs_decode_with_rosbags() {
     );
     eprintln!("{stdout}");
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The demo's first clause with real processes, written under `out`.
+fn demo_options(out: &Path, ros2: bool) -> LiveOptions {
+    let sim_exe = PathBuf::from(env!("CARGO_BIN_EXE_fly0-sim"));
+    let bin_dir = sim_exe.parent().unwrap().to_path_buf();
+    for name in ["fly0-edge", "fly0-cloud"] {
+        assert!(
+            bin_dir.join(name).is_file(),
+            "{} missing: run `cargo build -p fly0-edge -p fly0-cloud` first",
+            bin_dir.join(name).display()
+        );
+    }
+    let _ = std::fs::remove_dir_all(out);
+    LiveOptions {
+        flight: LiveFlight::demo("fly to the front of the red car").unwrap(),
+        profile: "qwen2.5-vl-32b".into(),
+        out: out.to_owned(),
+        timeout: Duration::from_secs(120),
+        sim_exe,
+        bin_dir,
+        base_port: None,
+        ros2,
+    }
 }
 
 fn non_empty(path: &Path) -> bool {

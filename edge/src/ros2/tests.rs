@@ -246,28 +246,19 @@ fn a_frame_takes_the_pose_interpolated_at_its_stamp() {
 fn a_cloud_becomes_a_scan_with_its_pose() {
     let mut ros = input();
     ros.odometry(&odometry(10 * MS, 3.0, 0.0)).unwrap();
-    let data: Vec<u8> = [1.0f32, 2.0, 3.0, f32::NAN, 0.0, 0.0]
+    let data: Vec<u8> = [1.0f32, 2.0, 3.0, 7.0, f32::NAN, 0.0, 0.0, 7.0]
         .iter()
         .flat_map(|v| v.to_le_bytes())
         .collect();
-    let fields: Vec<PointField<'_>> = ["x", "y", "z"]
-        .iter()
-        .zip(0u32..)
-        .map(|(&name, i)| PointField {
-            name,
-            offset: 4 * i,
-            datatype: point_datatype::FLOAT32,
-            count: 1,
-        })
-        .collect();
+    let fields = PointField::xyzi_float32();
     let cloud = |frame_id| PointCloud2 {
         header: header(frame_id, 10 * MS),
         height: 1,
         width: 2,
         fields: fields.clone(),
         is_bigendian: false,
-        point_step: 12,
-        row_step: 24,
+        point_step: 16,
+        row_step: 32,
         data: &data,
         is_dense: false,
     };

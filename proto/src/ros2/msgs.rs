@@ -224,6 +224,23 @@ pub struct PointField<'a> {
     pub count: u32,
 }
 
+impl PointField<'static> {
+    /// `x y z intensity` as float32 at offsets 0, 4, 8, 12: the 16-byte
+    /// point most LiDAR drivers publish (Livox, Velodyne, the simulator).
+    pub fn xyzi_float32() -> Vec<PointField<'static>> {
+        ["x", "y", "z", "intensity"]
+            .iter()
+            .zip(0u32..)
+            .map(|(&name, i)| PointField {
+                name,
+                offset: 4 * i,
+                datatype: point_datatype::FLOAT32,
+                count: 1,
+            })
+            .collect()
+    }
+}
+
 impl<'a> PointField<'a> {
     fn read(r: &mut CdrReader<'a>) -> Result<Self, Ros2Error> {
         Ok(PointField {

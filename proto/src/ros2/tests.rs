@@ -17,16 +17,7 @@ fn header(frame_id: &str) -> Header<'_> {
 }
 
 fn xyz_fields() -> Vec<PointField<'static>> {
-    ["x", "y", "z", "intensity"]
-        .iter()
-        .zip(0u32..)
-        .map(|(&name, i)| PointField {
-            name,
-            offset: 4 * i,
-            datatype: point_datatype::FLOAT32,
-            count: 1,
-        })
-        .collect()
+    PointField::xyzi_float32()
 }
 
 fn cloud_bytes(points: &[[f32; 4]], big_endian: bool) -> Vec<u8> {
