@@ -230,6 +230,10 @@ pub fn record_of(episode: &Episode, seed: u64, log: &FlightLog) -> FlightRecord 
         })
         .collect();
     let end_t_nanos = log.samples.last().map_or(0, |s| s.t_nanos);
+    let changes: Vec<(i64, Mode)> = log.transitions.iter().map(|t| (t.at, t.to)).collect();
+    let (hover_s, _) = crate::metrics::mode_time(&changes, end_t_nanos, Mode::Hovering);
+    let (_, return_home_count) =
+        crate::metrics::mode_time(&changes, end_t_nanos, Mode::ReturningHome);
     FlightRecord {
         episode_id: episode.id.clone(),
         seed,
@@ -250,6 +254,8 @@ pub fn record_of(episode: &Episode, seed: u64, log: &FlightLog) -> FlightRecord 
         queries_lost: log.network.map(|n| n.queries_lost),
         replies_lost: log.network.map(|n| n.replies_lost),
         replans: log.replans as u32,
+        hover_s: Some(hover_s),
+        return_home_count: Some(return_home_count),
         end_t_nanos,
     }
 }

@@ -723,6 +723,7 @@ fn flight_record(
     let mut anchors: Vec<AnchorSample> = Vec::new();
     let mut goal_age_s = Vec::new();
     let mut fallback_events = 0;
+    let mut mode_changes: Vec<(i64, Mode)> = Vec::new();
     let mut previous: Option<Mode> = None;
     for (wall, status) in statuses {
         let Some(pilot) = status.pilot.as_ref() else {
@@ -740,6 +741,11 @@ fn flight_record(
                 )
         ) {
             fallback_events += 1;
+        }
+        if previous != Some(pilot.mode) {
+            if let Some(t) = truth.virtual_at(*wall) {
+                mode_changes.push((t, pilot.mode));
+            }
         }
         previous = Some(pilot.mode);
         if let Some(age) = pilot.anchor_age_s.filter(|a| a.is_finite()) {
@@ -783,6 +789,10 @@ fn flight_record(
         replies_lost: None,
         // Not on the status stream.
         replans: 0,
+        hover_s: Some(crate::metrics::mode_time(&mode_changes, end_t_nanos, Mode::Hovering).0),
+        return_home_count: Some(
+            crate::metrics::mode_time(&mode_changes, end_t_nanos, Mode::ReturningHome).1,
+        ),
         end_t_nanos,
     })
 }

@@ -115,6 +115,12 @@ pub struct EpisodeMetrics {
     /// Replies the network path lost (lock-step with a network scenario).
     #[serde(default)]
     pub replies_lost: Option<u32>,
+    /// Time hovering (s), the first hover after take-off included.
+    #[serde(default)]
+    pub hover_s: Option<f64>,
+    /// Returns home begun.
+    #[serde(default)]
+    pub return_home_count: Option<u32>,
     /// Clause endpoints reached in order.
     pub clauses_reached: usize,
 }
@@ -329,6 +335,8 @@ pub fn evaluate(episode: &Episode, record: &FlightRecord) -> Result<EpisodeMetri
         replies_discarded: record.replies_discarded,
         queries_lost: record.queries_lost,
         replies_lost: record.replies_lost,
+        hover_s: record.hover_s,
+        return_home_count: record.return_home_count,
         clauses_reached,
     })
 }

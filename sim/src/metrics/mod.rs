@@ -112,8 +112,35 @@ pub struct FlightRecord {
     /// Planner replans.
     #[serde(default)]
     pub replans: u32,
+    /// Time the mission spent hovering (s), take-off's first hover
+    /// included; `None` where the modes are not known.
+    #[serde(default)]
+    pub hover_s: Option<f64>,
+    /// Times the mission began a return home.
+    #[serde(default)]
+    pub return_home_count: Option<u32>,
     /// When the episode ended (ns), not before the last sample.
     pub end_t_nanos: i64,
+}
+
+/// The time spent in `mode` (s) and the times it was entered, from the
+/// mission's mode changes `(at ns, new mode)` in time order, up to `end`.
+pub fn mode_time(
+    changes: &[(i64, fly0_edge::mission::Mode)],
+    end: i64,
+    mode: fly0_edge::mission::Mode,
+) -> (f64, u32) {
+    let mut nanos = 0i64;
+    let mut entered = 0;
+    for (i, &(at, to)) in changes.iter().enumerate() {
+        if to != mode {
+            continue;
+        }
+        entered += 1;
+        let until = changes.get(i + 1).map_or(end, |&(next, _)| next).max(at);
+        nanos += until.min(end.max(at)) - at;
+    }
+    (nanos as f64 / 1e9, entered)
 }
 
 /// Why a record cannot be scored or a metrics file read.

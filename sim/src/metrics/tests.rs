@@ -89,6 +89,8 @@ fn fly(corners: &[[f64; 3]], speed: f64, clearance: f64) -> FlightRecord {
         queries_lost: None,
         replies_lost: None,
         replans: 0,
+        hover_s: None,
+        return_home_count: None,
     }
 }
 
@@ -393,8 +395,31 @@ fn metrics(
         replies_discarded: 0,
         queries_lost: None,
         replies_lost: None,
+        hover_s: None,
+        return_home_count: None,
         clauses_reached: 1,
     }
+}
+
+#[test]
+fn mode_time_adds_each_stay_and_counts_the_entries() {
+    use fly0_edge::mission::Mode;
+    const S: i64 = 1_000_000_000;
+    let changes = [
+        (0, Mode::TakingOff),
+        (2 * S, Mode::Hovering),
+        (5 * S, Mode::Tracking),
+        (9 * S, Mode::Hovering),
+        (12 * S, Mode::ReturningHome),
+    ];
+    assert_eq!(super::mode_time(&changes, 20 * S, Mode::Hovering), (6.0, 2));
+    assert_eq!(
+        super::mode_time(&changes, 20 * S, Mode::ReturningHome),
+        (8.0, 1)
+    );
+    assert_eq!(super::mode_time(&changes, 20 * S, Mode::Landing), (0.0, 0));
+    // A flight that ends inside a stay counts it up to the end only.
+    assert_eq!(super::mode_time(&changes, 10 * S, Mode::Hovering), (4.0, 2));
 }
 
 #[test]
@@ -478,6 +503,8 @@ proptest! {
             queries_lost: None,
             replies_lost: None,
             replans: 3,
+            hover_s: None,
+            return_home_count: None,
         };
         if let Ok(m) = evaluate(&episode(), &record) {
             prop_assert!((0.0..=1.0).contains(&m.spl));
@@ -554,6 +581,8 @@ fn flying_the_reference_path_scores_a_perfect_episode() {
             queries_lost: None,
             replies_lost: None,
             replans: 0,
+            hover_s: None,
+            return_home_count: None,
         };
         let m = evaluate(e, &record).unwrap();
         assert!(m.success && m.success_2m, "{}: {m:?}", e.id);
