@@ -26,6 +26,8 @@
 //! * [`live`]: the demo as separate processes in real time, and the
 //!   world's ground-truth log;
 //! * [`publish`]: its sensors on zenoh for the `fly0-edge` service;
+//! * [`network_table`]: the network-degradation table of `run --network` folders;
+//! * [`stats`]: Wilson intervals and exact McNemar tests for the tables;
 //! * [`publish_ros2`]: the same sensors as ROS 2 messages (`world --ros2`);
 //! * [`plot`]: the top-down picture of a flight;
 //! * [`episode`]: benchmark episodes (JSONL format, ground truth by the
@@ -48,6 +50,7 @@ pub mod lidar;
 pub mod live;
 pub mod metrics;
 pub mod mllm;
+pub mod network_table;
 pub mod plot;
 pub mod publish;
 pub mod publish_ros2;
@@ -55,6 +58,7 @@ pub mod realtime;
 pub mod rng;
 pub mod runner;
 pub mod scene;
+pub mod stats;
 pub mod trace;
 pub mod vehicle;
 pub mod vio;

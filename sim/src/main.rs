@@ -182,6 +182,23 @@ enum Cmd {
         #[arg(long, default_value_t = 90.0, allow_negative_numbers = true)]
         start_yaw_deg: f64,
     },
+    /// The network-degradation table (Markdown) of `run --network` folders:
+    /// SR, CR and fallback rates with Wilson 95 % intervals, SR against the
+    /// baseline on the same episodes and seeds (exact McNemar), goal age,
+    /// hover time, returns home, lost and discarded messages, the paper's
+    /// values beside its six conditions.
+    NetworkTable {
+        /// Run folders (`fly0-sim run --out DIR`), as NAME=DIR, or DIR
+        /// (named by the folder, a leading `r-` dropped).
+        #[arg(required = true)]
+        runs: Vec<String>,
+        /// The condition the others are compared with.
+        #[arg(long, default_value = "normal")]
+        baseline: String,
+        /// Write the table here instead of printing it.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Generate benchmark episodes (JSONL, format in sim/README.md).
     Episodes {
         /// Number of episodes.
@@ -499,6 +516,40 @@ fn main() -> Result<()> {
                 "{} steps ({} late), {} scans, {} frames; min clearance {:.2} m, {} collision steps",
                 report.steps, report.late_steps, report.scans, report.frames, m.min_clearance_m, m.collision_steps
             );
+        }
+        Cmd::NetworkTable {
+            runs,
+            baseline,
+            out,
+        } => {
+            let mut conditions = Vec::new();
+            for run in &runs {
+                let (name, dir) = match run.split_once('=') {
+                    Some((name, dir)) => (name.to_owned(), PathBuf::from(dir)),
+                    None => {
+                        let dir = PathBuf::from(run);
+                        let folder = dir
+                            .file_name()
+                            .map_or_else(|| run.clone(), |f| f.to_string_lossy().into_owned());
+                        (folder.strip_prefix("r-").unwrap_or(&folder).to_owned(), dir)
+                    }
+                };
+                let file = dir.join("metrics.jsonl");
+                let text = std::fs::read_to_string(&file)
+                    .with_context(|| format!("reading {}", file.display()))?;
+                let flights = fly0_sim::metrics::parse_jsonl(&text)
+                    .with_context(|| format!("parsing {}", file.display()))?;
+                conditions.push(fly0_sim::network_table::Condition { name, flights });
+            }
+            if !conditions.iter().any(|c| c.name == baseline) {
+                anyhow::bail!("--baseline {baseline:?} is not among the runs");
+            }
+            let table = fly0_sim::network_table::render(&conditions, &baseline);
+            match out {
+                Some(path) => std::fs::write(&path, table)
+                    .with_context(|| format!("writing {}", path.display()))?,
+                None => print!("{table}"),
+            }
         }
         Cmd::Episodes {
             count,

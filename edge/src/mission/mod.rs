@@ -240,6 +240,14 @@ impl Mission {
         anchor.filter(|a| now.saturating_sub(a.stamp) <= self.hold_nanos)
     }
 
+    /// Where a waiting hover is held: where the wait began, but no lower
+    /// than `wait_min_altitude_m` above the take-off point.
+    fn waiting_point(&self) -> Vector3<f64> {
+        let at = self.state.hover_at;
+        let floor = self.state.home.z + self.config.wait_min_altitude_m;
+        Vector3::new(at.x, at.y, at.z.max(floor))
+    }
+
     fn output(&self, input: &StepInput, transition: Option<Transition>) -> StepOutput {
         let now = input.now;
         let mode = self.state.mode;
@@ -263,10 +271,14 @@ impl Mission {
                 Some(a) => TrajectoryRequest::Track { goal: a.goal },
                 // Unreachable by construction; hovering is the safe answer.
                 None => TrajectoryRequest::Hover {
-                    at: self.state.hover_at,
+                    at: self.waiting_point(),
                 },
             },
-            Mode::Hovering | Mode::Loitering => TrajectoryRequest::Hover {
+            Mode::Hovering => TrajectoryRequest::Hover {
+                at: self.waiting_point(),
+            },
+            // A hover clause is the instruction itself: where it began.
+            Mode::Loitering => TrajectoryRequest::Hover {
                 at: self.state.hover_at,
             },
             Mode::ReturningHome => TrajectoryRequest::ReturnHome {

@@ -939,3 +939,44 @@ proptest! {
         prop_assert_eq!(run(), run());
     }
 }
+
+#[test]
+fn a_waiting_hover_is_held_above_the_ground_traffic() {
+    let mut m = mission("fly to the tree");
+    take_off(&mut m, s(1.0));
+    let t0 = s(2.0);
+    m.step(&at(t0).with_anchor(GOAL, t0).with_event(accepted()))
+        .unwrap();
+    // The anchor goes stale while the UAV is down at 1.2 m by a car: it
+    // waits 2.3 m above the take-off point, straight above where it was.
+    let low = Vector3::new(12.0, -3.0, 1.2);
+    let stale = StepInput::new(t0 + s(4.5), low).with_anchor(GOAL, t0);
+    let out = m.step(&stale).unwrap();
+    assert_eq!(out.mode, Mode::Hovering);
+    assert_eq!(
+        out.request,
+        TrajectoryRequest::Hover {
+            at: Vector3::new(12.0, -3.0, 2.3)
+        }
+    );
+    // Higher up it waits where it is; with the floor at 0 it waits low.
+    let mut high = mission("fly to the tree");
+    take_off(&mut high, s(1.0));
+    high.step(&at(t0).with_anchor(GOAL, t0).with_event(accepted()))
+        .unwrap();
+    let up = Vector3::new(12.0, -3.0, 4.0);
+    let out = high
+        .step(&StepInput::new(t0 + s(4.5), up).with_anchor(GOAL, t0))
+        .unwrap();
+    assert_eq!(out.request, TrajectoryRequest::Hover { at: up });
+    let config = MissionConfig {
+        wait_min_altitude_m: 0.0,
+        ..MissionConfig::default()
+    };
+    let mut off = mission_with("fly to the tree", config);
+    take_off(&mut off, s(1.0));
+    off.step(&at(t0).with_anchor(GOAL, t0).with_event(accepted()))
+        .unwrap();
+    let out = off.step(&stale).unwrap();
+    assert_eq!(out.request, TrajectoryRequest::Hover { at: low });
+}

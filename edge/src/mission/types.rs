@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 
-use fly0_proto::config_error::{above_field, positive_finite};
+use fly0_proto::config_error::{above_field, non_negative_finite, positive_finite};
 use fly0_proto::ConfigError;
 
 use crate::clause::ClauseTrackerConfig;
@@ -43,6 +43,16 @@ pub struct MissionConfig {
     pub takeoff_altitude_m: f64,
     /// Take-off is complete within this distance below the altitude (m).
     pub takeoff_tolerance_m: f64,
+    /// A waiting hover (`Hovering`: no fresh anchor, or a clause not yet
+    /// grounded) is held at least this high above the take-off point (m);
+    /// 0 hovers where the wait began. Not in the paper: below about 2 m the
+    /// UAV waits in the layer where people, bicycles and cars move, and a
+    /// hover does not dodge what moves — the three collisions of the
+    /// lock-step network runs were people and a bicycle running into a UAV
+    /// waiting at 1.2–1.9 m (bench/RESULTS.md). The default is the altitude
+    /// a completed take-off reaches (2.5 − 0.2 m), so the first hover is
+    /// unchanged.
+    pub wait_min_altitude_m: f64,
     /// How long an object-less "hover" clause lasts when the operator gave no
     /// duration (s). Not in the paper.
     pub hover_clause_s: f64,
@@ -59,6 +69,7 @@ impl Default for MissionConfig {
             recover_from_failsafe: true,
             takeoff_altitude_m: 2.5,
             takeoff_tolerance_m: 0.2,
+            wait_min_altitude_m: 2.3,
             hover_clause_s: 3.0,
             clause: ClauseTrackerConfig::default(),
         }
@@ -78,6 +89,7 @@ impl MissionConfig {
         ] {
             positive_finite(field, value)?;
         }
+        non_negative_finite("wait_min_altitude_m", self.wait_min_altitude_m)?;
         above_field("fail_s", self.fail_s, "hold_s", self.hold_s)?;
         self.clause.validate().map_err(|e| e.within("clause"))
     }
