@@ -26,8 +26,10 @@
 //!   → `Track`; the mode is `Holding` (refresh requested) when the last
 //!   semantic attempt since the anchor was refreshed failed, `Tracking`
 //!   otherwise. Age > `hold_s`, or no anchor → `Hovering` at the position
-//!   latched on entry. **`Track` is never emitted with an anchor older than
-//!   `hold_s`.**
+//!   latched on entry, raised to `wait_min_altitude_m` (2.3 m) above the
+//!   take-off point when it is lower: a hover does not dodge what moves, so
+//!   the UAV waits above the people and bicycles. **`Track` is never
+//!   emitted with an anchor older than `hold_s`.**
 //! * **Semantic service unavailable** means: no [`SemanticEvent::Reply`] for
 //!   longer than `fail_s` (10 s) while a `Goto` clause is active. A reply
 //!   that arrives within its deadline proves the service is up whatever its
