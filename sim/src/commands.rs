@@ -21,6 +21,7 @@ pub fn run_episodes(
     threads: Option<usize>,
     sensor_pose: SensorPose,
     network: Option<&Path>,
+    core_config: Option<&Path>,
     out: &Path,
 ) -> Result<()> {
     let episodes = fly0_sim::episode::load(episodes_file)
@@ -36,15 +37,22 @@ pub fn run_episodes(
     let threads = threads
         .or_else(|| std::thread::available_parallelism().ok().map(|n| n.get()))
         .unwrap_or(1);
+    let mut flight = FlightConfig {
+        sensor_pose,
+        network: network.clone(),
+        ..single_threaded_flight()
+    };
+    if let Some(path) = core_config {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        flight.pilot.core = fly0_edge::config::CoreConfig::from_toml(&text)
+            .with_context(|| format!("--core-config {}", path.display()))?;
+    }
     let options = RunOptions {
         seeds,
         profile,
         threads,
-        flight: FlightConfig {
-            sensor_pose,
-            network: network.clone(),
-            ..single_threaded_flight()
-        },
+        flight,
         base_dir: episodes_file
             .parent()
             .map_or_else(|| PathBuf::from("."), Path::to_path_buf),

@@ -291,6 +291,12 @@ enum Cmd {
         /// flight's edge–cloud link from its start, in virtual time.
         #[arg(long)]
         network: Option<PathBuf>,
+        /// Lock-step: the edge core's constants from this TOML file (the
+        /// `[core.*]` tables of the edge config without the `core.` prefix,
+        /// e.g. `[mission]` `wait_min_altitude_m = 0.0`) instead of the
+        /// defaults — a variant flown on the same episodes and seeds.
+        #[arg(long)]
+        core_config: Option<PathBuf>,
     },
     /// The demo flight: the default scene and a two-clause instruction.
     Demo {
@@ -650,7 +656,13 @@ fn main() -> Result<()> {
             limit,
             sensor_pose,
             network,
+            core_config,
         } => {
+            if live && (network.is_some() || core_config.is_some()) {
+                anyhow::bail!(
+                    "--network and --core-config are lock-step only (a live run reads the edge's own config)"
+                );
+            }
             if live && network.is_some() {
                 anyhow::bail!(
                     "--network is lock-step only; a live run puts fly0-chaos on the real link"
@@ -667,6 +679,7 @@ fn main() -> Result<()> {
                     threads,
                     sensor_pose.into(),
                     network.as_deref(),
+                    core_config.as_deref(),
                     &out,
                 )?;
             }

@@ -114,7 +114,12 @@ pub fn render(conditions: &[Condition], baseline: &str) -> String {
         let versus = match base {
             Some(b) if b.name != c.name => {
                 let (points, p, pairs) = paired(f, &b.flights);
-                format!("{points:+.1} (p = {p:.3}, {pairs} pairs)")
+                let p = if p < 0.001 {
+                    "p < 0.001".to_owned()
+                } else {
+                    format!("p = {p:.3}")
+                };
+                format!("{points:+.1} ({p}, {pairs} pairs)")
             }
             Some(_) => "baseline".into(),
             None => "–".into(),
