@@ -13,17 +13,31 @@ use fly0_sim::metrics::EpisodeMetrics;
 use fly0_sim::mllm::Profile;
 use fly0_sim::runner::{run_all, write_outputs, RunOptions};
 
+/// What every lock-step flight of a run flies with, beyond the defaults.
+#[derive(Debug, Clone, Copy)]
+pub struct FlightChoices<'a> {
+    /// `--sensor-pose`.
+    pub sensor_pose: SensorPose,
+    /// `--network`: a scenario file.
+    pub network: Option<&'a Path>,
+    /// `--core-config`: the edge core's constants.
+    pub core_config: Option<&'a Path>,
+}
+
 /// `fly0-sim run`.
 pub fn run_episodes(
     episodes_file: &Path,
     seeds: u32,
     profile: Profile,
     threads: Option<usize>,
-    sensor_pose: SensorPose,
-    network: Option<&Path>,
-    core_config: Option<&Path>,
+    choices: &FlightChoices<'_>,
     out: &Path,
 ) -> Result<()> {
+    let FlightChoices {
+        sensor_pose,
+        network,
+        core_config,
+    } = *choices;
     let episodes = fly0_sim::episode::load(episodes_file)
         .with_context(|| format!("reading {}", episodes_file.display()))?;
     let network = network

@@ -677,9 +677,11 @@ fn main() -> Result<()> {
                     seeds,
                     profile,
                     threads,
-                    sensor_pose.into(),
-                    network.as_deref(),
-                    core_config.as_deref(),
+                    &commands::FlightChoices {
+                        sensor_pose: sensor_pose.into(),
+                        network: network.as_deref(),
+                        core_config: core_config.as_deref(),
+                    },
                     &out,
                 )?;
             }
