@@ -24,7 +24,7 @@
 use std::collections::VecDeque;
 
 use fly0_proto::ros2::msgs::{CameraInfo, CompressedImage, Image, Odometry, PointCloud2};
-use fly0_proto::ros2::Ros2Error;
+use fly0_proto::ros2::{Ros2Error, Ros2Message};
 use fly0_proto::sensors::{BodyPose, CameraMessage, LidarMessage, PinholeK, PoseMessage};
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -192,7 +192,7 @@ impl Ros2Input {
 
     /// An `Odometry` payload → a pose estimate (and kept for lookups).
     pub fn odometry(&mut self, payload: &[u8]) -> Result<PoseMessage, Ros2InputError> {
-        let odometry = <Odometry as fly0_proto::ros2::Ros2Message>::decode(payload)?;
+        let odometry = Odometry::decode(payload)?;
         check_frame("odometry", &self.frames.world, odometry.header.frame_id)?;
         check_frame("odometry child", &self.frames.body, odometry.child_frame_id)?;
         let p = odometry.pose;
@@ -256,7 +256,7 @@ impl Ros2Input {
 
     /// A `CameraInfo` payload: the intrinsics of the frames that follow.
     pub fn camera_info(&mut self, payload: &[u8]) -> Result<(), Ros2InputError> {
-        let info = <CameraInfo as fly0_proto::ros2::Ros2Message>::decode(payload)?;
+        let info = CameraInfo::decode(payload)?;
         check_frame("camera info", &self.frames.camera, info.header.frame_id)?;
         let [fx, s, cx, z0, fy, cy, z1, z2, one] = info.k;
         let pinhole = [fx, fy, cx, cy].iter().all(|v| v.is_finite())
@@ -279,7 +279,7 @@ impl Ros2Input {
 
     /// A colour `Image` payload; the frame, once its depth has come.
     pub fn colour(&mut self, payload: &[u8]) -> Result<Option<CameraMessage>, Ros2InputError> {
-        let image = <Image as fly0_proto::ros2::Ros2Message>::decode(payload)?;
+        let image = Image::decode(payload)?;
         check_frame("colour", &self.frames.camera, image.header.frame_id)?;
         let colour = Colour {
             stamp: image.header.stamp.nanos(),
@@ -295,7 +295,7 @@ impl Ros2Input {
         &mut self,
         payload: &[u8],
     ) -> Result<Option<CameraMessage>, Ros2InputError> {
-        let image = <CompressedImage as fly0_proto::ros2::Ros2Message>::decode(payload)?;
+        let image = CompressedImage::decode(payload)?;
         check_frame("colour", &self.frames.camera, image.header.frame_id)?;
         // `jpeg`, or image_transport's `rgb8; jpeg compressed bgr8`.
         if !image.format.contains("jpeg") {
@@ -316,7 +316,7 @@ impl Ros2Input {
 
     /// A depth `Image` payload; the frame, once its colour has come.
     pub fn depth(&mut self, payload: &[u8]) -> Result<Option<CameraMessage>, Ros2InputError> {
-        let image = <Image as fly0_proto::ros2::Ros2Message>::decode(payload)?;
+        let image = Image::decode(payload)?;
         check_frame("depth", &self.frames.camera, image.header.frame_id)?;
         let depth = Depth {
             stamp: image.header.stamp.nanos(),
@@ -325,11 +325,7 @@ impl Ros2Input {
             depth_mm: image.depth_mm()?,
         };
         let gap = self.gap_nanos();
-        let partner = self
-            .colours
-            .iter()
-            .position(|c| (c.stamp - depth.stamp).abs() <= gap);
-        if let Some(colour) = partner.and_then(|i| self.colours.remove(i)) {
+        if let Some(colour) = take_partner(&mut self.colours, |c| c.stamp, depth.stamp, gap) {
             return self.frame(colour, depth).map(Some);
         }
         push_bounded(&mut self.depths, depth, &mut self.unpaired);
@@ -342,11 +338,7 @@ impl Ros2Input {
 
     fn offer_colour(&mut self, colour: Colour) -> Result<Option<CameraMessage>, Ros2InputError> {
         let gap = self.gap_nanos();
-        let partner = self
-            .depths
-            .iter()
-            .position(|d| (d.stamp - colour.stamp).abs() <= gap);
-        if let Some(depth) = partner.and_then(|i| self.depths.remove(i)) {
+        if let Some(depth) = take_partner(&mut self.depths, |d| d.stamp, colour.stamp, gap) {
             return self.frame(colour, depth).map(Some);
         }
         push_bounded(&mut self.colours, colour, &mut self.unpaired);
@@ -382,7 +374,7 @@ impl Ros2Input {
 
     /// A `PointCloud2` payload → a scan in the LiDAR frame.
     pub fn lidar(&mut self, payload: &[u8]) -> Result<LidarMessage, Ros2InputError> {
-        let cloud = <PointCloud2 as fly0_proto::ros2::Ros2Message>::decode(payload)?;
+        let cloud = PointCloud2::decode(payload)?;
         check_frame("lidar", &self.frames.lidar, cloud.header.frame_id)?;
         let stamp = cloud.header.stamp.nanos();
         Ok(LidarMessage {
@@ -391,6 +383,19 @@ impl Ros2Input {
             points: cloud.xyz()?.points,
         })
     }
+}
+
+/// Removes and returns the first waiting image within `gap` ns of `at`.
+fn take_partner<T>(
+    queue: &mut VecDeque<T>,
+    stamp: impl Fn(&T) -> i64,
+    at: i64,
+    gap: i64,
+) -> Option<T> {
+    let i = queue
+        .iter()
+        .position(|item| (stamp(item) - at).abs() <= gap)?;
+    queue.remove(i)
 }
 
 fn push_bounded<T>(queue: &mut VecDeque<T>, item: T, overtaken: &mut u64) {

@@ -196,8 +196,12 @@ pub fn declare_inputs(
                         .fetch_add(overtaken, std::sync::atomic::Ordering::Relaxed);
                 }
                 match result {
-                    Ok(Some((input, received_counter))) => {
-                        bump(received_counter(&counters));
+                    Ok(Some(input)) => {
+                        bump(match &input {
+                            LoopInput::Lidar(_) => &counters.lidar_received,
+                            LoopInput::Vio(_) => &counters.vio_received,
+                            _ => &counters.camera_received,
+                        });
                         inbox.send(Input::Loop(input, received));
                     }
                     Ok(None) => {}
@@ -219,17 +223,15 @@ pub fn declare_inputs(
     Ok(subscribers)
 }
 
-type Received = fn(&LoopCounters) -> &std::sync::atomic::AtomicU64;
-
+/// One message of `stream` through the assembler: the loop input it
+/// completes, if any.
 fn route(
     ros: &mut Ros2Input,
     stream: Stream,
     bytes: &[u8],
-) -> Result<Option<(LoopInput, Received)>, Ros2InputError> {
-    let camera: Received = |c| &c.camera_received;
-    let frame = |m: Option<fly0_proto::sensors::CameraMessage>| {
-        m.map(|m| (LoopInput::Camera(Box::new(m)), camera))
-    };
+) -> Result<Option<LoopInput>, Ros2InputError> {
+    let frame =
+        |m: Option<fly0_proto::sensors::CameraMessage>| m.map(|m| LoopInput::Camera(Box::new(m)));
     Ok(match stream {
         Stream::Colour => frame(ros.colour(bytes)?),
         Stream::CompressedColour => frame(ros.compressed_colour(bytes)?),
@@ -238,8 +240,8 @@ fn route(
             ros.camera_info(bytes)?;
             None
         }
-        Stream::Lidar => Some((LoopInput::Lidar(ros.lidar(bytes)?), |c| &c.lidar_received)),
-        Stream::Odometry => Some((LoopInput::Vio(ros.odometry(bytes)?), |c| &c.vio_received)),
+        Stream::Lidar => Some(LoopInput::Lidar(ros.lidar(bytes)?)),
+        Stream::Odometry => Some(LoopInput::Vio(ros.odometry(bytes)?)),
     })
 }
 

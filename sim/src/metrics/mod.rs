@@ -137,8 +137,8 @@ pub fn mode_time(
             continue;
         }
         entered += 1;
-        let until = changes.get(i + 1).map_or(end, |&(next, _)| next).max(at);
-        nanos += until.min(end.max(at)) - at;
+        let until = changes.get(i + 1).map_or(end, |&(next, _)| next).min(end);
+        nanos += (until - at).max(0);
     }
     (nanos as f64 / 1e9, entered)
 }
