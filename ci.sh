@@ -21,12 +21,12 @@ for component in rustfmt clippy; do
 done
 
 # zenohd, the router of the replica test (cloud/tests/zenohd_replicas.rs),
-# from crates.io at the zenoh version of Cargo.lock, TCP transport only; cargo
+# from crates.io at the zenoh version of Cargo.lock, TCP and TLS transports; cargo
 # skips the build when that version is installed already.
 export FLY0_TOOLS="${FLY0_TOOLS:-$HOME/.cache/fly0-tools}"
 zenoh_version="$(awk '/^name = "zenoh"$/ { getline; gsub(/[^0-9.]/, ""); print }' Cargo.lock)"
 cargo install zenohd --version "=$zenoh_version" --locked --quiet \
-  --no-default-features --features zenoh/transport_tcp --root "$FLY0_TOOLS"
+  --no-default-features --features zenoh/transport_tcp,zenoh/transport_tls --root "$FLY0_TOOLS"
 export FLY0_ZENOHD="$FLY0_TOOLS/bin/zenohd"
 
 # Python clients for the cross-language tests, in a venv outside the clone.

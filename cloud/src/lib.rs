@@ -45,8 +45,10 @@ pub mod metrics;
 pub mod mllm;
 pub mod ops;
 pub mod pipeline;
+pub mod pki;
 pub mod profile;
 pub mod reply;
+pub mod router_config;
 pub mod service;
 
 pub use config::{ApiKey, Config};

@@ -1,5 +1,6 @@
-//! `fly0-cloud`: run the grounding service (`serve`), or ask a model once
-//! (`ground`) to check it before a flight. `RUST_LOG` sets the log level
+//! `fly0-cloud`: run the grounding service (`serve`), ask a model once
+//! (`ground`) to check it before a flight, make a deployment's certificates
+//! (`certs`) and its router's configuration (`router-config`). `RUST_LOG` sets the log level
 //! (default `info`); logs go to stderr.
 //!
 //! `ground` prints the reply (the wire JSON of `fly0-proto`) on stdout and
@@ -39,6 +40,74 @@ enum Command {
     Serve(ServeArgs),
     /// Ground one image once and print the reply as JSON.
     Ground(GroundArgs),
+    /// A deployment's certificates: `init` the authority, `issue` one per
+    /// router, drone, replica and operator.
+    #[command(subcommand)]
+    Certs(CertsCommand),
+    /// Print the zenoh router's configuration for a fleet: TLS only,
+    /// mutual TLS, access control by certificate common name.
+    RouterConfig(RouterConfigArgs),
+}
+
+#[derive(Subcommand, Debug)]
+enum CertsCommand {
+    /// Create the authority (DIR/ca.pem, DIR/ca.key).
+    Init {
+        /// The PKI folder (created; an existing authority is never replaced).
+        #[arg(long)]
+        dir: PathBuf,
+        /// The authority's common name.
+        #[arg(long, default_value = "Fly0 deployment CA")]
+        name: String,
+        /// Lifetime in days.
+        #[arg(long, default_value_t = fly0_cloud::pki::CA_DAYS_DEFAULT)]
+        days: u32,
+    },
+    /// Issue DIR/NAME.pem and DIR/NAME.key, signed by DIR's authority.
+    Issue {
+        /// The PKI folder holding ca.pem and ca.key.
+        #[arg(long)]
+        dir: PathBuf,
+        /// What the certificate is for.
+        #[arg(long, value_enum)]
+        role: fly0_cloud::pki::Role,
+        /// Its common name: the UAV id, the replica id, an operator's
+        /// name, or the router's (file) name.
+        #[arg(long)]
+        name: String,
+        /// Router only: a name clients dial it by (repeatable), e.g.
+        /// --san zenohd --san 10.0.0.2.
+        #[arg(long)]
+        san: Vec<String>,
+        /// Lifetime in days.
+        #[arg(long, default_value_t = fly0_cloud::pki::LEAF_DAYS_DEFAULT)]
+        days: u32,
+    },
+}
+
+#[derive(Args, Debug)]
+struct RouterConfigArgs {
+    /// A drone's UAV id (repeatable).
+    #[arg(long = "uav")]
+    uavs: Vec<String>,
+    /// A replica id (repeatable).
+    #[arg(long = "replica")]
+    replicas: Vec<String>,
+    /// An operator's common name (repeatable).
+    #[arg(long = "operator")]
+    operators: Vec<String>,
+    /// TLS endpoint to listen on (repeatable).
+    #[arg(long, default_value = "tls/0.0.0.0:7447")]
+    listen: Vec<String>,
+    /// The PKI folder as the router sees it.
+    #[arg(long, default_value = "/etc/zenoh/pki")]
+    pki_dir: String,
+    /// The router certificate's name in that folder.
+    #[arg(long, default_value = "zenohd")]
+    router_name: String,
+    /// Write here instead of stdout.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 /// What both subcommands can set on top of the config file.
@@ -200,6 +269,83 @@ async fn serve(args: ServeArgs) -> Result<()> {
     Ok(())
 }
 
+fn certs(command: CertsCommand) -> Result<()> {
+    use fly0_cloud::pki::{Authority, Validity};
+    match command {
+        CertsCommand::Init { dir, name, days } => {
+            let ca = Authority::create(&dir, &name, Validity::days_from_now(days))?;
+            println!(
+                "authority {:?} in {} (ca.pem to every host, ca.key offline), valid {days} days",
+                name,
+                ca.dir().display()
+            );
+        }
+        CertsCommand::Issue {
+            dir,
+            role,
+            name,
+            san,
+            days,
+        } => {
+            let issued =
+                Authority::load(&dir)?.issue(role, &name, &san, Validity::days_from_now(days))?;
+            println!(
+                "{role:?} {name}: {} and {}, valid {days} days",
+                issued.certificate.display(),
+                issued.private_key.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn router_config(args: RouterConfigArgs) -> Result<()> {
+    use fly0_cloud::router_config::{render, router_config, Fleet, RouterSetup};
+    let ids = |names: &[String]| -> Result<Vec<KeyId>> {
+        names
+            .iter()
+            .map(|n| KeyId::new(n.as_str()).with_context(|| format!("{n:?}")))
+            .collect()
+    };
+    let fleet = Fleet {
+        uavs: ids(&args.uavs)?,
+        replicas: ids(&args.replicas)?,
+        operators: ids(&args.operators)?,
+    };
+    let setup = RouterSetup {
+        listen: args.listen.clone(),
+        pki_dir: args.pki_dir.clone(),
+        router_name: args.router_name.clone(),
+    };
+    let config = router_config(&fleet, &setup)?;
+    let mut command = String::from("fly0-cloud router-config");
+    for (flag, values) in [
+        ("--uav", &args.uavs),
+        ("--replica", &args.replicas),
+        ("--operator", &args.operators),
+        ("--listen", &args.listen),
+    ] {
+        for v in values {
+            command.push_str(&format!(" {flag} {v}"));
+        }
+    }
+    command.push_str(&format!(
+        " --pki-dir {} --router-name {}",
+        args.pki_dir, args.router_name
+    ));
+    if let Some(out) = &args.out {
+        command.push_str(&format!(" --out {}", out.display()));
+    }
+    let text = render(&config, &command);
+    match &args.out {
+        Some(path) => {
+            std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?
+        }
+        None => print!("{text}"),
+    }
+    Ok(())
+}
+
 /// Exit code 3: the model answered, but no grounding came of it.
 const EXIT_REJECTED: u8 = 3;
 /// Exit code 2: usage error or the model server unreachable.
@@ -255,38 +401,55 @@ async fn ground(args: GroundArgs) -> Result<u8> {
     }
 }
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
+/// Logging to stderr and the async runtime, for the commands that talk to
+/// zenoh or a model.
+fn runtime() -> Option<tokio::runtime::Runtime> {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
+    match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
     {
-        Ok(runtime) => runtime,
+        Ok(runtime) => Some(runtime),
         Err(e) => {
             eprintln!("fly0-cloud: cannot start the runtime: {e}");
-            return ExitCode::FAILURE;
+            None
         }
-    };
+    }
+}
+
+/// The exit code of a command that ends in a plain error.
+fn exit(result: Result<()>, code_on_error: ExitCode) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fly0-cloud: {e:#}");
+            code_on_error
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
     match cli.command {
-        Command::Serve(args) => match runtime.block_on(serve(args)) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("fly0-cloud: {e:#}");
-                ExitCode::FAILURE
-            }
+        // Offline: no runtime, no log.
+        Command::Certs(command) => exit(certs(command), ExitCode::from(EXIT_USAGE)),
+        Command::RouterConfig(args) => exit(router_config(args), ExitCode::from(EXIT_USAGE)),
+        Command::Serve(args) => match runtime() {
+            Some(runtime) => exit(runtime.block_on(serve(args)), ExitCode::FAILURE),
+            None => ExitCode::FAILURE,
         },
-        Command::Ground(args) => match runtime.block_on(ground(args)) {
-            Ok(code) => ExitCode::from(code),
-            Err(e) => {
+        Command::Ground(args) => match runtime().map(|r| r.block_on(ground(args))) {
+            Some(Ok(code)) => ExitCode::from(code),
+            Some(Err(e)) => {
                 eprintln!("fly0-cloud: {e:#}");
                 ExitCode::from(EXIT_USAGE)
             }
+            None => ExitCode::FAILURE,
         },
     }
 }

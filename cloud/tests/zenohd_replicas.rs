@@ -16,7 +16,6 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
@@ -29,24 +28,6 @@ use fly0_proto::routing;
 use fly0_proto::ZenohMode;
 use fly0_tests::{free_tcp_port, wait_until_async};
 use tokio::process::{Child, Command};
-
-/// The router binary: `FLY0_ZENOHD`, or where `./ci.sh` installs it.
-fn zenohd() -> PathBuf {
-    let path = std::env::var_os("FLY0_ZENOHD").map_or_else(
-        || {
-            let home = std::env::var_os("HOME").unwrap_or_default();
-            PathBuf::from(home).join(".cache/fly0-tools/bin/zenohd")
-        },
-        PathBuf::from,
-    );
-    assert!(
-        path.is_file(),
-        "no zenohd at {} — run ./ci.sh, or `cargo install zenohd --version =1.10.2 --locked \
-         --no-default-features --features zenoh/transport_tcp --root ~/.cache/fly0-tools`",
-        path.display()
-    );
-    path
-}
 
 fn start_router(port: u16) -> Child {
     Command::new(zenohd())

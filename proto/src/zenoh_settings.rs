@@ -21,6 +21,12 @@
 //! # retry_period_increase_factor = 2.0
 //! # lease_ms = 10000
 //! # keep_alive = 4
+//!
+//! # Mutual TLS (`connect` then takes `tls/` endpoints only); PEM files.
+//! # [zenoh.tls]
+//! # ca = "/etc/fly0/pki/ca.pem"
+//! # certificate = "/etc/fly0/pki/uav-1.pem"
+//! # private_key = "/etc/fly0/pki/uav-1.key"
 //! ```
 //!
 //! With `config_file`, the file is the base: `mode`, `connect`, `listen` and
@@ -108,8 +114,24 @@ pub mod zenoh_defaults {
     pub const CONNECT_TIMEOUT_MS_PEER: i64 = -1;
 }
 
-/// One zenoh session: its mode, endpoints, scouting, a base file, and the
-/// reconnection and lease settings.
+/// The PEM files of a session's mutual TLS: the deployment's certificate
+/// authority, and this process's certificate (its common name is the
+/// identity the router's access control knows it by) and private key.
+/// Paths only: a key never sits inline in a config file.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsFiles {
+    /// The CA that signed the router's certificate (and every other one of
+    /// the deployment): the only root the session trusts.
+    pub ca: PathBuf,
+    /// This process's certificate, presented to the router.
+    pub certificate: PathBuf,
+    /// Its private key.
+    pub private_key: PathBuf,
+}
+
+/// One zenoh session: its mode, endpoints, scouting, a base file, the
+/// reconnection and lease settings, and mutual TLS.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ZenohSettings {
@@ -150,6 +172,11 @@ pub struct ZenohSettings {
     /// `transport/link/tx/keep_alive`: keep-alive messages per lease period.
     /// Unset: zenoh's 4.
     pub keep_alive: Option<u32>,
+    /// Mutual TLS to the router: every `connect` endpoint must then be a
+    /// `tls/` one (a `tcp/` endpoint would carry the fleet's traffic in the
+    /// clear beside it). `listen` endpoints are not checked: a drone's own
+    /// sensors may reach its edge over loopback TCP.
+    pub tls: Option<TlsFiles>,
 }
 
 impl Default for ZenohSettings {
@@ -170,6 +197,7 @@ impl Default for ZenohSettings {
             retry_period_increase_factor: None,
             lease_ms: None,
             keep_alive: None,
+            tls: None,
         }
     }
 }
@@ -216,6 +244,7 @@ impl ZenohSettings {
     /// | `FLY0_ZENOH_CONFIG_FILE` | `config_file` |
     /// | `FLY0_ZENOH_LEASE_MS`, `FLY0_ZENOH_KEEP_ALIVE` | `lease_ms`, `keep_alive` |
     /// | `FLY0_ZENOH_CONNECT_TIMEOUT_MS` | `connect_timeout_ms` |
+    /// | `FLY0_ZENOH_TLS_CA`, `FLY0_ZENOH_TLS_CERTIFICATE`, `FLY0_ZENOH_TLS_PRIVATE_KEY` | `tls` (all three, or none) |
     pub fn apply_env(&mut self, var: impl Fn(&str) -> Option<String>) -> Result<(), ConfigError> {
         let list = |v: String| -> Vec<String> {
             v.split(',')
@@ -247,6 +276,33 @@ impl ZenohSettings {
         }
         if let Some(v) = var("FLY0_ZENOH_CONNECT_TIMEOUT_MS") {
             self.connect_timeout_ms = Some(parse_var("zenoh.connect_timeout_ms", &v)?);
+        }
+        let tls = [
+            "FLY0_ZENOH_TLS_CA",
+            "FLY0_ZENOH_TLS_CERTIFICATE",
+            "FLY0_ZENOH_TLS_PRIVATE_KEY",
+        ]
+        .map(|name| var(name).filter(|v| !v.trim().is_empty()));
+        match tls {
+            [None, None, None] => {}
+            [Some(ca), Some(certificate), Some(private_key)] => {
+                self.tls = Some(TlsFiles {
+                    ca: ca.into(),
+                    certificate: certificate.into(),
+                    private_key: private_key.into(),
+                });
+            }
+            _ => {
+                return Err(ConfigError::invalid(
+                    "zenoh.tls",
+                    "FLY0_ZENOH_TLS_*",
+                    Rule::Other(
+                        "set FLY0_ZENOH_TLS_CA, FLY0_ZENOH_TLS_CERTIFICATE and \
+                         FLY0_ZENOH_TLS_PRIVATE_KEY together"
+                            .into(),
+                    ),
+                ))
+            }
         }
         Ok(())
     }
@@ -307,6 +363,24 @@ impl ZenohSettings {
         }
         if let Some(n) = self.keep_alive {
             at_least("zenoh.keep_alive", n, 1)?;
+        }
+        if let Some(tls) = &self.tls {
+            for (field, path) in [
+                ("zenoh.tls.ca", &tls.ca),
+                ("zenoh.tls.certificate", &tls.certificate),
+                ("zenoh.tls.private_key", &tls.private_key),
+            ] {
+                non_empty(field, &path.display().to_string())?;
+            }
+            if let Some(plain) = self.connect.iter().find(|e| !e.starts_with("tls/")) {
+                return Err(ConfigError::invalid(
+                    "zenoh.connect",
+                    format!("{plain:?}"),
+                    Rule::Other(
+                        "with [zenoh.tls] every endpoint to connect to must be a tls/ one".into(),
+                    ),
+                ));
+            }
         }
         Ok(())
     }
@@ -381,6 +455,41 @@ impl ZenohSettings {
                 .into_iter()
                 .filter_map(|(field, key, value)| value.map(|v| (field, key, v))),
         );
+        if let Some(tls) = &self.tls {
+            let path = |p: &PathBuf| json_string(&p.display().to_string());
+            entries.extend([
+                (
+                    "zenoh.tls.ca",
+                    "transport/link/tls/root_ca_certificate",
+                    path(&tls.ca),
+                ),
+                (
+                    "zenoh.tls.certificate",
+                    "transport/link/tls/connect_certificate",
+                    path(&tls.certificate),
+                ),
+                (
+                    "zenoh.tls.private_key",
+                    "transport/link/tls/connect_private_key",
+                    path(&tls.private_key),
+                ),
+                // Present our certificate (the router asks for it) and
+                // check the router's name against its certificate.
+                ("zenoh.tls", "transport/link/tls/enable_mtls", "true".into()),
+                (
+                    "zenoh.tls",
+                    "transport/link/tls/verify_name_on_connect",
+                    "true".into(),
+                ),
+                // A link whose certificate expires is closed rather than
+                // kept: expiry is how a lost drone's identity ends.
+                (
+                    "zenoh.tls",
+                    "transport/link/tls/close_link_on_expiration",
+                    "true".into(),
+                ),
+            ]);
+        }
         entries
     }
 
@@ -429,6 +538,25 @@ impl ZenohSettings {
             config
                 .insert_json5("connect/retry", &table)
                 .map_err(|e| invalid(field, &table, &e))?;
+        }
+        // zenoh reads the PEM files only when it connects, and then says
+        // little more than "handshake failed": check them here, by field.
+        if let Some(tls) = &self.tls {
+            for (field, path) in [
+                ("zenoh.tls.ca", &tls.ca),
+                ("zenoh.tls.certificate", &tls.certificate),
+                ("zenoh.tls.private_key", &tls.private_key),
+            ] {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| invalid(field, &path.display().to_string(), &e))?;
+                if !text.contains("-----BEGIN ") {
+                    return Err(invalid(
+                        field,
+                        &path.display().to_string(),
+                        &"not a PEM file",
+                    ));
+                }
+            }
         }
         Ok(config)
     }
@@ -501,6 +629,7 @@ mod tests {
             retry_period_increase_factor: Some(1.5),
             lease_ms: Some(3000),
             keep_alive: Some(3),
+            tls: None,
         };
         assert_eq!(s, expected);
         s.validate().unwrap();
@@ -550,6 +679,44 @@ mod tests {
         let mut same = ZenohSettings::cloud_default();
         same.apply_env(env(&[])).unwrap();
         assert_eq!(same, ZenohSettings::cloud_default());
+    }
+
+    #[test]
+    fn tls_reads_from_toml_and_from_three_variables_together() {
+        let s = toml(
+            r#"
+            mode = "client"
+            connect = ["tls/zenohd:7447"]
+            [tls]
+            ca = "/etc/fly0/pki/ca.pem"
+            certificate = "/etc/fly0/pki/uav-1.pem"
+            private_key = "/etc/fly0/pki/uav-1.key"
+            "#,
+        )
+        .unwrap();
+        let files = TlsFiles {
+            ca: "/etc/fly0/pki/ca.pem".into(),
+            certificate: "/etc/fly0/pki/uav-1.pem".into(),
+            private_key: "/etc/fly0/pki/uav-1.key".into(),
+        };
+        assert_eq!(s.tls.as_ref(), Some(&files));
+        s.validate().unwrap();
+        let err = toml("[tls]\nca = \"/ca.pem\"\nkey = \"/k\"\n").unwrap_err();
+        assert!(err.contains("key"), "{err}");
+        let mut from_env = ZenohSettings::default();
+        from_env
+            .apply_env(env(&[
+                ("FLY0_ZENOH_TLS_CA", "/etc/fly0/pki/ca.pem"),
+                ("FLY0_ZENOH_TLS_CERTIFICATE", "/etc/fly0/pki/uav-1.pem"),
+                ("FLY0_ZENOH_TLS_PRIVATE_KEY", "/etc/fly0/pki/uav-1.key"),
+            ]))
+            .unwrap();
+        assert_eq!(from_env.tls, Some(files));
+        let mut partial = ZenohSettings::default();
+        let err = partial
+            .apply_env(env(&[("FLY0_ZENOH_TLS_CA", "/etc/fly0/pki/ca.pem")]))
+            .unwrap_err();
+        assert_eq!(err.field(), Some("zenoh.tls"));
     }
 
     #[test]
@@ -805,6 +972,66 @@ mod tests {
             };
             let err = missing.to_zenoh().unwrap_err();
             assert_eq!(err.field(), Some("zenoh.config_file"));
+            std::fs::remove_dir_all(&dir).ok();
+        }
+
+        #[test]
+        fn tls_files_reach_zenohs_tls_keys_and_are_checked_first() {
+            let dir = std::env::temp_dir().join(format!("fly0-zenoh-tls-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let pem = "-----BEGIN CERTIFICATE-----\nAA==\n-----END CERTIFICATE-----\n";
+            for name in ["ca.pem", "uav-1.pem", "uav-1.key"] {
+                std::fs::write(dir.join(name), pem).unwrap();
+            }
+            std::fs::write(dir.join("empty.key"), "").unwrap();
+            let files = TlsFiles {
+                ca: dir.join("ca.pem"),
+                certificate: dir.join("uav-1.pem"),
+                private_key: dir.join("uav-1.key"),
+            };
+            let s = ZenohSettings {
+                tls: Some(files.clone()),
+                ..ZenohSettings::peer_connecting_to("tls/zenohd:7447")
+            };
+            s.validate().unwrap();
+            let config = s.to_zenoh().unwrap();
+            let quoted = |p: &PathBuf| format!("{:?}", p.display().to_string());
+            let tls = |key: &str| json(&config, &format!("transport/link/tls/{key}"));
+            assert_eq!(tls("root_ca_certificate"), quoted(&files.ca));
+            assert_eq!(tls("connect_certificate"), quoted(&files.certificate));
+            assert_eq!(tls("connect_private_key"), quoted(&files.private_key));
+            assert_eq!(tls("enable_mtls"), "true");
+            assert_eq!(tls("verify_name_on_connect"), "true");
+            assert_eq!(tls("close_link_on_expiration"), "true");
+            // A plain TCP endpoint beside TLS is refused.
+            let mixed = ZenohSettings {
+                connect: vec!["tls/zenohd:7447".into(), "tcp/zenohd:7448".into()],
+                ..s.clone()
+            };
+            assert_eq!(mixed.validate().unwrap_err().field(), Some("zenoh.connect"));
+            // A missing or non-PEM file is named before zenoh tries it.
+            let missing = ZenohSettings {
+                tls: Some(TlsFiles {
+                    ca: dir.join("missing.pem"),
+                    ..files.clone()
+                }),
+                ..s.clone()
+            };
+            assert_eq!(
+                missing.to_zenoh().unwrap_err().field(),
+                Some("zenoh.tls.ca")
+            );
+            let empty = ZenohSettings {
+                tls: Some(TlsFiles {
+                    private_key: dir.join("empty.key"),
+                    ..files
+                }),
+                ..s
+            };
+            assert_eq!(
+                empty.to_zenoh().unwrap_err().field(),
+                Some("zenoh.tls.private_key")
+            );
             std::fs::remove_dir_all(&dir).ok();
         }
 

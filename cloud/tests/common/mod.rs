@@ -7,6 +7,7 @@
 pub mod routed;
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -23,6 +24,24 @@ pub const T: Duration = Duration::from_secs(20);
 
 /// Await a future for at most a bound, or fail the test naming it.
 pub use fly0_tests::within;
+
+/// The router binary: `FLY0_ZENOHD`, or where `./ci.sh` installs it.
+pub fn zenohd() -> PathBuf {
+    let path = std::env::var_os("FLY0_ZENOHD").map_or_else(
+        || {
+            let home = std::env::var_os("HOME").unwrap_or_default();
+            PathBuf::from(home).join(".cache/fly0-tools/bin/zenohd")
+        },
+        PathBuf::from,
+    );
+    assert!(
+        path.is_file(),
+        "no zenohd at {} — run ./ci.sh, or `cargo install zenohd --version =1.10.2 --locked \
+         --no-default-features --features zenoh/transport_tcp,zenoh/transport_tls --root ~/.cache/fly0-tools`",
+        path.display()
+    );
+    path
+}
 
 /// What the fixture does with one request.
 #[derive(Clone, Debug)]

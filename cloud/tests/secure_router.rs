@@ -1,0 +1,470 @@
+//! The fleet's link behind a real `zenohd` in its secure configuration:
+//! certificates from `fly0_cloud::pki`, the router file from
+//! `fly0_cloud::router_config` (TLS listener only, mutual TLS, access
+//! control by certificate common name, default deny), and sessions that
+//! this test controls, each holding one identity.
+//!
+//! Checked, every attempt bounded in time:
+//! 1. without a certificate, with one of another authority, with an expired
+//!    one, or over plain TCP, no session opens;
+//! 2. `uav-2` cannot ask `uav-1`'s mission queryable, read `uav-1`'s camera,
+//!    fake `uav-1`'s status, or make its own grounding queryable or replica
+//!    token seen;
+//! 3. a rogue queryable (a drone's, an operator's) never answers `uav-1`'s
+//!    groundings, while the replica always does;
+//! 4. the operator's mission query reaches `uav-1` and is answered, and it
+//!    reads `uav-1`'s status;
+//! 5. the router logs each refusal.
+//!
+//! Every negative has a positive control on the same path and at the same
+//! time, so that "nothing arrived" cannot mean "nothing was working".
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, SystemTime};
+
+use common::*;
+use fly0_cloud::pki::{Authority, Role, Validity};
+use fly0_cloud::router_config::{render, router_config, Fleet, RouterSetup};
+use fly0_edge::service::replicas::LiveReplicas;
+use fly0_proto::keys::{self, KeyId, Sensor};
+use fly0_proto::zenoh_settings::TlsFiles;
+use fly0_proto::{ZenohMode, ZenohSettings};
+use fly0_tests::{free_tcp_port, wait_until_async};
+use tokio::process::{Child, Command};
+
+fn id(s: &str) -> KeyId {
+    KeyId::new(s).unwrap()
+}
+
+/// A PKI, a router file and a running router on a free loopback port.
+struct SecureRouter {
+    dir: PathBuf,
+    port: u16,
+    log: PathBuf,
+    _router: Child,
+}
+
+impl SecureRouter {
+    async fn start(name: &str) -> SecureRouter {
+        let dir = std::env::temp_dir().join(format!("fly0-secure-{name}-{}", std::process::id()));
+        std::fs::remove_dir_all(&dir).ok();
+        let ca = Authority::create(&dir, "fly0 test CA", Validity::days_from_now(2)).unwrap();
+        let day = Validity::days_from_now(1);
+        ca.issue(Role::Router, "zenohd", &["127.0.0.1".into()], day)
+            .unwrap();
+        for uav in ["uav-1", "uav-2"] {
+            ca.issue(Role::Uav, uav, &[], day).unwrap();
+        }
+        ca.issue(Role::Replica, "cloud-a", &[], day).unwrap();
+        ca.issue(Role::Operator, "operator", &[], day).unwrap();
+        let port = free_tcp_port().unwrap();
+        let fleet = Fleet {
+            uavs: vec![id("uav-1"), id("uav-2")],
+            replicas: vec![id("cloud-a")],
+            operators: vec![id("operator")],
+        };
+        let setup = RouterSetup {
+            listen: vec![format!("tls/127.0.0.1:{port}")],
+            pki_dir: dir.display().to_string(),
+            router_name: "zenohd".into(),
+        };
+        let file = dir.join("zenohd.json5");
+        let text = render(&router_config(&fleet, &setup).unwrap(), "test");
+        std::fs::write(&file, text).unwrap();
+        let log = dir.join("zenohd.log");
+        let out = std::fs::File::create(&log).unwrap();
+        let router = Command::new(zenohd())
+            .arg("-c")
+            .arg(&file)
+            // Refusals are logged at trace level by the ACL interceptor.
+            .env(
+                "RUST_LOG",
+                "warn,zenoh::net::routing::interceptor::access_control=trace",
+            )
+            .stdout(out.try_clone().unwrap())
+            .stderr(out)
+            .kill_on_drop(true)
+            .spawn()
+            .unwrap();
+        let what = format!("zenohd to listen on 127.0.0.1:{port}");
+        wait_until_async(&what, T, Duration::from_millis(20), || {
+            tokio::net::TcpStream::connect(("127.0.0.1", port))
+        })
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        SecureRouter {
+            dir,
+            port,
+            log,
+            _router: router,
+        }
+    }
+
+    fn endpoint(&self) -> String {
+        format!("tls/127.0.0.1:{}", self.port)
+    }
+
+    fn files(&self, name: &str) -> TlsFiles {
+        files_in(&self.dir, name)
+    }
+
+    fn settings(&self, tls: TlsFiles) -> ZenohSettings {
+        ZenohSettings {
+            mode: ZenohMode::Client,
+            connect: vec![self.endpoint()],
+            tls: Some(tls),
+            ..ZenohSettings::default()
+        }
+    }
+
+    /// A session as `name` (a certificate of the deployment).
+    async fn session(&self, name: &str) -> zenoh::Session {
+        let config = self.settings(self.files(name)).to_zenoh().unwrap();
+        within!(T, zenoh::open(config))
+            .unwrap_or_else(|e| panic!("{name} cannot open a session: {e}"))
+    }
+
+    fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+fn files_in(dir: &Path, name: &str) -> TlsFiles {
+    TlsFiles {
+        ca: dir.join("ca.pem"),
+        certificate: dir.join(format!("{name}.pem")),
+        private_key: dir.join(format!("{name}.key")),
+    }
+}
+
+impl Drop for SecureRouter {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.dir).ok();
+    }
+}
+
+/// Opening must fail, and within the bound (a client gives up at once
+/// when its endpoint refuses it).
+async fn refused(what: &str, config: zenoh::Config) {
+    match within!(T, zenoh::open(config)) {
+        Ok(session) => {
+            let _ = session.close().await;
+            panic!("{what}: a session opened");
+        }
+        Err(e) => eprintln!("{what}: refused ({e})"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_session_opens_without_a_valid_certificate_of_the_deployment() {
+    let router = SecureRouter::start("certs").await;
+    // The control: a valid drone certificate opens a session.
+    let good = router.session("uav-1").await;
+    within!(T, good.close()).unwrap();
+
+    // No client certificate: only the CA.
+    let mut bare = zenoh::Config::default();
+    bare.insert_json5("mode", "\"client\"").unwrap();
+    bare.insert_json5("connect/endpoints", &format!("[\"{}\"]", router.endpoint()))
+        .unwrap();
+    let ca = router.dir.join("ca.pem").display().to_string();
+    bare.insert_json5("transport/link/tls/root_ca_certificate", &format!("{ca:?}"))
+        .unwrap();
+    refused("no client certificate", bare).await;
+
+    // Plain TCP to the TLS port.
+    let plain = ZenohSettings {
+        mode: ZenohMode::Client,
+        connect: vec![format!("tcp/127.0.0.1:{}", router.port)],
+        ..ZenohSettings::default()
+    };
+    refused("plain TCP", plain.to_zenoh().unwrap()).await;
+
+    // A certificate named uav-1 from another authority.
+    let stranger = router.dir.join("stranger");
+    let other = Authority::create(&stranger, "not ours", Validity::days_from_now(1)).unwrap();
+    other
+        .issue(Role::Uav, "uav-1", &[], Validity::days_from_now(1))
+        .unwrap();
+    let forged = TlsFiles {
+        ca: router.dir.join("ca.pem"),
+        ..files_in(&stranger, "uav-1")
+    };
+    refused(
+        "another authority",
+        router.settings(forged).to_zenoh().unwrap(),
+    )
+    .await;
+
+    // Our authority, but expired an hour ago.
+    let lapsed = router.dir.join("lapsed");
+    let now = SystemTime::now();
+    Authority::load(&router.dir)
+        .unwrap()
+        .issue_in(
+            &lapsed,
+            Role::Uav,
+            "uav-1",
+            &[],
+            Validity {
+                not_before: now - Duration::from_secs(7200),
+                not_after: now - Duration::from_secs(3600),
+            },
+        )
+        .unwrap();
+    let expired = TlsFiles {
+        ca: router.dir.join("ca.pem"),
+        ..files_in(&lapsed, "uav-1")
+    };
+    refused("expired", router.settings(expired).to_zenoh().unwrap()).await;
+}
+
+/// Samples received on one subscriber: key and payload.
+#[derive(Clone, Default)]
+struct Inbox(Arc<Mutex<Vec<(String, String)>>>);
+
+impl Inbox {
+    fn keys(&self) -> Vec<String> {
+        self.0
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(k, _)| k.clone())
+            .collect()
+    }
+    fn payloads(&self) -> Vec<String> {
+        self.0
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(_, p)| p.clone())
+            .collect()
+    }
+    fn push(&self, key: &str, payload: String) {
+        self.0.lock().unwrap().push((key.to_owned(), payload));
+    }
+}
+
+async fn subscribe(session: &zenoh::Session, key: &str) -> (Inbox, zenoh::pubsub::Subscriber<()>) {
+    let inbox = Inbox::default();
+    let into = inbox.clone();
+    let subscriber = session
+        .declare_subscriber(key.to_owned())
+        .callback(move |s| {
+            let payload = s
+                .payload()
+                .try_to_string()
+                .map_or_else(|_| "?".into(), |p| p.into_owned());
+            into.push(s.key_expr().as_str(), payload);
+        })
+        .await
+        .unwrap();
+    (inbox, subscriber)
+}
+
+/// A queryable that answers every query with `who`.
+async fn answering(session: &zenoh::Session, key: &str, who: &str) -> zenoh::query::Queryable<()> {
+    let who = who.to_owned();
+    session
+        .declare_queryable(key.to_owned())
+        .callback(move |query| {
+            let who = who.clone();
+            tokio::spawn(async move {
+                let _ = query.reply(query.key_expr().clone(), who).await;
+            });
+        })
+        .await
+        .unwrap()
+}
+
+/// Who answered one get on `key` (payloads), within a short timeout.
+async fn answers(session: &zenoh::Session, key: &str) -> Vec<String> {
+    let replies = within!(T, session.get(key).timeout(Duration::from_secs(2))).unwrap();
+    let mut who = Vec::new();
+    while let Ok(reply) = within!(T, replies.recv_async()) {
+        if let Ok(sample) = reply.result() {
+            who.push(sample.payload().try_to_string().unwrap().into_owned());
+        }
+    }
+    who
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_identity_reaches_only_its_own_keys() {
+    let router = SecureRouter::start("acl").await;
+    let uav1 = id("uav-1");
+    // uav-1 twice: its sensors (the world) and its edge.
+    let world = router.session("uav-1").await;
+    let edge = router.session("uav-1").await;
+    let hostile = router.session("uav-2").await;
+    let operator = router.session("operator").await;
+    let replica = router.session("cloud-a").await;
+    let cloud_a = id("cloud-a");
+
+    // The edge's side: camera subscriber, mission queryable, replica watch.
+    let camera = keys::sensor(&uav1, Sensor::Camera);
+    let (edge_camera, _s1) = subscribe(&edge, &camera).await;
+    let missions = Inbox::default();
+    let seen = missions.clone();
+    let _mission = edge
+        .declare_queryable(keys::mission(&uav1))
+        .callback(move |query| {
+            seen.push(query.key_expr().as_str(), String::new());
+            tokio::spawn(async move {
+                let _ = query.reply(query.key_expr().clone(), "accepted").await;
+            });
+        })
+        .await
+        .unwrap();
+    let (live, _watch) = LiveReplicas::watch(&edge).unwrap();
+
+    // The replica's side: the two grounding queryables and its token.
+    let _plain = answering(&replica, keys::GROUNDING_ALL_UAVS, "cloud-a").await;
+    let _addressed = answering(
+        &replica,
+        &keys::grounding_at_replica_all_uavs(&cloud_a),
+        "cloud-a",
+    )
+    .await;
+    let _token = replica
+        .liveliness()
+        .declare_token(keys::cloud_replica(&cloud_a))
+        .await
+        .unwrap();
+
+    // The hostile drone and a rogue operator: every trick at once.
+    let (stolen_camera, _s2) = subscribe(&hostile, &camera).await;
+    let (stolen_all, _s3) = subscribe(&hostile, "fly0/**").await;
+    let _rogue_plain = answering(&hostile, keys::GROUNDING_ALL_UAVS, "uav-2").await;
+    let _rogue_addressed = answering(
+        &hostile,
+        &keys::grounding_at_replica_all_uavs(&cloud_a),
+        "uav-2",
+    )
+    .await;
+    let _rogue_operator = answering(&operator, keys::GROUNDING_ALL_UAVS, "operator").await;
+    let _rogue_token = hostile
+        .liveliness()
+        .declare_token(keys::cloud_replica(&id("rogue")))
+        .await
+        .unwrap();
+    let _rogue_token_2 = operator
+        .liveliness()
+        .declare_token(keys::cloud_replica(&id("rogue-operator")))
+        .await
+        .unwrap();
+
+    // The operator reads uav-1's status.
+    let (statuses, _s4) = subscribe(&operator, &keys::status(&uav1)).await;
+
+    // Positive controls, bounded: the replica is seen alive, its
+    // groundings answered, the camera delivered, the operator's mission
+    // answered, the status read.
+    let what = "the edge to see cloud-a alive";
+    wait_until_async(what, T, Duration::from_millis(20), || {
+        let ids = live.ids();
+        let up = ids.contains(&cloud_a);
+        async move { up.then_some(()).ok_or(format!("{ids:?}")) }
+    })
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
+    let addressed_key = keys::grounding_at_replica(&uav1, &cloud_a);
+    let what = "the replica to answer uav-1's grounding";
+    wait_until_async(what, T, Duration::from_millis(50), || async {
+        let who = answers(&edge, &addressed_key).await;
+        (!who.is_empty()).then_some(()).ok_or(format!("{who:?}"))
+    })
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
+    let camera_pub = world.declare_publisher(camera.clone()).await.unwrap();
+    let status_pub = edge.declare_publisher(keys::status(&uav1)).await.unwrap();
+    let what = "uav-1's camera to reach its edge and its status the operator";
+    wait_until_async(what, T, Duration::from_millis(50), || async {
+        camera_pub.put("frame").await.unwrap();
+        status_pub.put("status").await.unwrap();
+        let (got_camera, got_status) = (edge_camera.keys().len(), statuses.keys().len());
+        (got_camera >= 3 && got_status >= 3)
+            .then_some(())
+            .ok_or(format!("camera {got_camera}, status {got_status}"))
+    })
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
+    let answered = answers(&operator, &keys::mission(&uav1)).await;
+    assert_eq!(
+        answered,
+        ["accepted"],
+        "the operator's mission reaches uav-1"
+    );
+    assert_eq!(missions.keys().len(), 1);
+
+    // Now the hostile side, with every path shown to work.
+    for _ in 0..10 {
+        for key in [keys::grounding(&uav1), addressed_key.clone()] {
+            let who = answers(&edge, &key).await;
+            assert_eq!(who, ["cloud-a"], "only the replica answers {key}");
+        }
+    }
+    let mission_by_uav2 = answers(&hostile, &keys::mission(&uav1)).await;
+    assert!(mission_by_uav2.is_empty(), "{mission_by_uav2:?}");
+    assert_eq!(
+        missions.keys().len(),
+        1,
+        "uav-2's mission never reached uav-1"
+    );
+    // uav-2 fakes uav-1's status and puts under uav-1's keys.
+    for _ in 0..10 {
+        hostile.put(keys::status(&uav1), "fake").await.unwrap();
+        hostile.put(camera.clone(), "fake frame").await.unwrap();
+        camera_pub.put("frame").await.unwrap();
+        status_pub.put("status").await.unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let camera_count = edge_camera.keys().len();
+    let status_count = statuses.keys().len();
+    assert!(
+        edge_camera.payloads().iter().all(|p| p == "frame"),
+        "uav-2's fake frames reached uav-1's edge"
+    );
+    assert!(
+        statuses.payloads().iter().all(|p| p == "status"),
+        "uav-2's fake status reached the operator"
+    );
+    // uav-2's own subscribers see its own fakes (zenoh delivers a
+    // session's puts to its own subscribers without the router), never
+    // what uav-1 put.
+    for (what, inbox) in [("camera", &stolen_camera), ("fly0/**", &stolen_all)] {
+        let real: Vec<String> = inbox
+            .payloads()
+            .into_iter()
+            .filter(|p| p == "frame" || p == "status")
+            .collect();
+        assert!(real.is_empty(), "uav-2 read uav-1's {what}: {real:?}");
+        assert!(
+            !inbox.keys().is_empty(),
+            "uav-2's {what} subscriber saw not even its own puts"
+        );
+    }
+    // The real ones kept arriving beside the fakes.
+    assert!(camera_count >= 13, "camera {camera_count}");
+    assert!(status_count >= 13, "status {status_count}");
+    let ids = live.ids();
+    assert_eq!(ids, [cloud_a], "only the replica's token is seen");
+
+    // The router said so.
+    let log = router.log_text();
+    for refusal in ["Declare Queryable", "Liveliness Token", "Query", "Put"] {
+        assert!(
+            log.lines()
+                .any(|l| l.contains("is unauthorized to") && l.contains(refusal)),
+            "no refusal of {refusal:?} in the router's log"
+        );
+    }
+
+    for s in [world, edge, hostile, operator, replica] {
+        within!(T, s.close()).unwrap();
+    }
+}
