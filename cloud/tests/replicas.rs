@@ -72,7 +72,7 @@ async fn queries_spread_over_two_replicas_each_answered_once_and_survive_a_loss(
 
     // The edge's choice: once each, by the owner, both take a share.
     for id in 100..140 {
-        let key = live.key_for(&uav, id);
+        let key = live.key_for(&uav, id).unwrap();
         let replies = within!(T, replies_on(&edge, &key, id, GET)).ok;
         assert_eq!(replies.len(), 1, "answered exactly once: {replies:?}");
         let (reply_key, reply) = &replies[0];
@@ -90,7 +90,7 @@ async fn queries_spread_over_two_replicas_each_answered_once_and_survive_a_loss(
     within!(T, wait_for_replicas(&live, &["cloud-b"]));
     let before = served(&model_b);
     for id in 200..220 {
-        let key = live.key_for(&uav, id);
+        let key = live.key_for(&uav, id).unwrap();
         assert_eq!(key, keys::grounding_at_replica(&uav, b.replica()));
         let replies = within!(T, replies_on(&edge, &key, id, GET)).ok;
         assert_eq!(replies.len(), 1, "answered exactly once: {replies:?}");

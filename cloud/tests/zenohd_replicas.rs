@@ -103,7 +103,7 @@ async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
     let at_b = keys::grounding_at_replica(&uav, &cloud_b);
     let mut sent: Vec<Sent> = Vec::new();
     let ask = |id: u64| {
-        let key = live.key_for(&uav, id);
+        let key = live.key_for(&uav, id).unwrap();
         let edge = &edge;
         async move {
             let replies = within!(T, replies_on(edge, &key, id, Duration::from_secs(3))).ok;
@@ -135,7 +135,10 @@ async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
 
     // A query to cloud-a reaches its model, which hangs; cloud-a is killed.
     let in_flight = (1000..).find(|id| owned_by_a(*id)).unwrap();
-    assert_eq!(live.key_for(&uav, in_flight), at_a);
+    assert_eq!(
+        live.key_for(&uav, in_flight).as_deref(),
+        Some(at_a.as_str())
+    );
     let asked = {
         let (edge, key) = (edge.clone(), at_a.clone());
         tokio::spawn(

@@ -386,11 +386,27 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
         session.declare_queryable(keys::grounding_at_replica_all_uavs(&replica))
     )
     .unwrap();
+    // A replica the edge does not trust ([cloud] replicas): its token is
+    // ignored, and it is never asked.
+    let rogue = KeyId::new("rogue").unwrap();
+    let _rogue_token = within!(
+        T,
+        session
+            .liveliness()
+            .declare_token(keys::cloud_replica(&rogue))
+    )
+    .unwrap();
+    let rogue_cloud = within!(
+        T,
+        session.declare_queryable(keys::grounding_at_replica_all_uavs(&rogue))
+    )
+    .unwrap();
     // The scripted vehicle does not climb: a take-off of 0.1 ± 0.1 m is
     // complete at once, so the pilot goes straight to the clause.
     let config = config_file(
         &dir,
-        "on_exit = \"hover\"\n[core.mission]\ntakeoff_altitude_m = 0.1\ntakeoff_tolerance_m = 0.1\n",
+        "on_exit = \"hover\"\n[cloud]\nreplicas = [\"fake-cloud\"]\n\
+         [core.mission]\ntakeoff_altitude_m = 0.1\ntakeoff_tolerance_m = 0.1\n",
     );
     let mcap = dir.join("flight.mcap");
     let mut child = edge(
@@ -474,6 +490,10 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
             second: None,
         },
     };
+    // A reply on a wider key than the one asked first: discarded, counted;
+    // then the reply on the key asked.
+    let wider = format!("fly0/uav/{uav}/**");
+    within!(T, query.reply(wider.as_str(), reply.encode())).unwrap();
     within!(T, query.reply(query.key_expr().clone(), reply.encode())).unwrap();
     drop(query);
 
@@ -482,6 +502,15 @@ async fn a_grounding_query_reaches_the_cloud_and_its_reply_is_applied() {
     })
     .await;
     frames.abort();
+    assert_eq!(s["counters"]["replies_refused"], 1, "{s:#}");
+    assert!(
+        s["counters"]["replica_tokens_refused"].as_u64() >= Some(1),
+        "{s:#}"
+    );
+    assert!(
+        rogue_cloud.try_recv().unwrap().is_none(),
+        "the untrusted replica was asked"
+    );
     assert_eq!(s["pilot"]["counters"]["replies_discarded"], 0, "{s:#}");
     assert_eq!(s["reply_to_decision"]["count"], 1, "{s:#}");
     assert!(

@@ -107,6 +107,9 @@ pub enum ReplyFailure {
     Error(String),
     /// A reply whose payload is not a `GroundingReply`.
     Malformed(String),
+    /// A reply on another key than the one asked: not from the replica the
+    /// query was addressed to.
+    Refused(String),
     /// The query ended with no reply at all: the replica serving it went
     /// away, or none was reachable.
     Unanswered,
@@ -252,6 +255,8 @@ pub struct FlightLoop {
     session: OffboardSession,
     encoder: Encoder,
     counters: Arc<LoopCounters>,
+    /// The last refused mission request, for the status.
+    last_refusal: Option<status::RefusalStatus>,
     mission: Option<ActiveMission>,
     next_mission_id: u64,
     estimate: LatestEstimate,
@@ -281,6 +286,7 @@ impl FlightLoop {
             session,
             encoder,
             counters,
+            last_refusal: None,
             mission: None,
             next_mission_id: 1,
             estimate: LatestEstimate::default(),
@@ -352,16 +358,7 @@ impl FlightLoop {
         now: Nanos,
         instruction: &str,
     ) -> Result<MissionAccepted, MissionRefusal> {
-        let refused = |loop_: &mut Self, refusal: MissionRefusal| {
-            bump(&loop_.counters.missions_refused);
-            tracing::warn!(error = refusal.kind(), %refusal, "mission request refused");
-            loop_.log(
-                now,
-                LogLevel::Warning,
-                format!("mission refused: {refusal}"),
-            );
-            Err(refusal)
-        };
+        let refused = |loop_: &mut Self, refusal: MissionRefusal| loop_.refuse(now, refusal);
         if self.exit.is_some() {
             return refused(self, MissionRefusal::ShuttingDown);
         }
@@ -428,17 +425,29 @@ impl FlightLoop {
     ) -> Result<MissionAccepted, MissionRefusal> {
         match parse_request(payload) {
             Ok(instruction) => self.start_mission(now, &instruction),
-            Err(refusal) => {
-                bump(&self.counters.missions_refused);
-                tracing::warn!(error = refusal.kind(), %refusal, "mission request refused");
-                self.log(
-                    now,
-                    LogLevel::Warning,
-                    format!("mission refused: {refusal}"),
-                );
-                Err(refusal)
-            }
+            Err(refusal) => self.refuse(now, refusal),
         }
+    }
+
+    /// Counts, logs and keeps (for the status) a refused mission request.
+    fn refuse(
+        &mut self,
+        now: Nanos,
+        refusal: MissionRefusal,
+    ) -> Result<MissionAccepted, MissionRefusal> {
+        bump(&self.counters.missions_refused);
+        tracing::warn!(error = refusal.kind(), %refusal, "mission request refused");
+        self.log(
+            now,
+            LogLevel::Warning,
+            format!("mission refused: {refusal}"),
+        );
+        self.last_refusal = Some(status::RefusalStatus {
+            stamp_nanos: now,
+            error: refusal.kind().to_owned(),
+            detail: refusal.to_string(),
+        });
+        Err(refusal)
     }
 
     /// Handles one input received at `received` (edge clock).
@@ -515,6 +524,7 @@ impl FlightLoop {
             link: status::link_word(self.session.link_status()).to_owned(),
             counters: self.counters.snapshot(),
             reply_to_decision: None,
+            last_mission_refusal: self.last_refusal.clone(),
         }
     }
 
@@ -696,7 +706,13 @@ impl FlightLoop {
     }
 
     fn on_reply_failure(&mut self, now: Nanos, request_id: u64, failure: &ReplyFailure) {
-        if !matches!(failure, ReplyFailure::Malformed(_)) {
+        // Malformed and refused replies have counters of their own (the
+        // shell's), and the right reply may still come: only the deadline
+        // gives up on them.
+        if !matches!(
+            failure,
+            ReplyFailure::Malformed(_) | ReplyFailure::Refused(_)
+        ) {
             bump(&self.counters.reply_errors);
         }
         match failure {

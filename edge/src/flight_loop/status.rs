@@ -82,6 +82,11 @@ counters! {
     missions_started,
     /// Mission requests refused.
     missions_refused,
+    /// Liveliness tokens of replicas not in `[cloud] replicas`, ignored.
+    replica_tokens_refused,
+    /// Replies that came back on another key than the one asked (a
+    /// queryable answering for a wider key), discarded.
+    replies_refused,
     /// Status publications that failed.
     status_failed,
     /// MAVLink frames the transport had nobody to send to yet (`udpin`
@@ -207,6 +212,21 @@ pub struct ServiceStatus {
     /// on it (anchor updated, or the update rejected): the wait in the
     /// loop's inbox plus lifting, projection and anchor memory.
     pub reply_to_decision: Option<LatencySummary>,
+    /// The last mission request this edge refused, and why.
+    #[serde(default)]
+    pub last_mission_refusal: Option<RefusalStatus>,
+}
+
+/// A refused mission request, as the status reports it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RefusalStatus {
+    /// Edge clock (ns) of the refusal.
+    pub stamp_nanos: Nanos,
+    /// The stable token (`busy`, `too_long`, `instruction`, …), as in the
+    /// error reply.
+    pub error: String,
+    /// The sentence.
+    pub detail: String,
 }
 
 /// The wire word of a link status.
@@ -269,6 +289,7 @@ mod tests {
             link: link_word(LinkStatus::Waiting).into(),
             counters: CounterSnapshot::default(),
             reply_to_decision: None,
+            last_mission_refusal: None,
         };
         let v = serde_json::to_value(&status).unwrap();
         assert_eq!(v["pilot"], serde_json::Value::Null);

@@ -108,6 +108,22 @@ fn a_second_mission_is_refused_while_one_flies_and_counted() {
     );
     assert_eq!(l.counters().missions_refused.load(Ordering::Relaxed), 2);
     assert_eq!(l.mission_id(), Some(1));
+    // The status names the last refusal, with its stable token; a request
+    // over the length limit is refused before it is parsed.
+    let refusal = l.status(520 * MS).last_mission_refusal.unwrap();
+    assert_eq!(
+        (refusal.stamp_nanos, refusal.error.as_str()),
+        (510 * MS, "empty")
+    );
+    let long = vec![b'a'; super::mission::MAX_INSTRUCTION_BYTES + 1];
+    assert!(matches!(
+        l.mission_request(530 * MS, &long).unwrap_err(),
+        MissionRefusal::TooLong(_)
+    ));
+    let refusal = l.status(540 * MS).last_mission_refusal.unwrap();
+    assert_eq!(refusal.error, "too_long");
+    assert!(refusal.detail.contains("2048"), "{}", refusal.detail);
+    assert_eq!(l.mission_id(), Some(1));
 }
 
 #[test]

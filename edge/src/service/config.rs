@@ -353,6 +353,17 @@ impl Default for LoopSection {
     }
 }
 
+/// The cloud side of the link.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CloudSection {
+    /// The replicas whose groundings this edge accepts (replica ids, as in
+    /// their certificates). Empty: any replica that announces itself, and
+    /// the plain key while none does. Set it wherever the router enforces
+    /// access control, so that only these names are asked.
+    pub replicas: Vec<KeyId>,
+}
+
 /// The whole file.
 #[derive(Debug, Clone, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -363,6 +374,8 @@ pub struct ServiceConfig {
     pub on_exit: OnExit,
     /// The zenoh session.
     pub zenoh: ZenohSettings,
+    /// Which cloud replicas to trust.
+    pub cloud: CloudSection,
     /// The PX4 link.
     pub px4: Px4Config,
     /// Query timing, JPEG quality, sensor mounts.

@@ -158,7 +158,8 @@ pub fn open(settings: &Settings) -> Result<(Service, Inbox), StartError> {
         },
         None => SensorInputs::Fly0,
     };
-    let io = ZenohIo::declare(session, &settings.uav, inbox.clone(), sensors)?;
+    let trust = replicas::ReplicaTrust::from_list(&settings.config.cloud.replicas);
+    let io = ZenohIo::declare(session, &settings.uav, inbox.clone(), sensors, trust)?;
     let service = Service::new(
         settings,
         flight_loop,

@@ -24,7 +24,7 @@ use zenoh::Wait;
 use fly0_proto::ros2::keys::Convention;
 
 use super::config::Ros2Section;
-use super::replicas::LiveReplicas;
+use super::replicas::{LiveReplicas, ReplicaTrust};
 use super::ros2_io::{self, Ros2Publishers};
 use super::zenoh_error::{io_error, IoError};
 use crate::clock::monotonic_now;
@@ -183,13 +183,14 @@ impl ZenohIo {
 
     /// Declares everything for `uav` on `session`: the sensor subscribers
     /// of `sensors` (Fly0's own streams, or the ROS 2 topics with their
-    /// output publishers), the mission queryable, the replica watch and the
-    /// status publisher.
+    /// output publishers), the mission queryable, the watch of the replicas
+    /// `trust` names, and the status publisher.
     pub fn declare(
         session: zenoh::Session,
         uav: &KeyId,
         inbox: Inbox,
         sensors: SensorInputs<'_>,
+        trust: ReplicaTrust,
     ) -> Result<Self, IoError> {
         let counters = inbox.counters.clone();
         let (mut subscribers, ros2_outputs) = match sensors {
@@ -213,7 +214,8 @@ impl ZenohIo {
             .callback(move |query| mission_inbox.send(Input::Mission(query)))
             .wait()
             .map_err(io_error("declaring the mission queryable"))?;
-        let (replicas, replica_watch) = LiveReplicas::watch(&session)?;
+        let (replicas, replica_watch) =
+            LiveReplicas::new(trust, counters.clone()).watching(&session)?;
         subscribers.push(replica_watch);
         let status = session
             .declare_publisher(keys::status(uav))
@@ -252,7 +254,13 @@ impl ZenohIo {
     pub fn ask(&self, query: &GroundingQuery, timeout: Duration) -> Result<(), IoError> {
         let request_id = query.request_id();
         let (payload, attachment) = query.encode();
-        let key = self.replicas.key_for(&self.uav, request_id);
+        let key = self
+            .replicas
+            .key_for(&self.uav, request_id)
+            .ok_or_else(|| IoError {
+                what: "sending a grounding query",
+                detail: "none of the trusted replicas ([cloud] replicas) is alive".into(),
+            })?;
         tracing::debug!(request_id, %key, "grounding query");
         let end = Unanswered {
             inbox: self.inbox.clone(),
@@ -261,6 +269,7 @@ impl ZenohIo {
         };
         let inbox = self.inbox.clone();
         let counters = self.counters.clone();
+        let asked = key.clone();
         self.session
             .get(key.as_str())
             .payload(payload.to_vec())
@@ -268,6 +277,14 @@ impl ZenohIo {
             .timeout(timeout)
             .callback(move |reply| {
                 let result = match reply.result() {
+                    // zenoh passes a reply on any key that intersects the
+                    // query's; only the key asked names the replica asked.
+                    Ok(sample) if sample.key_expr().as_str() != asked => {
+                        Err(ReplyFailure::Refused(format!(
+                            "a reply on {} to a query on {asked}",
+                            sample.key_expr()
+                        )))
+                    }
                     Ok(sample) => GroundingReply::decode(&sample.payload().to_bytes())
                         .map_err(|e| ReplyFailure::Malformed(e.to_string())),
                     Err(error) => {
@@ -282,8 +299,14 @@ impl ZenohIo {
                         }
                     }
                 };
-                if let Err(ReplyFailure::Malformed(_)) = &result {
-                    bump(&counters.reply_malformed);
+                match &result {
+                    Err(ReplyFailure::Malformed(_)) => {
+                        bump(&counters.reply_malformed);
+                    }
+                    Err(ReplyFailure::Refused(_)) => {
+                        bump(&counters.replies_refused);
+                    }
+                    _ => {}
                 }
                 end.answered.store(true, Ordering::Relaxed);
                 let input = LoopInput::Reply { request_id, result };
