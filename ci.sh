@@ -29,6 +29,11 @@ cargo install zenohd --version "=$zenoh_version" --locked --quiet \
   --no-default-features --features zenoh/transport_tcp,zenoh/transport_tls --root "$FLY0_TOOLS"
 export FLY0_ZENOHD="$FLY0_TOOLS/bin/zenohd"
 
+# systemd-analyze, which checks deploy/fly0-edge.service (edge/tests/systemd_unit.rs).
+if ! command -v systemd-analyze >/dev/null 2>&1; then
+  apt-get update -qq && apt-get install -y -qq --no-install-recommends systemd
+fi
+
 # Python clients for the cross-language tests, in a venv outside the clone.
 export FLY0_VENV="${FLY0_VENV:-$HOME/.cache/fly0-venv}"
 if [[ ! -x "$FLY0_VENV/bin/python" ]]; then

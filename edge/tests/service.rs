@@ -56,7 +56,18 @@ async fn listener(port: u16) -> zenoh::Session {
 }
 
 fn edge(port: u16, uav: &str, config: &PathBuf, extra: &[&str]) -> ChildGuard {
+    edge_with_env(port, uav, config, extra, &[])
+}
+
+fn edge_with_env(
+    port: u16,
+    uav: &str,
+    config: &PathBuf,
+    extra: &[&str],
+    env: &[(&str, String)],
+) -> ChildGuard {
     let mut command = Command::new(env!("CARGO_BIN_EXE_fly0-edge"));
+    command.envs(env.iter().map(|(k, v)| (*k, v.as_str())));
     command
         .args(["run", "--config"])
         .arg(config)
@@ -197,8 +208,32 @@ async fn sensors_missions_status_and_sigterm() {
     let statuses = within!(T, session.declare_subscriber(keys::status(&uav))).unwrap();
     let mcap = dir.join("flight.mcap");
     let config = config_file(&dir, "on_exit = \"land\"\n[loop]\nstatus_rate_hz = 10.0\n");
+    // systemd's side of the notifications: a datagram socket, and a
+    // watchdog of 200 ms (a beat every 100 ms).
+    let notify_path = dir.join("notify");
+    std::fs::remove_file(&notify_path).ok();
+    let systemd = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
+    systemd
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let notified = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let into = notified.clone();
+    std::thread::spawn(move || {
+        let mut buffer = [0u8; 512];
+        let deadline = Instant::now() + 3 * T;
+        while Instant::now() < deadline {
+            if let Ok(len) = systemd.recv(&mut buffer) {
+                let text = String::from_utf8_lossy(&buffer[..len]).into_owned();
+                let stop = text.starts_with("STOPPING=1");
+                into.lock().unwrap().push(text);
+                if stop {
+                    break;
+                }
+            }
+        }
+    });
     // udpin on an ephemeral port: no vehicle will ever speak.
-    let mut child = edge(
+    let mut child = edge_with_env(
         port,
         uav.as_str(),
         &config,
@@ -207,6 +242,10 @@ async fn sensors_missions_status_and_sigterm() {
             "udpin:127.0.0.1:0",
             "--record",
             mcap.to_str().unwrap(),
+        ],
+        &[
+            ("NOTIFY_SOCKET", notify_path.display().to_string()),
+            ("WATCHDOG_USEC", "200000".into()),
         ],
     );
 
@@ -295,6 +334,14 @@ async fn sensors_missions_status_and_sigterm() {
         "no query without a vehicle"
     );
 
+    // The loop beats for systemd's watchdog while it runs.
+    fly0_tests::wait_until("three watchdog beats", T, Duration::from_millis(20), || {
+        let n = notified.lock().unwrap().clone();
+        let beats = n.iter().filter(|m| m.as_str() == "WATCHDOG=1").count();
+        (beats >= 3).then_some(()).ok_or(format!("{n:?}"))
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
+
     child.sigterm().unwrap();
     let status = child.wait_exit(T).unwrap();
     assert_eq!(
@@ -303,6 +350,15 @@ async fn sensors_missions_status_and_sigterm() {
         "SIGTERM with nothing flying exits 0; fly0-edge's stderr ended with:\n{}",
         child.stderr()
     );
+    let what = "STOPPING=1 after READY=1 and the beats";
+    fly0_tests::wait_until(what, T, Duration::from_millis(20), || {
+        let n = notified.lock().unwrap().clone();
+        let stopping = n.last().is_some_and(|m| m.starts_with("STOPPING=1"));
+        (stopping && n[0].starts_with("READY=1"))
+            .then_some(())
+            .ok_or(format!("{n:?}"))
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
     let bytes = std::fs::read(&mcap).unwrap();
     let magic = b"\x89MCAP0\r\n";
     assert!(bytes.starts_with(magic), "MCAP header");

@@ -82,6 +82,8 @@ counters! {
     missions_started,
     /// Mission requests refused.
     missions_refused,
+    /// systemd notifications (`READY=1`, `WATCHDOG=1`) that could not be sent.
+    systemd_notify_failed,
     /// Liveliness tokens of replicas not in `[cloud] replicas`, ignored.
     replica_tokens_refused,
     /// Replies that came back on another key than the one asked (a

@@ -22,12 +22,14 @@
 //! * [`replicas`]: the live cloud replicas and which one a query goes to;
 //! * [`ros2_io`]: the ROS 2 sensor topics, the `/tf_static` mounts and the
 //!   ROS 2 outputs (`sensors.source = "ros2-bridge" | "rmw-zenoh"`);
+//! * [`systemd`]: `READY=1`, the watchdog's beats and `STOPPING=1`;
 //! * [`zenoh_error`]: the zenoh errors, typed.
 
 pub mod config;
 pub mod replicas;
 pub mod ros2_io;
 pub mod shell;
+pub mod systemd;
 pub mod zenoh_error;
 pub mod zenoh_io;
 

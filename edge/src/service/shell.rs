@@ -25,11 +25,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use zenoh::Wait;
 
 use super::config::{OnExit, Settings};
+use super::systemd::{Notifier, NotifySettings};
 use super::zenoh_io::{Inbox, Input, ZenohIo};
 use crate::clock::monotonic_now;
 use crate::flight_loop::status::LatencyWindow;
@@ -62,6 +63,7 @@ pub struct Service {
     recorder: Option<Recorder<BufWriter<File>>>,
     ros2_outputs: Option<Ros2Outputs>,
     reply_to_decision: LatencyWindow,
+    systemd: Notifier,
 }
 
 impl std::fmt::Debug for Service {
@@ -85,6 +87,7 @@ impl Service {
         recorder: Option<Recorder<BufWriter<File>>>,
     ) -> std::io::Result<Self> {
         let counters = flight_loop.counters().clone();
+        let notify_counters = counters.clone();
         let reader_stop = Arc::new(AtomicBool::new(false));
         let stop = reader_stop.clone();
         let inbox = io.inbox().clone();
@@ -107,6 +110,7 @@ impl Service {
             recorder,
             ros2_outputs: super::ros2_outputs(settings),
             reply_to_decision: LatencyWindow::default(),
+            systemd: Notifier::new(notify_settings(), notify_counters),
         })
     }
 
@@ -120,6 +124,7 @@ impl Service {
 
     /// Runs until [`Input::Shutdown`], then performs the exit action.
     pub fn run(mut self) -> ExitAction {
+        self.systemd.ready(Instant::now());
         while self.turn() {}
         self.shutdown()
     }
@@ -132,6 +137,8 @@ impl Service {
             let out = self.flight_loop.take_output();
             self.carry_out(out);
         }
+        // From this thread only: a stalled loop stops the beats.
+        self.systemd.tick(Instant::now());
         let wait = wait_until(self.flight_loop.next_deadline(), monotonic_now());
         match self.rx.recv_timeout(wait) {
             Ok(Input::Shutdown) => false,
@@ -302,6 +309,7 @@ impl Service {
     /// The exit action, then everything closed.
     fn shutdown(mut self) -> ExitAction {
         tracing::info!(on_exit = ?self.on_exit, "shutting down");
+        self.systemd.stopping();
         self.flight_loop.begin_exit(monotonic_now(), self.on_exit);
         while self.flight_loop.exit_action().is_none() {
             // Inputs still flow (PX4's acknowledgement among them); a
@@ -336,6 +344,24 @@ impl Service {
         }
         self.io.close();
         action
+    }
+}
+
+/// systemd's notification settings from the environment; unusable ones
+/// are logged and turn the notifications off (the flight does not depend
+/// on them).
+fn notify_settings() -> Option<NotifySettings> {
+    match NotifySettings::from_env(|name| std::env::var(name).ok(), std::process::id()) {
+        Ok(settings) => {
+            if let Some(s) = &settings {
+                tracing::info!(watchdog = ?s.watchdog, "notifying systemd");
+            }
+            settings
+        }
+        Err(error) => {
+            tracing::warn!(%error, "systemd notifications off");
+            None
+        }
     }
 }
 
