@@ -22,7 +22,7 @@
 //! # lease_ms = 10000
 //! # keep_alive = 4
 //!
-//! # Mutual TLS (`connect` then takes `tls/` endpoints only); PEM files.
+//! # Mutual TLS (`connect` then takes tls/ endpoints, and tcp/ on loopback only).
 //! # [zenoh.tls]
 //! # ca = "/etc/fly0/pki/ca.pem"
 //! # certificate = "/etc/fly0/pki/uav-1.pem"
@@ -173,9 +173,9 @@ pub struct ZenohSettings {
     /// Unset: zenoh's 4.
     pub keep_alive: Option<u32>,
     /// Mutual TLS to the router: every `connect` endpoint must then be a
-    /// `tls/` one (a `tcp/` endpoint would carry the fleet's traffic in the
-    /// clear beside it). `listen` endpoints are not checked: a drone's own
-    /// sensors may reach its edge over loopback TCP.
+    /// `tls/` one or a loopback `tcp/` one (the drone's own sensors); a
+    /// `tcp/` endpoint off the host would carry the fleet's traffic in the
+    /// clear beside it. `listen` endpoints are not checked.
     pub tls: Option<TlsFiles>,
 }
 
@@ -372,12 +372,18 @@ impl ZenohSettings {
             ] {
                 non_empty(field, &path.display().to_string())?;
             }
-            if let Some(plain) = self.connect.iter().find(|e| !e.starts_with("tls/")) {
+            if let Some(plain) = self
+                .connect
+                .iter()
+                .find(|e| !(e.starts_with("tls/") || is_loopback_tcp(e)))
+            {
                 return Err(ConfigError::invalid(
                     "zenoh.connect",
                     format!("{plain:?}"),
                     Rule::Other(
-                        "with [zenoh.tls] every endpoint to connect to must be a tls/ one".into(),
+                        "with [zenoh.tls] an endpoint to connect to must be a tls/ one, \
+                         or tcp/ on loopback (the drone's own sensors)"
+                            .into(),
                     ),
                 ));
             }
@@ -560,6 +566,24 @@ impl ZenohSettings {
         }
         Ok(config)
     }
+}
+
+/// `tcp/127.x.x.x:port`, `tcp/[::1]:port` or `tcp/localhost:port`: a link
+/// that never leaves the host.
+fn is_loopback_tcp(endpoint: &str) -> bool {
+    let Some(address) = endpoint.strip_prefix("tcp/") else {
+        return false;
+    };
+    // zenoh endpoints may carry `?config` or `#metadata` after the address.
+    let address = address.split(['?', '#']).next().unwrap_or_default();
+    let Some((host, _port)) = address.rsplit_once(':') else {
+        return false;
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host == "localhost"
+        || host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
 }
 
 fn json_string(s: &str) -> String {
@@ -1003,12 +1027,22 @@ mod tests {
             assert_eq!(tls("enable_mtls"), "true");
             assert_eq!(tls("verify_name_on_connect"), "true");
             assert_eq!(tls("close_link_on_expiration"), "true");
-            // A plain TCP endpoint beside TLS is refused.
-            let mixed = ZenohSettings {
-                connect: vec!["tls/zenohd:7447".into(), "tcp/zenohd:7448".into()],
-                ..s.clone()
-            };
-            assert_eq!(mixed.validate().unwrap_err().field(), Some("zenoh.connect"));
+            // A plain TCP endpoint beside TLS is refused, but for loopback.
+            for plain in ["tcp/zenohd:7448", "tcp/10.0.0.2:7447", "udp/127.0.0.1:7447"] {
+                let mixed = ZenohSettings {
+                    connect: vec!["tls/zenohd:7447".into(), plain.into()],
+                    ..s.clone()
+                };
+                let err = mixed.validate().unwrap_err();
+                assert_eq!(err.field(), Some("zenoh.connect"), "{plain}");
+            }
+            for local in ["tcp/127.0.0.1:7448", "tcp/[::1]:7448", "tcp/localhost:7448"] {
+                let sensors = ZenohSettings {
+                    connect: vec!["tls/zenohd:7447".into(), local.into()],
+                    ..s.clone()
+                };
+                sensors.validate().unwrap();
+            }
             // A missing or non-PEM file is named before zenoh tries it.
             let missing = ZenohSettings {
                 tls: Some(TlsFiles {

@@ -163,6 +163,7 @@ pub fn run_episodes_live(
             bin_dir: bin_dir.clone(),
             base_port: None,
             ros2: false,
+            secure: None,
         };
         let result = run_live(&options, &stop, |_| {})
             .with_context(|| format!("episode {id} (logs in {})", options.out.display()))?;
@@ -259,13 +260,22 @@ fn print_progress(flight: &Flight, t: f64) {
 }
 
 /// `fly0-sim demo --live`.
+/// How the live demo's drone is wired: ROS 2 sensors, or the secure link.
+#[derive(Debug, Clone, Default)]
+pub struct LiveLink {
+    /// `--ros2`.
+    pub ros2: bool,
+    /// `--secure`.
+    pub secure: Option<fly0_sim::live::secure::SecureOptions>,
+}
+
 pub fn demo_live(
     instruction: Option<String>,
     profile: &str,
     out: &Path,
     timeout_s: f64,
     base_port: Option<u16>,
-    ros2: bool,
+    link: LiveLink,
 ) -> Result<()> {
     use fly0_sim::live::{run_live, LiveFlight, LiveOptions, Progress};
     let (sim_exe, bin_dir) = executables()?;
@@ -281,10 +291,19 @@ pub fn demo_live(
         sim_exe,
         bin_dir,
         base_port,
-        ros2,
+        ros2: link.ros2,
+        secure: link.secure,
     };
     println!("Fly0 demo — live: fly0-sim world, fly0-sim mllm ({profile}), fly0-cloud, fly0-edge");
-    println!("as separate processes, zenoh on loopback, MAVLink over UDP, wall clock");
+    if options.secure.is_some() {
+        println!("as separate processes; zenoh through zenohd over mutual TLS with access control");
+        println!(
+            "(certificates and router file in {}/pki), MAVLink over UDP, wall clock",
+            out.display()
+        );
+    } else {
+        println!("as separate processes, zenoh on loopback, MAVLink over UDP, wall clock");
+    }
     println!("instruction: \"{}\"", options.flight.episode.instruction);
     // Ctrl-C sets the flag; the demo then stops its children before exiting.
     let stop = fly0_sim::live::procs::stop_on_signal().context("installing the Ctrl-C handler")?;

@@ -319,7 +319,7 @@ enum Cmd {
         /// With --live: give up after this many wall-clock seconds.
         #[arg(long, default_value_t = 150.0, requires = "live")]
         timeout_s: f64,
-        /// With --live: use the six ports from this one on (default: free ones).
+        /// With --live: use the seven ports from this one on (default: free ones).
         #[arg(long, requires = "live")]
         base_port: Option<u16>,
         /// With --live: fly a ROS 2 drone — the world publishes ROS 2
@@ -327,6 +327,15 @@ enum Cmd {
         /// outputs (captured under OUT/ros2/).
         #[arg(long, requires = "live")]
         ros2: bool,
+        /// With --live: fly over the fleet's secure link — a zenohd with a
+        /// TLS listener only, mutual TLS and access control (certificates
+        /// and router file under OUT/pki/).
+        #[arg(long, requires = "live", conflicts_with = "ros2")]
+        secure: bool,
+        /// With --secure: the zenohd executable (default: FLY0_ZENOHD, then
+        /// ~/.cache/fly0-tools/bin/zenohd, then zenohd on the PATH).
+        #[arg(long, requires = "secure")]
+        zenohd: Option<PathBuf>,
     },
 }
 
@@ -695,9 +704,16 @@ fn main() -> Result<()> {
             timeout_s,
             base_port,
             ros2,
+            secure,
+            zenohd,
         } => {
             if live {
-                commands::demo_live(instruction, &profile, &out, timeout_s, base_port, ros2)?;
+                let secure = secure.then(|| fly0_sim::live::secure::SecureOptions {
+                    zenohd: zenohd
+                        .unwrap_or_else(fly0_sim::live::secure::SecureOptions::find_zenohd),
+                });
+                let link = commands::LiveLink { ros2, secure };
+                commands::demo_live(instruction, &profile, &out, timeout_s, base_port, link)?;
             } else {
                 commands::demo(instruction, profile_named(&profile)?, seed, &out)?;
             }

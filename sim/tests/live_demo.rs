@@ -120,6 +120,51 @@ fn live_demo_flies_a_ros2_drone_and_its_ros2_outputs_decode_with_rosbags() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// The same flight over the fleet's secure link: the edge (as uav-1), the
+/// cloud (as cloud-1) and this process (as the operator, following the
+/// status) all go through a real `zenohd` with a TLS listener only, mutual
+/// TLS and access control by common name, default deny — the router file
+/// `fly0-cloud router-config` writes. The flight succeeds only if the
+/// rules let exactly the fleet's traffic through.
+#[test]
+fn live_demo_flies_over_mutual_tls_with_access_control() {
+    let zenohd = fly0_sim::live::secure::SecureOptions::find_zenohd();
+    assert!(
+        zenohd.is_file(),
+        "no zenohd at {}: ./ci.sh installs it (FLY0_ZENOHD)",
+        zenohd.display()
+    );
+    let out = std::env::temp_dir().join(format!("fly0-live-secure-{}", std::process::id()));
+    let mut options = demo_options(&out, false);
+    options.secure = Some(fly0_sim::live::secure::SecureOptions { zenohd });
+    let never = AtomicBool::new(false);
+    let mut last = None;
+    let result = run_live(&options, &never, |p| last = p.status.clone())
+        .unwrap_or_else(|e| panic!("secure live demo failed: {e}\nlogs in {}", out.display()));
+    let m = &result.metrics;
+    assert_eq!(
+        result.final_mode,
+        Some(Mode::MissionComplete),
+        "{m:?}\nlogs in {}",
+        out.display()
+    );
+    assert!(!m.collision && m.success, "{m:?}");
+    assert!(
+        result.statuses > 0,
+        "the operator read the status through the router"
+    );
+    let counters = last.expect("a status arrived").counters;
+    assert_eq!(counters.replica_tokens_refused, 0, "{counters:?}");
+    assert_eq!(counters.replies_refused, 0, "{counters:?}");
+    assert!(counters.queries_sent > 0, "{counters:?}");
+    let router = std::fs::read_to_string(out.join("pki/zenohd.json5")).unwrap();
+    assert!(
+        router.contains("\"default_permission\": \"deny\""),
+        "{router}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 /// The demo's first clause with real processes, written under `out`.
 fn demo_options(out: &Path, ros2: bool) -> LiveOptions {
     let sim_exe = PathBuf::from(env!("CARGO_BIN_EXE_fly0-sim"));
@@ -141,6 +186,7 @@ fn demo_options(out: &Path, ros2: bool) -> LiveOptions {
         bin_dir,
         base_port: None,
         ros2,
+        secure: None,
     }
 }
 
