@@ -1,11 +1,27 @@
-# Fly0's server side: one zenoh router, two grounding replicas and a model.
+# Fly0's server side: one zenoh router, two grounding replicas and a model,
+# on the fleet's secure link (deploy/SECURITY.md): the router takes mutual TLS
+# only, and its access control (deploy/zenohd.json5) lets each drone, replica
+# and operator use only its own keys.
 #
+#   # once: the deployment's certificates (ca.key then goes offline)
+#   fly0-cloud certs init --dir deploy/pki
+#   fly0-cloud certs issue --dir deploy/pki --role router --name zenohd --san zenohd --san <server name or IP>
+#   for r in cloud-a cloud-b; do fly0-cloud certs issue --dir deploy/pki --role replica --name $r; done
+#   for u in uav-1 uav-2 uav-3; do fly0-cloud certs issue --dir deploy/pki --role uav --name $u; done
+#   fly0-cloud certs issue --dir deploy/pki --role operator --name operator
+#   chown 65534:65534 deploy/pki/cloud-*.key    # the replicas run as nobody
 #   docker compose -f deploy/docker-compose.yml up --build
 #
-# Drones connect their fly0-edge to tcp/<server>:7447 (zenoh.mode = "client",
-# zenoh.connect = ["tcp/<server>:7447"] in edge.toml) and spread their
-# queries over the replicas they see alive. Health and Prometheus metrics:
-# http://<server>:9464/healthz and /metrics (cloud-a), :9465 (cloud-b).
+# Drones connect fly0-edge to tls/<server>:7447 with their own certificate
+# ([zenoh.tls] in edge.toml, [cloud] replicas = ["cloud-a", "cloud-b"]) and
+# spread their queries over the replicas they see alive. Health and
+# Prometheus metrics: http://<server>:9464/healthz and /metrics (cloud-a),
+# :9465 (cloud-b). Another fleet: regenerate deploy/zenohd.json5 with the
+# command in its header.
+#
+# A laptop demo without certificates, plain TCP on 7447 (never on a network
+# a drone flies over):
+#   docker compose -f deploy/docker-compose.yml -f deploy/docker-compose.laptop-plain-tcp.yml up --build
 #
 # The model, by FLY0_MLLM_URL / FLY0_MLLM_MODEL (and FLY0_MLLM_API_KEY):
 # * default: the simulated MLLM (no GPU), to try the stack end to end;
@@ -29,15 +45,21 @@ x-cloud: &cloud
     FLY0_MLLM_MODEL: ${FLY0_MLLM_MODEL:-Qwen/Qwen2.5-VL-32B-Instruct}
     FLY0_MLLM_API_KEY: ${FLY0_MLLM_API_KEY:-}
     FLY0_ZENOH_MODE: client
-    FLY0_ZENOH_CONNECT: tcp/zenohd:7447
+    FLY0_ZENOH_CONNECT: tls/zenohd:7447
+    FLY0_ZENOH_TLS_CA: /etc/fly0/pki/ca.pem
     FLY0_OPS_LISTEN: 0.0.0.0:9464
     RUST_LOG: ${RUST_LOG:-info}
+  volumes:
+    - ${FLY0_PKI:-./pki}:/etc/fly0/pki:ro
 
 services:
   zenohd:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    command: ["-c", "/etc/zenoh/zenohd.json5"]
+    volumes:
+      - ./zenohd.json5:/etc/zenoh/zenohd.json5:ro
+      - ${FLY0_PKI:-./pki}:/etc/zenoh/pki:ro
     ports: ["7447:7447/tcp"]
 
   cloud-a:
@@ -45,6 +67,8 @@ services:
     environment:
       <<: *cloud-env
       FLY0_REPLICA: cloud-a
+      FLY0_ZENOH_TLS_CERTIFICATE: /etc/fly0/pki/cloud-a.pem
+      FLY0_ZENOH_TLS_PRIVATE_KEY: /etc/fly0/pki/cloud-a.key
     ports: ["9464:9464/tcp"]
 
   cloud-b:
@@ -52,6 +76,8 @@ services:
     environment:
       <<: *cloud-env
       FLY0_REPLICA: cloud-b
+      FLY0_ZENOH_TLS_CERTIFICATE: /etc/fly0/pki/cloud-b.pem
+      FLY0_ZENOH_TLS_PRIVATE_KEY: /etc/fly0/pki/cloud-b.key
     ports: ["9465:9464/tcp"]
 
   # The simulated model (default). Its profile answers as Qwen2.5-VL-32B.

@@ -300,7 +300,7 @@ fn certs(command: CertsCommand) -> Result<()> {
 }
 
 fn router_config(args: RouterConfigArgs) -> Result<()> {
-    use fly0_cloud::router_config::{render, router_config, Fleet, RouterSetup};
+    use fly0_cloud::router_config::{generate, Fleet, RouterSetup};
     let ids = |names: &[String]| -> Result<Vec<KeyId>> {
         names
             .iter()
@@ -313,30 +313,11 @@ fn router_config(args: RouterConfigArgs) -> Result<()> {
         operators: ids(&args.operators)?,
     };
     let setup = RouterSetup {
-        listen: args.listen.clone(),
-        pki_dir: args.pki_dir.clone(),
-        router_name: args.router_name.clone(),
+        listen: args.listen,
+        pki_dir: args.pki_dir,
+        router_name: args.router_name,
     };
-    let config = router_config(&fleet, &setup)?;
-    let mut command = String::from("fly0-cloud router-config");
-    for (flag, values) in [
-        ("--uav", &args.uavs),
-        ("--replica", &args.replicas),
-        ("--operator", &args.operators),
-        ("--listen", &args.listen),
-    ] {
-        for v in values {
-            command.push_str(&format!(" {flag} {v}"));
-        }
-    }
-    command.push_str(&format!(
-        " --pki-dir {} --router-name {}",
-        args.pki_dir, args.router_name
-    ));
-    if let Some(out) = &args.out {
-        command.push_str(&format!(" --out {}", out.display()));
-    }
-    let text = render(&config, &command);
+    let text = generate(&fleet, &setup)?;
     match &args.out {
         Some(path) => {
             std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?

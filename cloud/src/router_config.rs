@@ -286,6 +286,44 @@ pub fn render(config: &Value, command: &str) -> String {
     )
 }
 
+/// The `fly0-cloud router-config` command line that writes this file.
+pub fn command_line(fleet: &Fleet, setup: &RouterSetup) -> String {
+    let mut command = String::from("fly0-cloud router-config");
+    let groups: [(&str, Vec<&str>); 4] = [
+        ("--uav", fleet.uavs.iter().map(KeyId::as_str).collect()),
+        (
+            "--replica",
+            fleet.replicas.iter().map(KeyId::as_str).collect(),
+        ),
+        (
+            "--operator",
+            fleet.operators.iter().map(KeyId::as_str).collect(),
+        ),
+        (
+            "--listen",
+            setup.listen.iter().map(String::as_str).collect(),
+        ),
+    ];
+    for (flag, values) in groups {
+        for v in values {
+            command.push_str(&format!(" {flag} {v}"));
+        }
+    }
+    command.push_str(&format!(
+        " --pki-dir {} --router-name {}",
+        setup.pki_dir, setup.router_name
+    ));
+    command
+}
+
+/// The whole file for `fleet` and `setup`, headed by its command line.
+pub fn generate(fleet: &Fleet, setup: &RouterSetup) -> Result<String, RouterConfigError> {
+    Ok(render(
+        &router_config(fleet, setup)?,
+        &command_line(fleet, setup),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -360,6 +398,25 @@ mod tests {
         let tls = &config["transport"]["link"]["tls"];
         assert_eq!(tls["listen_certificate"], "/etc/zenoh/pki/zenohd.pem");
         assert_eq!(tls["enable_mtls"], true);
+    }
+
+    #[test]
+    fn the_deployed_router_file_is_what_the_generator_writes() {
+        let fleet = Fleet {
+            uavs: vec![id("uav-1"), id("uav-2"), id("uav-3")],
+            replicas: vec![id("cloud-a"), id("cloud-b")],
+            operators: vec![id("operator")],
+        };
+        let setup = RouterSetup {
+            listen: vec!["tls/0.0.0.0:7447".into()],
+            pki_dir: "/etc/zenoh/pki".into(),
+            router_name: "zenohd".into(),
+        };
+        let deployed = include_str!("../../deploy/zenohd.json5");
+        assert!(
+            deployed == generate(&fleet, &setup).unwrap(),
+            "deploy/zenohd.json5 is stale; regenerate it with the command in its header"
+        );
     }
 
     #[test]

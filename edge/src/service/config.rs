@@ -729,6 +729,41 @@ mod tests {
         assert_eq!(s.config.timing, defaults.timing);
         assert_eq!(s.config.recorder, defaults.recorder);
         assert_eq!(s.config.ros2, defaults.ros2);
+        assert_eq!(s.config.cloud, defaults.cloud);
+    }
+
+    /// The example's commented secure tables, uncommented, make a valid
+    /// drone on the fleet's secure link.
+    #[test]
+    fn the_examples_secure_tables_parse_when_uncommented() {
+        let text = include_str!("../../../deploy/edge.example.toml");
+        let mut secure = String::from(
+            "[zenoh]\nmode = \"client\"\n\
+            connect = [\"tls/fly0.example.org:7447\", \"tcp/127.0.0.1:7448\"]\n",
+        );
+        let mut on = false;
+        for line in text.lines() {
+            if line == "# [zenoh.tls]" || line == "# [cloud]" {
+                on = true;
+            }
+            if on {
+                match line.strip_prefix("# ") {
+                    Some(l) if l.starts_with('[') || l.contains(" = ") => {
+                        secure.push_str(l);
+                        secure.push('\n');
+                    }
+                    _ => on = false,
+                }
+            }
+        }
+        let s = ServiceConfig::from_toml(&secure)
+            .unwrap()
+            .into_settings()
+            .unwrap();
+        let tls = s.config.zenoh.tls.as_ref().expect("the tls table");
+        assert_eq!(tls.certificate, PathBuf::from("/etc/fly0/pki/uav-1.pem"));
+        let replicas: Vec<&str> = s.config.cloud.replicas.iter().map(KeyId::as_str).collect();
+        assert_eq!(replicas, ["cloud-a", "cloud-b"]);
     }
 
     #[test]
