@@ -15,25 +15,6 @@ use fly0_cloud::{Grounder, Metrics, Service};
 use fly0_proto::cloud_to_edge::{GroundingReply, Outcome, RejectionReason};
 use fly0_proto::jpeg::header_only_jpeg_for_tests;
 
-fn python() -> String {
-    let python = match std::env::var("FLY0_PYTHON") {
-        Ok(python) if !python.is_empty() => python,
-        _ => panic!(
-            "FLY0_PYTHON is not set: run ./ci.sh or set FLY0_PYTHON to a python with \
-             eclipse-zenoh (pip install -r tools/python-requirements.txt)"
-        ),
-    };
-    let imports = std::process::Command::new(&python)
-        .args(["-c", "import zenoh"])
-        .output()
-        .is_ok_and(|out| out.status.success());
-    assert!(
-        imports,
-        "{python} cannot import zenoh: pip install -r tools/python-requirements.txt"
-    );
-    python
-}
-
 async fn run_client(
     python: &str,
     port: u16,

@@ -468,3 +468,92 @@ async fn each_identity_reaches_only_its_own_keys() {
         within!(T, s.close()).unwrap();
     }
 }
+
+/// The PyPI client as a hostile drone: `python/hostile_client.py` with
+/// uav-2's certificate, then with none, while the fleet works beside it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_hostile_python_client_gets_nothing_of_another_drone() {
+    use tokio::io::{AsyncBufReadExt, BufReader};
+    let python = python();
+    let router = SecureRouter::start("python").await;
+    let uav1 = id("uav-1");
+    let cloud_a = id("cloud-a");
+    let world1 = router.session("uav-1").await;
+    let world2 = router.session("uav-2").await;
+    let edge = router.session("uav-1").await;
+    let replica = router.session("cloud-a").await;
+    let _plain = answering(&replica, keys::GROUNDING_ALL_UAVS, "cloud-a").await;
+    let _token = replica
+        .liveliness()
+        .declare_token(keys::cloud_replica(&cloud_a))
+        .await
+        .unwrap();
+    let missions = Inbox::default();
+    let seen = missions.clone();
+    let _mission = edge
+        .declare_queryable(keys::mission(&uav1))
+        .callback(move |query| seen.push(query.key_expr().as_str(), String::new()))
+        .await
+        .unwrap();
+    let (live, _watch) = LiveReplicas::watch(&edge).unwrap();
+
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/hostile_client.py"
+    );
+    let run = |files: Option<TlsFiles>| {
+        let mut command = Command::new(&python);
+        command.arg(script).arg(router.endpoint());
+        command.arg(router.dir.join("ca.pem"));
+        match &files {
+            Some(f) => command.arg(&f.certificate).arg(&f.private_key),
+            None => command.args(["-", "-"]),
+        };
+        command
+            .arg("4")
+            .stdout(std::process::Stdio::piped())
+            .kill_on_drop(true)
+            .spawn()
+            .unwrap()
+    };
+
+    // Without a certificate: no session.
+    let bare = within!(T, run(None).wait_with_output()).unwrap();
+    let said: serde_json::Value =
+        serde_json::from_slice(&bare.stdout).unwrap_or_else(|e| panic!("{e}: {bare:?}"));
+    assert_eq!(said["opened"], false, "{said}");
+
+    // With uav-2's: it runs its tricks while the fleet works.
+    let mut hostile = run(Some(router.files("uav-2")));
+    let mut lines = BufReader::new(hostile.stdout.take().unwrap()).lines();
+    let ready = within!(T, lines.next_line()).unwrap();
+    assert_eq!(ready.as_deref(), Some("READY"), "{ready:?}");
+    let camera1 = keys::sensor(&uav1, Sensor::Camera);
+    let camera2 = keys::sensor(&id("uav-2"), Sensor::Camera);
+    let last = loop {
+        world1.put(camera1.clone(), "frame").await.unwrap();
+        world2.put(camera2.clone(), "frame").await.unwrap();
+        let who = answers(&edge, &keys::grounding(&uav1)).await;
+        assert!(who.iter().all(|w| w == "cloud-a"), "{who:?}");
+        if let Ok(Ok(Some(line))) =
+            tokio::time::timeout(Duration::from_millis(50), lines.next_line()).await
+        {
+            break line;
+        }
+    };
+    let said: serde_json::Value = serde_json::from_str(&last).unwrap();
+    assert_eq!(said["opened"], true, "{said}");
+    assert!(said["own_camera"].as_u64() > Some(0), "the control: {said}");
+    assert_eq!(said["uav1_camera"], 0, "{said}");
+    assert_eq!(said["mission_replies"], 0, "{said}");
+    assert_eq!(said["queries_reached_rogue"], 0, "{said}");
+    assert!(missions.keys().is_empty(), "uav-2's mission reached uav-1");
+    assert!(
+        !live.ids().contains(&id("python-rogue")),
+        "the rogue token was seen: {:?}",
+        live.ids()
+    );
+    for s in [world1, world2, edge, replica] {
+        within!(T, s.close()).unwrap();
+    }
+}

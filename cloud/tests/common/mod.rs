@@ -43,6 +43,26 @@ pub fn zenohd() -> PathBuf {
     path
 }
 
+/// `FLY0_PYTHON`, checked to import the PyPI `eclipse-zenoh` client.
+pub fn python() -> String {
+    let python = match std::env::var("FLY0_PYTHON") {
+        Ok(python) if !python.is_empty() => python,
+        _ => panic!(
+            "FLY0_PYTHON is not set: run ./ci.sh or set FLY0_PYTHON to a python with \
+             eclipse-zenoh (pip install -r tools/python-requirements.txt)"
+        ),
+    };
+    let imports = std::process::Command::new(&python)
+        .args(["-c", "import zenoh"])
+        .output()
+        .is_ok_and(|out| out.status.success());
+    assert!(
+        imports,
+        "{python} cannot import zenoh: pip install -r tools/python-requirements.txt"
+    );
+    python
+}
+
 /// What the fixture does with one request.
 #[derive(Clone, Debug)]
 pub enum Script {
