@@ -16,6 +16,12 @@
 //!
 //! Not allowed to anyone: another drone's keys, a grounding queryable or a
 //! replica token except by a replica of that name, the admin space `@/**`.
+//! Nothing more is allowed than the fleet uses: each allowed message of each
+//! rule, removed in turn, breaks one of the fleet's paths
+//! (`cloud/tests/secure_router.rs`, `every_allowed_message_is_used`); the
+//! router's declarations of queryables to clients and liveliness queries
+//! are not needed and stay denied (a drone does need its subscribers' declarations: a
+//! declared publisher sends only while it knows of one).
 //! zenoh 1.10 has no per-identity substitution in key expressions, so the
 //! rules name every drone and replica: adding one is a new certificate, a
 //! regenerated file and a router restart.
@@ -100,21 +106,18 @@ fn uav_rules(uav: &KeyId) -> Vec<Value> {
         rule(
             id("in-watch"),
             "ingress",
-            &["declare_liveliness_subscriber", "liveliness_query"],
+            &["declare_liveliness_subscriber"],
             vec![ALL_REPLICAS.into()],
         ),
+        // The subscriptions too: a declared publisher (the edge's status,
+        // a driver's sensor stream) sends only while it knows a subscriber.
         rule(
             id("out-own"),
             "egress",
             &["put", "declare_subscriber"],
             vec![own],
         ),
-        rule(
-            id("out-ground"),
-            "egress",
-            &["reply", "declare_queryable"],
-            vec![grounding],
-        ),
+        rule(id("out-ground"), "egress", &["reply"], vec![grounding]),
         rule(id("out-mission"), "egress", &["query"], vec![mission]),
         rule(
             id("out-watch"),
@@ -167,13 +170,13 @@ fn operator_rules() -> Vec<Value> {
         rule(
             "operator-in-watch".into(),
             "ingress",
-            &["declare_liveliness_subscriber", "liveliness_query"],
+            &["declare_liveliness_subscriber"],
             vec![ALL_REPLICAS.into()],
         ),
         rule(
             "operator-out-mission".into(),
             "egress",
-            &["reply", "declare_queryable"],
+            &["reply"],
             vec![missions],
         ),
         rule(

@@ -43,24 +43,39 @@ fn id(s: &str) -> KeyId {
 /// A PKI, a router file and a running router on a free loopback port.
 struct SecureRouter {
     dir: PathBuf,
+    /// Whether the folder is this router's to remove.
+    owns_dir: bool,
     port: u16,
     log: PathBuf,
     _router: Child,
 }
 
+/// The test deployment's authority and identities in `dir` (made anew).
+fn make_pki(dir: &Path) {
+    std::fs::remove_dir_all(dir).ok();
+    let ca = Authority::create(dir, "fly0 test CA", Validity::days_from_now(2)).unwrap();
+    let day = Validity::days_from_now(1);
+    ca.issue(Role::Router, "zenohd", &["127.0.0.1".into()], day)
+        .unwrap();
+    for uav in ["uav-1", "uav-2"] {
+        ca.issue(Role::Uav, uav, &[], day).unwrap();
+    }
+    ca.issue(Role::Replica, "cloud-a", &[], day).unwrap();
+    ca.issue(Role::Operator, "operator", &[], day).unwrap();
+}
+
 impl SecureRouter {
     async fn start(name: &str) -> SecureRouter {
         let dir = std::env::temp_dir().join(format!("fly0-secure-{name}-{}", std::process::id()));
-        std::fs::remove_dir_all(&dir).ok();
-        let ca = Authority::create(&dir, "fly0 test CA", Validity::days_from_now(2)).unwrap();
-        let day = Validity::days_from_now(1);
-        ca.issue(Role::Router, "zenohd", &["127.0.0.1".into()], day)
-            .unwrap();
-        for uav in ["uav-1", "uav-2"] {
-            ca.issue(Role::Uav, uav, &[], day).unwrap();
-        }
-        ca.issue(Role::Replica, "cloud-a", &[], day).unwrap();
-        ca.issue(Role::Operator, "operator", &[], day).unwrap();
+        make_pki(&dir);
+        let mut router = SecureRouter::start_on(&dir, |_| {}).await;
+        router.owns_dir = true;
+        router
+    }
+
+    /// A router on the PKI of `dir`, its generated configuration changed by
+    /// `edit` first.
+    async fn start_on(dir: &Path, edit: impl FnOnce(&mut serde_json::Value)) -> SecureRouter {
         let port = free_tcp_port().unwrap();
         let fleet = Fleet {
             uavs: vec![id("uav-1"), id("uav-2")],
@@ -72,10 +87,11 @@ impl SecureRouter {
             pki_dir: dir.display().to_string(),
             router_name: "zenohd".into(),
         };
-        let file = dir.join("zenohd.json5");
-        let text = render(&router_config(&fleet, &setup).unwrap(), "test");
-        std::fs::write(&file, text).unwrap();
-        let log = dir.join("zenohd.log");
+        let mut config = router_config(&fleet, &setup).unwrap();
+        edit(&mut config);
+        let file = dir.join(format!("zenohd-{port}.json5"));
+        std::fs::write(&file, render(&config, "test")).unwrap();
+        let log = dir.join(format!("zenohd-{port}.log"));
         let out = std::fs::File::create(&log).unwrap();
         let router = Command::new(zenohd())
             .arg("-c")
@@ -97,7 +113,8 @@ impl SecureRouter {
         .await
         .unwrap_or_else(|e| panic!("{e}"));
         SecureRouter {
-            dir,
+            dir: dir.to_owned(),
+            owns_dir: false,
             port,
             log,
             _router: router,
@@ -143,7 +160,9 @@ fn files_in(dir: &Path, name: &str) -> TlsFiles {
 
 impl Drop for SecureRouter {
     fn drop(&mut self) {
-        std::fs::remove_dir_all(&self.dir).ok();
+        if self.owns_dir {
+            std::fs::remove_dir_all(&self.dir).ok();
+        }
     }
 }
 
@@ -555,5 +574,151 @@ async fn a_hostile_python_client_gets_nothing_of_another_drone() {
     );
     for s in [world1, world2, edge, replica] {
         within!(T, s.close()).unwrap();
+    }
+}
+
+/// Which of the fleet's paths fail on `router` within `patience`: each
+/// one retried until it works or the time is up.
+async fn broken_paths(router: &SecureRouter, patience: Duration) -> Vec<&'static str> {
+    let uav1 = id("uav-1");
+    let cloud_a = id("cloud-a");
+    let world = router.session("uav-1").await;
+    let edge = router.session("uav-1").await;
+    let operator = router.session("operator").await;
+    let replica = router.session("cloud-a").await;
+    let (camera, _s1) = subscribe(&edge, &keys::sensor(&uav1, Sensor::Camera)).await;
+    let (status, _s2) = subscribe(&operator, &keys::status(&uav1)).await;
+    let _mission = answering(&edge, &keys::mission(&uav1), "accepted").await;
+    let _plain = answering(&replica, keys::GROUNDING_ALL_UAVS, "cloud-a").await;
+    let addressed = keys::grounding_at_replica_all_uavs(&cloud_a);
+    let _addressed = answering(&replica, &addressed, "cloud-a").await;
+    let _token = replica
+        .liveliness()
+        .declare_token(keys::cloud_replica(&cloud_a))
+        .await
+        .unwrap();
+    let (edge_live, _w1) = LiveReplicas::watch(&edge).unwrap();
+    let (operator_live, _w2) = LiveReplicas::watch(&operator).unwrap();
+    let mut open: Vec<&'static str> = vec![
+        "plain grounding",
+        "addressed grounding",
+        "mission",
+        "camera",
+        "status",
+        "edge sees the replica",
+        "operator sees the replica",
+    ];
+    // Declared publishers, as the world and the edge use: they send only
+    // while they know of a subscriber.
+    let camera_pub = world
+        .declare_publisher(keys::sensor(&uav1, Sensor::Camera))
+        .await
+        .unwrap();
+    let status_pub = edge.declare_publisher(keys::status(&uav1)).await.unwrap();
+    let deadline = tokio::time::Instant::now() + patience;
+    while !open.is_empty() && tokio::time::Instant::now() < deadline {
+        camera_pub.put("frame").await.unwrap();
+        status_pub.put("status").await.unwrap();
+        let mut works = Vec::new();
+        for path in open.iter().copied() {
+            let ok = match path {
+                "plain grounding" => !answers(&edge, &keys::grounding(&uav1)).await.is_empty(),
+                "addressed grounding" => {
+                    let key = keys::grounding_at_replica(&uav1, &cloud_a);
+                    !answers(&edge, &key).await.is_empty()
+                }
+                "mission" => !answers(&operator, &keys::mission(&uav1)).await.is_empty(),
+                "camera" => !camera.keys().is_empty(),
+                "status" => !status.keys().is_empty(),
+                "edge sees the replica" => !edge_live.ids().is_empty(),
+                _ => !operator_live.ids().is_empty(),
+            };
+            if ok {
+                works.push(path);
+            }
+        }
+        open.retain(|p| !works.contains(p));
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    drop((camera_pub, status_pub));
+    for s in [world, edge, operator, replica] {
+        within!(T, s.close()).unwrap();
+    }
+    open
+}
+
+/// Least privilege, measured: with every rule the fleet's seven paths
+/// work; with any one allowed message of any one rule of uav-1, the
+/// replica or the operator taken out, at least one path breaks. So the
+/// router allows nothing the fleet does not use (and zenoh's filtering of
+/// queries, replies and liveliness is what this file's rules assume).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_allowed_message_is_used() {
+    let dir = std::env::temp_dir().join(format!("fly0-secure-ablation-{}", std::process::id()));
+    make_pki(&dir);
+    let all = SecureRouter::start_on(&dir, |_| {}).await;
+    let broken = broken_paths(&all, T).await;
+    assert!(broken.is_empty(), "with every rule: {broken:?} broken");
+    drop(all);
+    let fleet = Fleet {
+        uavs: vec![id("uav-1")],
+        replicas: vec![id("cloud-a")],
+        operators: vec![id("operator")],
+    };
+    let setup = RouterSetup {
+        listen: vec!["tls/127.0.0.1:7447".into()],
+        pki_dir: "-".into(),
+        router_name: "zenohd".into(),
+    };
+    let rules = router_config(&fleet, &setup).unwrap()["access_control"]["rules"].clone();
+    let mut tried = 0;
+    for rule in rules.as_array().unwrap() {
+        let rule_id = rule["id"].as_str().unwrap().to_owned();
+        for message in rule["messages"].as_array().unwrap() {
+            let message = message.as_str().unwrap().to_owned();
+            let (r, m) = (rule_id.clone(), message.clone());
+            let router = SecureRouter::start_on(&dir, move |config| without(config, &r, &m)).await;
+            let broken = broken_paths(&router, Duration::from_secs(2)).await;
+            eprintln!("without {rule_id} {message}: {broken:?} broken");
+            assert!(
+                !broken.is_empty(),
+                "{rule_id} allows {message} but the fleet works without it"
+            );
+            tried += 1;
+        }
+    }
+    assert_eq!(
+        tried, 21,
+        "every allowed message of uav-1, cloud-a and the operator"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `config` without `message` in rule `rule_id` (and without the rule,
+/// and its mention in a policy, once it allows nothing).
+fn without(config: &mut serde_json::Value, rule_id: &str, message: &str) {
+    let acl = &mut config["access_control"];
+    for rule in acl["rules"].as_array_mut().unwrap() {
+        if rule["id"] == rule_id {
+            rule["messages"]
+                .as_array_mut()
+                .unwrap()
+                .retain(|m| m != message);
+        }
+    }
+    let empty = |r: &serde_json::Value| r["messages"].as_array().is_some_and(Vec::is_empty);
+    let emptied: Vec<serde_json::Value> = acl["rules"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|r| empty(r))
+        .map(|r| r["id"].clone())
+        .collect();
+    acl["rules"].as_array_mut().unwrap().retain(|r| !empty(r));
+    for policy in acl["policies"].as_array_mut().unwrap() {
+        policy["rules"]
+            .as_array_mut()
+            .unwrap()
+            .retain(|r| !emptied.contains(r));
     }
 }
