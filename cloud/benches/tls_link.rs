@@ -86,13 +86,18 @@ impl Link {
 
     /// The router's user + system CPU seconds so far.
     fn cpu_s(&self) -> f64 {
-        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.router.id()))
-            .unwrap_or_default();
+        let stat =
+            std::fs::read_to_string(format!("/proc/{}/stat", self.router.id())).unwrap_or_default();
         // Fields after the command's closing parenthesis: utime is the
         // 12th, stime the 13th (proc(5): fields 14 and 15).
         let after = stat.rsplit_once(')').map_or("", |(_, rest)| rest);
         let fields: Vec<&str> = after.split_whitespace().collect();
-        let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(0.0);
+        let ticks = |i: usize| {
+            fields
+                .get(i)
+                .and_then(|f| f.parse::<f64>().ok())
+                .unwrap_or(0.0)
+        };
         (ticks(11) + ticks(12)) / clock_ticks_per_s()
     }
 }
@@ -124,7 +129,11 @@ fn wait_for_port(port: u16) {
 fn plain_link() -> Link {
     let port = free_tcp_port().unwrap();
     let router = Command::new(zenohd())
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}"), "--no-multicast-scouting"])
+        .args([
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--no-multicast-scouting",
+        ])
         .env("RUST_LOG", "error")
         .stdout(Stdio::null())
         .spawn()
@@ -162,7 +171,11 @@ fn secure_link(dir: &Path) -> Link {
         router_name: "zenohd".into(),
     };
     let file = dir.join("zenohd.json5");
-    std::fs::write(&file, render(&router_config(&fleet, &setup).unwrap(), "bench")).unwrap();
+    std::fs::write(
+        &file,
+        render(&router_config(&fleet, &setup).unwrap(), "bench"),
+    )
+    .unwrap();
     let router = Command::new(zenohd())
         .arg("-c")
         .arg(&file)

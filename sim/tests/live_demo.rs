@@ -139,8 +139,28 @@ fn live_demo_flies_over_mutual_tls_with_access_control() {
     options.secure = Some(fly0_sim::live::secure::SecureOptions { zenohd });
     let never = AtomicBool::new(false);
     let mut last = None;
-    let result = run_live(&options, &never, |p| last = p.status.clone())
-        .unwrap_or_else(|e| panic!("secure live demo failed: {e}\nlogs in {}", out.display()));
+    // From the first progress on, an intruder with the other drone's key
+    // tries everything at once: missions and camera frames for uav-1, a
+    // grounding queryable answering garbage, a replica token.
+    let mut intruder = None;
+    let result = run_live(&options, &never, |p| {
+        last = p.status.clone();
+        if intruder.is_none() {
+            intruder = fly0_sim::live::secure::SecureFiles::of_flight(&out).map(Intruder::start);
+        }
+    })
+    .unwrap_or_else(|e| panic!("secure live demo failed: {e}\nlogs in {}", out.display()));
+    let intruder = intruder.expect("the intruder joined the flight");
+    let tried = intruder.stop();
+    assert!(tried.missions > 0 && tried.frames > 0, "{tried:?}");
+    assert_eq!(
+        tried.mission_replies, 0,
+        "a mission reply reached the intruder: {tried:?}"
+    );
+    assert_eq!(
+        tried.queries_answered, 0,
+        "a grounding query reached the intruder: {tried:?}"
+    );
     let m = &result.metrics;
     assert_eq!(
         result.final_mode,
@@ -153,8 +173,21 @@ fn live_demo_flies_over_mutual_tls_with_access_control() {
         result.statuses > 0,
         "the operator read the status through the router"
     );
-    let counters = last.expect("a status arrived").counters;
+    let status = last.expect("a status arrived");
+    assert_eq!(
+        status.mission_id,
+        Some(1),
+        "the intruder's missions never started"
+    );
+    assert!(
+        status.last_mission_refusal.is_none(),
+        "{:?}",
+        status.last_mission_refusal
+    );
+    let counters = status.counters;
+    // The router stopped the rogue token and the fake frames before the edge.
     assert_eq!(counters.replica_tokens_refused, 0, "{counters:?}");
+    assert_eq!(counters.camera_malformed, 0, "{counters:?}");
     assert_eq!(counters.replies_refused, 0, "{counters:?}");
     assert!(counters.queries_sent > 0, "{counters:?}");
     let router = std::fs::read_to_string(out.join("pki/zenohd.json5")).unwrap();
@@ -163,6 +196,85 @@ fn live_demo_flies_over_mutual_tls_with_access_control() {
         "{router}"
     );
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// What the intruder tried and what came back to it.
+#[derive(Debug, Default)]
+struct Tried {
+    missions: u64,
+    mission_replies: u64,
+    frames: u64,
+    queries_answered: u64,
+}
+
+/// A hostile session with uav-2's certificate, on its own thread.
+struct Intruder {
+    stop: std::sync::Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<Tried>,
+}
+
+impl Intruder {
+    fn start(files: fly0_sim::live::secure::SecureFiles) -> Intruder {
+        use fly0_proto::keys::{self, KeyId, Sensor};
+        use std::sync::atomic::{AtomicU64, Ordering};
+        use zenoh::Wait;
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let config = files
+                .client(fly0_sim::live::secure::OTHER_UAV)
+                .to_zenoh()
+                .unwrap();
+            let session = zenoh::open(config).wait().unwrap();
+            let answered = std::sync::Arc::new(AtomicU64::new(0));
+            let count = answered.clone();
+            let _rogue = session
+                .declare_queryable(keys::GROUNDING_ALL_UAVS)
+                .callback(move |query| {
+                    count.fetch_add(1, Ordering::Relaxed);
+                    let _ = query.reply(query.key_expr().clone(), b"{}".to_vec()).wait();
+                })
+                .wait()
+                .unwrap();
+            let _token = session
+                .liveliness()
+                .declare_token("fly0/cloud/replica/rogue")
+                .wait()
+                .unwrap();
+            let uav = KeyId::new("uav-1").unwrap();
+            let mut tried = Tried::default();
+            while !flag.load(Ordering::Relaxed) {
+                let replies = session
+                    .get(keys::mission(&uav))
+                    .payload("fly to the exit")
+                    .timeout(Duration::from_millis(300))
+                    .wait()
+                    .unwrap();
+                tried.missions += 1;
+                // A refused query ends in zenoh's own timeout error.
+                while let Ok(reply) = replies.recv() {
+                    if reply.result().is_ok() {
+                        tried.mission_replies += 1;
+                    }
+                }
+                session
+                    .put(keys::sensor(&uav, Sensor::Camera), b"not a frame".to_vec())
+                    .wait()
+                    .unwrap();
+                tried.frames += 1;
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            tried.queries_answered = answered.load(Ordering::Relaxed);
+            let _ = session.close().wait();
+            tried
+        });
+        Intruder { stop, thread }
+    }
+
+    fn stop(self) -> Tried {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread.join().unwrap()
+    }
 }
 
 /// The demo's first clause with real processes, written under `out`.

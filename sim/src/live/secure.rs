@@ -31,6 +31,9 @@ pub const UAV: &str = super::UAV;
 pub const REPLICA: &str = "cloud-1";
 /// The operator identity this process follows the status as.
 pub const OPERATOR: &str = "operator";
+/// A second drone of the fleet, which flies nothing: its certificate is
+/// there for a test to play an intruder holding a stolen drone's key.
+pub const OTHER_UAV: &str = "uav-2";
 
 /// Where the router comes from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -71,8 +74,9 @@ fn key_id(name: &str) -> Result<KeyId, LiveError> {
 }
 
 impl SecureFiles {
-    /// Creates the authority, the four certificates and the router file
-    /// for a router on `127.0.0.1:port`.
+    /// Creates the authority, the five certificates (router, two drones,
+    /// replica, operator) and the router file for a router on
+    /// `127.0.0.1:port`.
     pub fn create(out: &Path, port: u16) -> Result<SecureFiles, LiveError> {
         let dir = out.join("pki");
         let pki = |e: fly0_cloud::pki::PkiError| LiveError::File {
@@ -89,11 +93,12 @@ impl SecureFiles {
         ca.issue(Role::Router, "zenohd", &["127.0.0.1".into()], day)
             .map_err(pki)?;
         ca.issue(Role::Uav, UAV, &[], day).map_err(pki)?;
+        ca.issue(Role::Uav, OTHER_UAV, &[], day).map_err(pki)?;
         ca.issue(Role::Replica, REPLICA, &[], day).map_err(pki)?;
         ca.issue(Role::Operator, OPERATOR, &[], day).map_err(pki)?;
         let endpoint = format!("tls/127.0.0.1:{port}");
         let fleet = Fleet {
-            uavs: vec![key_id(UAV)?],
+            uavs: vec![key_id(UAV)?, key_id(OTHER_UAV)?],
             replicas: vec![key_id(REPLICA)?],
             operators: vec![key_id(OPERATOR)?],
         };
@@ -107,6 +112,27 @@ impl SecureFiles {
         let text = render(&config, "fly0-sim demo --live --secure");
         std::fs::write(&router_config, text).map_err(|e| super::file_err(&router_config, e))?;
         Ok(SecureFiles {
+            dir,
+            router_config,
+            endpoint,
+        })
+    }
+
+    /// The files of a flight already set up under `out` (its router's
+    /// endpoint read back from its router file), for a test to join it.
+    pub fn of_flight(out: &Path) -> Option<SecureFiles> {
+        let dir = out.join("pki");
+        let router_config = dir.join("zenohd.json5");
+        let text = std::fs::read_to_string(&router_config).ok()?;
+        // The file is JSON after its `//` header.
+        let json: String = text
+            .lines()
+            .filter(|l| !l.starts_with("//"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let config: serde_json::Value = serde_json::from_str(&json).ok()?;
+        let endpoint = config["listen"]["endpoints"][0].as_str()?.to_owned();
+        Some(SecureFiles {
             dir,
             router_config,
             endpoint,
