@@ -118,27 +118,26 @@ fn clock_ticks_per_s() -> f64 {
         .unwrap_or(100.0)
 }
 
-fn wait_for_port(port: u16) {
+/// zenohd with `args`, once it listens on `port`.
+fn spawn_router(args: &[&str], port: u16) -> Child {
+    let router = Command::new(zenohd())
+        .args(args)
+        .env("RUST_LOG", "error")
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
     let deadline = Instant::now() + Duration::from_secs(20);
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
         assert!(Instant::now() < deadline, "zenohd did not listen on {port}");
         std::thread::sleep(Duration::from_millis(20));
     }
+    router
 }
 
 fn plain_link() -> Link {
     let port = free_tcp_port().unwrap();
-    let router = Command::new(zenohd())
-        .args([
-            "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
-            "--no-multicast-scouting",
-        ])
-        .env("RUST_LOG", "error")
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    wait_for_port(port);
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let router = spawn_router(&["--listen", &listen, "--no-multicast-scouting"], port);
     Link {
         name: "plain TCP, no ACL",
         endpoint: format!("tcp/127.0.0.1:{port}"),
@@ -176,14 +175,7 @@ fn secure_link(dir: &Path) -> Link {
         render(&router_config(&fleet, &setup).unwrap(), "bench"),
     )
     .unwrap();
-    let router = Command::new(zenohd())
-        .arg("-c")
-        .arg(&file)
-        .env("RUST_LOG", "error")
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    wait_for_port(port);
+    let router = spawn_router(&["-c", &file.display().to_string()], port);
     Link {
         name: "mutual TLS + ACL",
         endpoint: format!("tls/127.0.0.1:{port}"),

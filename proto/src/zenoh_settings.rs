@@ -607,15 +607,7 @@ where
 mod tests {
     use super::*;
 
-    /// The variables `pairs` name, as `apply_env` reads them.
-    fn env<'a>(pairs: &'a [(&'a str, &'a str)]) -> impl Fn(&str) -> Option<String> + 'a {
-        |name| {
-            pairs
-                .iter()
-                .find(|(n, _)| *n == name)
-                .map(|(_, v)| (*v).to_owned())
-        }
-    }
+    use fly0_tests::vars::lookup as env;
 
     fn toml(text: &str) -> Result<ZenohSettings, String> {
         ::toml::from_str(text).map_err(|e| e.to_string())

@@ -8,6 +8,8 @@
 //! * [`ports`]: free loopback ports for a child or a session to listen on.
 //! * [`child`]: a child process that is killed and reaped when the test
 //!   ends however it ends, and whose stderr is kept for the failure message.
+//! * [`vars`]: environment variables for code that reads them through a
+//!   lookup function.
 //!
 //! This crate depends on none of Fly0's crates, so that each of them can use
 //! it as a dev-dependency (a dev-dependency that depended on the crate under
@@ -17,6 +19,7 @@
 
 pub mod child;
 pub mod ports;
+pub mod vars;
 pub mod wait;
 
 pub use child::{ChildError, ChildGuard};
