@@ -717,6 +717,12 @@ mod tests {
             .unwrap();
         assert_eq!(s.uav.as_str(), DEFAULT_UAV);
         assert_eq!(s.config.zenoh.connect, vec!["tcp/127.0.0.1:7448"]);
+        // Reconnection faster than zenoh's default (cloud/tests/zenohd_restart.rs).
+        let zenoh = &s.config.zenoh;
+        assert_eq!(
+            (zenoh.retry_period_init_ms, zenoh.retry_period_max_ms),
+            (Some(250), Some(1000))
+        );
         assert_eq!(s.config.px4, Px4Config::default());
         let expected = PilotConfig {
             body_from_lidar: Pose::new(Vector3::new(0.0, 0.0, 0.1), UnitQuaternion::identity())
