@@ -5,6 +5,7 @@
 #   docker compose -f deploy/docker-compose.yml -f deploy/docker-compose.laptop-plain-tcp.yml up --build
 #
 # Drones (or fly0-sim world on the same laptop) connect to tcp/<host>:7447.
+# `!reset` needs Docker Compose 2.24 or newer.
 
 services:
   zenohd:
