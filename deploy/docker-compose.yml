@@ -3,14 +3,17 @@
 # only, and its access control (deploy/zenohd.json5) lets each drone, replica
 # and operator use only its own keys.
 #
-#   # once: the deployment's certificates (ca.key then goes offline)
-#   fly0-cloud certs init --dir deploy/pki
-#   fly0-cloud certs issue --dir deploy/pki --role router --name zenohd --san zenohd --san <server name or IP>
-#   for r in cloud-a cloud-b; do fly0-cloud certs issue --dir deploy/pki --role replica --name $r; done
-#   for u in uav-1 uav-2 uav-3; do fly0-cloud certs issue --dir deploy/pki --role uav --name $u; done
-#   fly0-cloud certs issue --dir deploy/pki --role operator --name operator
-#   chown 65534:65534 deploy/pki/cloud-*.key    # the replicas run as nobody
+#   # once, on an offline machine: the authority, and the server's identities
+#   fly0-cloud certs init --dir ~/fly0-ca
+#   fly0-cloud certs issue --dir ~/fly0-ca --out-dir deploy/pki --role router --name zenohd --san zenohd --san <server name or IP>
+#   for r in cloud-a cloud-b; do fly0-cloud certs issue --dir ~/fly0-ca --out-dir deploy/pki --role replica --name $r; done
+#   cp ~/fly0-ca/ca.pem deploy/pki/          # never ca.key
+#   chown 65534:65534 deploy/pki/cloud-*.key # the replicas run as nobody
+#   # each drone's pair goes to that drone only:
+#   fly0-cloud certs issue --dir ~/fly0-ca --out-dir uav-1-pki --role uav --name uav-1
 #   docker compose -f deploy/docker-compose.yml up --build
+#
+# Each container mounts the CA certificate and its own pair, nothing else.
 #
 # Drones connect fly0-edge to tls/<server>:7447 with their own certificate
 # ([zenoh.tls] in edge.toml, [cloud] replicas = ["cloud-a", "cloud-b"]) and
@@ -49,8 +52,6 @@ x-cloud: &cloud
     FLY0_ZENOH_TLS_CA: /etc/fly0/pki/ca.pem
     FLY0_OPS_LISTEN: 0.0.0.0:9464
     RUST_LOG: ${RUST_LOG:-info}
-  volumes:
-    - ${FLY0_PKI:-./pki}:/etc/fly0/pki:ro
 
 services:
   zenohd:
@@ -59,7 +60,9 @@ services:
     command: ["-c", "/etc/zenoh/zenohd.json5"]
     volumes:
       - ./zenohd.json5:/etc/zenoh/zenohd.json5:ro
-      - ${FLY0_PKI:-./pki}:/etc/zenoh/pki:ro
+      - ${FLY0_PKI:-./pki}/ca.pem:/etc/zenoh/pki/ca.pem:ro
+      - ${FLY0_PKI:-./pki}/zenohd.pem:/etc/zenoh/pki/zenohd.pem:ro
+      - ${FLY0_PKI:-./pki}/zenohd.key:/etc/zenoh/pki/zenohd.key:ro
     ports: ["7447:7447/tcp"]
 
   cloud-a:
@@ -69,6 +72,10 @@ services:
       FLY0_REPLICA: cloud-a
       FLY0_ZENOH_TLS_CERTIFICATE: /etc/fly0/pki/cloud-a.pem
       FLY0_ZENOH_TLS_PRIVATE_KEY: /etc/fly0/pki/cloud-a.key
+    volumes:
+      - ${FLY0_PKI:-./pki}/ca.pem:/etc/fly0/pki/ca.pem:ro
+      - ${FLY0_PKI:-./pki}/cloud-a.pem:/etc/fly0/pki/cloud-a.pem:ro
+      - ${FLY0_PKI:-./pki}/cloud-a.key:/etc/fly0/pki/cloud-a.key:ro
     ports: ["9464:9464/tcp"]
 
   cloud-b:
@@ -78,6 +85,10 @@ services:
       FLY0_REPLICA: cloud-b
       FLY0_ZENOH_TLS_CERTIFICATE: /etc/fly0/pki/cloud-b.pem
       FLY0_ZENOH_TLS_PRIVATE_KEY: /etc/fly0/pki/cloud-b.key
+    volumes:
+      - ${FLY0_PKI:-./pki}/ca.pem:/etc/fly0/pki/ca.pem:ro
+      - ${FLY0_PKI:-./pki}/cloud-b.pem:/etc/fly0/pki/cloud-b.pem:ro
+      - ${FLY0_PKI:-./pki}/cloud-b.key:/etc/fly0/pki/cloud-b.key:ro
     ports: ["9465:9464/tcp"]
 
   # The simulated model (default). Its profile answers as Qwen2.5-VL-32B.

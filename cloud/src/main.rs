@@ -59,8 +59,9 @@ enum CertsCommand {
         /// The authority's common name.
         #[arg(long, default_value = "Fly0 deployment CA")]
         name: String,
-        /// Lifetime in days.
-        #[arg(long, default_value_t = fly0_cloud::pki::CA_DAYS_DEFAULT)]
+        /// Lifetime in days (1 to 36500).
+        #[arg(long, default_value_t = fly0_cloud::pki::CA_DAYS_DEFAULT,
+              value_parser = clap::value_parser!(u32).range(1..=i64::from(fly0_cloud::pki::MAX_DAYS)))]
         days: u32,
     },
     /// Issue DIR/NAME.pem and DIR/NAME.key, signed by DIR's authority.
@@ -79,9 +80,14 @@ enum CertsCommand {
         /// --san zenohd --san 10.0.0.2.
         #[arg(long)]
         san: Vec<String>,
-        /// Lifetime in days.
-        #[arg(long, default_value_t = fly0_cloud::pki::LEAF_DAYS_DEFAULT)]
+        /// Lifetime in days (1 to 36500).
+        #[arg(long, default_value_t = fly0_cloud::pki::LEAF_DAYS_DEFAULT,
+              value_parser = clap::value_parser!(u32).range(1..=i64::from(fly0_cloud::pki::MAX_DAYS)))]
         days: u32,
+        /// Write the pair here instead of DIR (the host's folder, or a
+        /// rotation's new one); DIR keeps only the authority.
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
     },
 }
 
@@ -286,9 +292,17 @@ fn certs(command: CertsCommand) -> Result<()> {
             name,
             san,
             days,
+            out_dir,
         } => {
-            let issued =
-                Authority::load(&dir)?.issue(role, &name, &san, Validity::days_from_now(days))?;
+            let validity = Validity::days_from_now(days);
+            let ca = Authority::load(&dir)?;
+            let issued = ca.issue_in(
+                out_dir.as_deref().unwrap_or(&dir),
+                role,
+                &name,
+                &san,
+                validity,
+            )?;
             println!(
                 "{role:?} {name}: {} and {}, valid {days} days",
                 issued.certificate.display(),

@@ -33,6 +33,9 @@ pub const CA_KEY: &str = "ca.key";
 
 /// Default lifetime of the authority (ten years).
 pub const CA_DAYS_DEFAULT: u32 = 3650;
+/// Longest lifetime `fly0-cloud certs` accepts (100 years; the dates must
+/// stay within X.509's four-digit years).
+pub const MAX_DAYS: u32 = 36_500;
 /// Default lifetime of a leaf certificate (one year): a lost drone's
 /// identity ends by itself within a year, and sooner when it is removed
 /// from the router's access control.
@@ -132,6 +135,15 @@ fn write_new(path: &Path, text: &str, secret: bool) -> Result<(), PkiError> {
         .map_err(|e| file_error(path, e))
 }
 
+/// The key, then the certificate; if the certificate cannot be written the
+/// key is removed again, so that a retry is not refused by a half pair.
+fn write_pair(key_path: &Path, key: &str, cert_path: &Path, cert: &str) -> Result<(), PkiError> {
+    write_new(key_path, key, true)?;
+    write_new(cert_path, cert, false).inspect_err(|_| {
+        let _ = std::fs::remove_file(key_path);
+    })
+}
+
 fn refuse_existing(paths: &[&Path]) -> Result<(), PkiError> {
     match paths.iter().find(|p| p.exists()) {
         Some(p) => Err(PkiError::Exists(p.to_path_buf())),
@@ -161,8 +173,7 @@ impl Authority {
         params.not_after = validity.not_after.into();
         let key = KeyPair::generate()?;
         let cert = params.self_signed(&key)?;
-        write_new(&key_path, &key.serialize_pem(), true)?;
-        write_new(&cert_path, &cert.pem(), false)?;
+        write_pair(&key_path, &key.serialize_pem(), &cert_path, &cert.pem())?;
         Ok(Authority {
             issuer: Issuer::new(params, key),
             dir: dir.to_owned(),
@@ -215,6 +226,11 @@ impl Authority {
         // a key chunk's characters keep both plain.
         KeyId::new(name)
             .map_err(|e| PkiError::Name(format!("{name:?} cannot be a {role:?} identity: {e}")))?;
+        if name == "ca" {
+            return Err(PkiError::Name(
+                "\"ca\" is the authority's file name; choose another".into(),
+            ));
+        }
         match role {
             Role::Router if alt_names.is_empty() => {
                 return Err(PkiError::Name(format!(
@@ -249,8 +265,7 @@ impl Authority {
         params.not_after = validity.not_after.into();
         let key = KeyPair::generate()?;
         let cert = params.signed_by(&key, &self.issuer)?;
-        write_new(&key_path, &key.serialize_pem(), true)?;
-        write_new(&cert_path, &cert.pem(), false)?;
+        write_pair(&key_path, &key.serialize_pem(), &cert_path, &cert.pem())?;
         Ok(Issued {
             certificate: cert_path,
             private_key: key_path,
@@ -332,6 +347,7 @@ mod tests {
             (Role::Operator, "", vec![]),
             (Role::Uav, "uav-1", vec!["uav-1.local".to_owned()]),
             (Role::Router, "zenohd", vec![]),
+            (Role::Operator, "ca", vec![]),
         ] {
             let result = ca.issue(role, name, &sans, v);
             assert!(

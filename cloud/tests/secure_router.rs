@@ -300,9 +300,15 @@ async fn answering(session: &zenoh::Session, key: &str, who: &str) -> zenoh::que
         .unwrap()
 }
 
-/// Who answered one get on `key` (payloads), within a short timeout.
+/// Who answered one get on `key` (payloads), within a short timeout. No
+/// consolidation: zenoh's default keeps one reply per key, which would hide
+/// a rogue's answer behind the replica's.
 async fn answers(session: &zenoh::Session, key: &str) -> Vec<String> {
-    let replies = within!(T, session.get(key).timeout(Duration::from_secs(2))).unwrap();
+    let get = session
+        .get(key)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(Duration::from_secs(2));
+    let replies = within!(T, get).unwrap();
     let mut who = Vec::new();
     while let Ok(reply) = within!(T, replies.recv_async()) {
         if let Ok(sample) = reply.result() {
@@ -628,8 +634,11 @@ async fn broken_paths(router: &SecureRouter, patience: Duration) -> Vec<&'static
                     !answers(&edge, &key).await.is_empty()
                 }
                 "mission" => !answers(&operator, &keys::mission(&uav1)).await.is_empty(),
-                "camera" => !camera.keys().is_empty(),
-                "status" => !status.keys().is_empty(),
+                // Three samples, not one: a declared publisher that is
+                // told of no subscriber may still send its first sample
+                // before the router's answer arrives.
+                "camera" => camera.keys().len() >= 3,
+                "status" => status.keys().len() >= 3,
                 "edge sees the replica" => !edge_live.ids().is_empty(),
                 _ => !operator_live.ids().is_empty(),
             };

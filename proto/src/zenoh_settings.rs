@@ -173,9 +173,10 @@ pub struct ZenohSettings {
     /// Unset: zenoh's 4.
     pub keep_alive: Option<u32>,
     /// Mutual TLS to the router: every `connect` endpoint must then be a
-    /// `tls/` one or a loopback `tcp/` one (the drone's own sensors); a
-    /// `tcp/` endpoint off the host would carry the fleet's traffic in the
-    /// clear beside it. `listen` endpoints are not checked.
+    /// `tls/` one or a loopback `tcp/` one (the drone's own sensors), and
+    /// multicast scouting must be off; a `tcp/` endpoint off the host, or a
+    /// scouted one, would carry the fleet's traffic in the clear beside it.
+    /// `listen` endpoints are not checked.
     pub tls: Option<TlsFiles>,
 }
 
@@ -372,6 +373,19 @@ impl ZenohSettings {
             ] {
                 non_empty(field, &path.display().to_string())?;
             }
+            // Scouting would connect to whatever plain locators it finds.
+            check(
+                !self.multicast_scouting,
+                "zenoh.multicast_scouting",
+                true,
+                || {
+                    Rule::Other(
+                        "with [zenoh.tls] scouting is off: it would connect to plain \
+                         locators beside the TLS link"
+                            .into(),
+                    )
+                },
+            )?;
             if let Some(plain) = self
                 .connect
                 .iter()
@@ -1028,6 +1042,12 @@ mod tests {
                 let err = mixed.validate().unwrap_err();
                 assert_eq!(err.field(), Some("zenoh.connect"), "{plain}");
             }
+            let scouting = ZenohSettings {
+                multicast_scouting: true,
+                ..s.clone()
+            };
+            let err = scouting.validate().unwrap_err();
+            assert_eq!(err.field(), Some("zenoh.multicast_scouting"));
             for local in ["tcp/127.0.0.1:7448", "tcp/[::1]:7448", "tcp/localhost:7448"] {
                 let sensors = ZenohSettings {
                     connect: vec!["tls/zenohd:7447".into(), local.into()],

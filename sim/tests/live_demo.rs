@@ -125,7 +125,8 @@ fn live_demo_flies_a_ros2_drone_and_its_ros2_outputs_decode_with_rosbags() {
 /// status) all go through a real `zenohd` with a TLS listener only, mutual
 /// TLS and access control by common name, default deny — the router file
 /// `fly0-cloud router-config` writes. The flight succeeds only if the
-/// rules let exactly the fleet's traffic through.
+/// rules let the fleet's traffic through, and an intruder with the other
+/// drone's key changes nothing of it.
 #[test]
 fn live_demo_flies_over_mutual_tls_with_access_control() {
     let zenohd = fly0_sim::live::secure::SecureOptions::find_zenohd();
@@ -140,8 +141,9 @@ fn live_demo_flies_over_mutual_tls_with_access_control() {
     let never = AtomicBool::new(false);
     let mut last = None;
     // From the first progress on, an intruder with the other drone's key
-    // tries everything at once: missions and camera frames for uav-1, a
-    // grounding queryable answering garbage, a replica token.
+    // tries everything at once: missions and camera frames for uav-1,
+    // grounding queryables answering garbage (cloud-1's own key among
+    // them), a replica token.
     let mut intruder = None;
     let result = run_live(&options, &never, |p| {
         last = p.status.clone();
@@ -228,14 +230,25 @@ impl Intruder {
             let session = zenoh::open(config).wait().unwrap();
             let answered = std::sync::Arc::new(AtomicU64::new(0));
             let count = answered.clone();
-            let _rogue = session
-                .declare_queryable(keys::GROUNDING_ALL_UAVS)
-                .callback(move |query| {
-                    count.fetch_add(1, Ordering::Relaxed);
-                    let _ = query.reply(query.key_expr().clone(), b"{}".to_vec()).wait();
-                })
-                .wait()
-                .unwrap();
+            // On the plain key and on the trusted replica's own key.
+            let replica = KeyId::new(fly0_sim::live::secure::REPLICA).unwrap();
+            let _rogues: Vec<_> = [
+                keys::GROUNDING_ALL_UAVS.to_owned(),
+                keys::grounding_at_replica_all_uavs(&replica),
+            ]
+            .into_iter()
+            .map(|key| {
+                let count = count.clone();
+                session
+                    .declare_queryable(key)
+                    .callback(move |query| {
+                        count.fetch_add(1, Ordering::Relaxed);
+                        let _ = query.reply(query.key_expr().clone(), b"{}".to_vec()).wait();
+                    })
+                    .wait()
+                    .unwrap()
+            })
+            .collect();
             let _token = session
                 .liveliness()
                 .declare_token("fly0/cloud/replica/rogue")

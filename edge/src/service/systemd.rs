@@ -1,8 +1,9 @@
 //! systemd's service notifications (the `sd_notify` protocol), for
 //! `deploy/fly0-edge.service` (`Type=notify`, `WatchdogSec=`).
 //!
-//! * `READY=1` once the zenoh declarations and the PX4 link are up and the
-//!   loop runs, so that units ordered after the edge wait for a working one;
+//! * `READY=1` once the zenoh session is declared, the PX4 transport is
+//!   open and the flight loop starts (PX4 itself may not have spoken yet on
+//!   a `udpin` link), so that units ordered after the edge wait for it;
 //! * `WATCHDOG=1` from the flight loop's own thread, every half of
 //!   `WATCHDOG_USEC` (the interval systemd asks for): a loop that stalls
 //!   stops notifying and systemd restarts the edge, while PX4's

@@ -12,8 +12,9 @@
 //!
 //! The edge trusts only `cloud-1` (`[cloud] replicas`), and the status this
 //! process follows comes through the router's operator rules, so the
-//! flight succeeds only if the access control lets exactly the fleet's
-//! traffic through.
+//! flight succeeds only if the access control lets the fleet's traffic
+//! through (that it lets nothing more through is
+//! `cloud/tests/secure_router.rs`'s part).
 
 use std::path::{Path, PathBuf};
 
