@@ -12,15 +12,14 @@
 
 mod common;
 
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use common::routed::{answering_replica, plain_zenohd};
 use common::*;
 use fly0_chaos::{Chaos, ProxySpec, Toxic};
 use fly0_proto::keys::{self, KeyId};
 use fly0_proto::{ZenohMode, ZenohSettings};
 use fly0_tests::{free_tcp_port, wait_until_async};
-use tokio::process::Command;
 
 const QUERY_TIMEOUT: Duration = Duration::from_millis(2000);
 const OUTAGE: Duration = Duration::from_secs(10);
@@ -43,20 +42,7 @@ async fn ask(edge: &zenoh::Session, key: &str) -> (bool, Duration) {
 /// One outage with `lease_ms`; seconds from its end to the first answer.
 async fn outage(lease_ms: Option<u64>) -> f64 {
     let port = free_tcp_port().unwrap();
-    let _router = Command::new(zenohd())
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .arg("--no-multicast-scouting")
-        .env("RUST_LOG", "error")
-        .stdout(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .unwrap();
-    let what = format!("zenohd to listen on 127.0.0.1:{port}");
-    wait_until_async(&what, T, Duration::from_millis(10), || {
-        tokio::net::TcpStream::connect(("127.0.0.1", port))
-    })
-    .await
-    .unwrap_or_else(|e| panic!("{e}"));
+    let _router = plain_zenohd(port).await;
     let chaos = Chaos::new(1);
     let proxy = chaos
         .create_proxy(ProxySpec {
@@ -82,15 +68,7 @@ async fn outage(lease_ms: Option<u64>) -> f64 {
     )
     .unwrap();
     let cloud_a = id("cloud-a");
-    let _queryable = replica
-        .declare_queryable(keys::grounding_at_replica_all_uavs(&cloud_a))
-        .callback(|query| {
-            tokio::spawn(async move {
-                let _ = query.reply(query.key_expr().clone(), "grounded").await;
-            });
-        })
-        .await
-        .unwrap();
+    let _queryable = answering_replica(&replica, &cloud_a).await;
     let edge = within!(
         T,
         zenoh::open(client(format!("tcp/{}", proxy.listen)).to_zenoh().unwrap())

@@ -26,19 +26,8 @@ use fly0_proto::cloud_to_edge::Outcome;
 use fly0_proto::keys::{self, KeyId};
 use fly0_proto::routing;
 use fly0_proto::ZenohMode;
-use fly0_tests::{free_tcp_port, wait_until_async};
+use fly0_tests::free_tcp_port;
 use tokio::process::{Child, Command};
-
-fn start_router(port: u16) -> Child {
-    Command::new(zenohd())
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .arg("--no-multicast-scouting")
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .unwrap()
-}
 
 fn start_replica(name: &str, model_url: &str, router_port: u16) -> Child {
     Command::new(env!("CARGO_BIN_EXE_fly0-cloud"))
@@ -56,15 +45,6 @@ fn start_replica(name: &str, model_url: &str, router_port: u16) -> Child {
         .kill_on_drop(true)
         .spawn()
         .unwrap()
-}
-
-async fn wait_for_port(port: u16) {
-    let what = format!("zenohd to listen on 127.0.0.1:{port}");
-    wait_until_async(&what, T, Duration::from_millis(20), || {
-        tokio::net::TcpStream::connect(("127.0.0.1", port))
-    })
-    .await
-    .unwrap_or_else(|e| panic!("{e}"));
 }
 
 /// One query of the run: where it was sent and which replicas answered.
@@ -89,8 +69,7 @@ async fn a_killed_replica_behind_zenohd_loses_only_its_own_queries() {
     let model_a = Fixture::start(script_a).await;
     let model_b = Fixture::start(vec![Script::ok(vllm_ok(VALID))]).await;
     let port = free_tcp_port().unwrap();
-    let mut router = start_router(port);
-    wait_for_port(port).await;
+    let mut router = plain_zenohd(port).await;
     let mut a = start_replica("cloud-a", &model_a.url(), port);
     let mut b = start_replica("cloud-b", &model_b.url(), port);
 

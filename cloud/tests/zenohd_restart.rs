@@ -17,15 +17,14 @@
 
 mod common;
 
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use common::routed::{answering_replica, plain_zenohd};
 use common::*;
 use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::keys::{self, KeyId};
 use fly0_proto::{ZenohMode, ZenohSettings};
 use fly0_tests::{free_tcp_port, wait_until_async};
-use tokio::process::{Child, Command};
 
 /// A query's timeout here: the edge's query budget plus its link
 /// allowance, as `ZenohIo::ask` sets it.
@@ -33,24 +32,6 @@ const QUERY_TIMEOUT: Duration = Duration::from_millis(2000);
 
 fn id(s: &str) -> KeyId {
     KeyId::new(s).unwrap()
-}
-
-async fn start_router(port: u16) -> Child {
-    let router = Command::new(zenohd())
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .arg("--no-multicast-scouting")
-        .env("RUST_LOG", "error")
-        .stdout(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .unwrap();
-    let what = format!("zenohd to listen on 127.0.0.1:{port}");
-    wait_until_async(&what, T, Duration::from_millis(5), || {
-        tokio::net::TcpStream::connect(("127.0.0.1", port))
-    })
-    .await
-    .unwrap_or_else(|e| panic!("{e}"));
-    router
 }
 
 /// How one get ended (printed with `Debug`).
@@ -82,7 +63,7 @@ async fn ask(edge: &zenoh::Session, key: &str) -> (Ended, Duration) {
 /// replica and until a query is answered.
 async fn restart(retry: Option<(u64, u64)>) -> (f64, f64) {
     let port = free_tcp_port().unwrap();
-    let mut router = start_router(port).await;
+    let mut router = plain_zenohd(port).await;
     let settings = ZenohSettings {
         mode: ZenohMode::Client,
         connect: vec![format!("tcp/127.0.0.1:{port}")],
@@ -92,15 +73,7 @@ async fn restart(retry: Option<(u64, u64)>) -> (f64, f64) {
     };
     let replica = within!(T, zenoh::open(settings.to_zenoh().unwrap())).unwrap();
     let cloud_a = id("cloud-a");
-    let _queryable = replica
-        .declare_queryable(keys::grounding_at_replica_all_uavs(&cloud_a))
-        .callback(|query| {
-            tokio::spawn(async move {
-                let _ = query.reply(query.key_expr().clone(), "grounded").await;
-            });
-        })
-        .await
-        .unwrap();
+    let _queryable = answering_replica(&replica, &cloud_a).await;
     let _token = replica
         .liveliness()
         .declare_token(keys::cloud_replica(&cloud_a))
@@ -123,7 +96,7 @@ async fn restart(retry: Option<(u64, u64)>) -> (f64, f64) {
     router.start_kill().unwrap();
     router.wait().await.unwrap();
     tokio::time::sleep(Duration::from_secs(1)).await;
-    router = start_router(port).await;
+    router = plain_zenohd(port).await;
     let up = Instant::now();
     let (first, took) = ask(&edge, &key).await;
     eprintln!("the query sent as the router came back: {first:?} after {took:?}");

@@ -1,6 +1,7 @@
-//! Helpers of the tests with replicas behind a router: zenoh configs on
-//! loopback, one query's every reply with the key it came back on, and a
-//! bounded wait for the replicas the edge sees alive.
+//! Helpers of the tests with replicas behind a router: a real `zenohd` on
+//! loopback, zenoh configs on loopback, one query's every reply with the
+//! key it came back on, and a bounded wait for the replicas the edge sees
+//! alive.
 
 use std::time::Duration;
 
@@ -11,7 +12,27 @@ use fly0_proto::keys::KeyId;
 
 use fly0_tests::wait_until_async;
 
-use super::{query, T};
+use super::{query, zenohd, T};
+
+/// A real `zenohd` listening on plain TCP `127.0.0.1:port` (no scouting),
+/// once it accepts connections; killed on drop.
+pub async fn plain_zenohd(port: u16) -> tokio::process::Child {
+    let router = tokio::process::Command::new(zenohd())
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .arg("--no-multicast-scouting")
+        .env("RUST_LOG", "error")
+        .stdout(std::process::Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap();
+    let what = format!("zenohd to listen on 127.0.0.1:{port}");
+    wait_until_async(&what, T, Duration::from_millis(5), || {
+        tokio::net::TcpStream::connect(("127.0.0.1", port))
+    })
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
+    router
+}
 
 /// A session config: `router` listens on `port`, anything else connects to it.
 pub fn zenoh_config(mode: ZenohMode, port: u16) -> zenoh::Config {
@@ -83,4 +104,22 @@ pub async fn wait_for_replicas(live: &LiveReplicas, want: &[&str]) {
     })
     .await
     .unwrap_or_else(|e| panic!("{e}"));
+}
+
+/// A stand-in replica on `session`: its addressed grounding queryable,
+/// answering every query at once with `"grounded"` (the link is under test,
+/// not the model). Keep it for the queryable to stay declared.
+pub async fn answering_replica(
+    session: &zenoh::Session,
+    replica: &KeyId,
+) -> zenoh::query::Queryable<()> {
+    session
+        .declare_queryable(fly0_proto::keys::grounding_at_replica_all_uavs(replica))
+        .callback(|query| {
+            tokio::spawn(async move {
+                let _ = query.reply(query.key_expr().clone(), "grounded").await;
+            });
+        })
+        .await
+        .unwrap()
 }
