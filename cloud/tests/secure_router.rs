@@ -26,6 +26,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime};
 
+use common::routed::{answering, stand_in_replica, wait_for_router};
 use common::*;
 use fly0_cloud::pki::{Authority, Role, Validity};
 use fly0_cloud::router_config::{render, router_config, Fleet, RouterSetup};
@@ -106,12 +107,7 @@ impl SecureRouter {
             .kill_on_drop(true)
             .spawn()
             .unwrap();
-        let what = format!("zenohd to listen on 127.0.0.1:{port}");
-        wait_until_async(&what, T, Duration::from_millis(20), || {
-            tokio::net::TcpStream::connect(("127.0.0.1", port))
-        })
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
+        wait_for_router(port).await;
         SecureRouter {
             dir: dir.to_owned(),
             owns_dir: false,
@@ -285,21 +281,6 @@ async fn subscribe(session: &zenoh::Session, key: &str) -> (Inbox, zenoh::pubsub
     (inbox, subscriber)
 }
 
-/// A queryable that answers every query with `who`.
-async fn answering(session: &zenoh::Session, key: &str, who: &str) -> zenoh::query::Queryable<()> {
-    let who = who.to_owned();
-    session
-        .declare_queryable(key.to_owned())
-        .callback(move |query| {
-            let who = who.clone();
-            tokio::spawn(async move {
-                let _ = query.reply(query.key_expr().clone(), who).await;
-            });
-        })
-        .await
-        .unwrap()
-}
-
 /// Who answered one get on `key` (payloads), within a short timeout. No
 /// consolidation: zenoh's default keeps one reply per key, which would hide
 /// a rogue's answer behind the replica's.
@@ -348,18 +329,7 @@ async fn each_identity_reaches_only_its_own_keys() {
     let (live, _watch) = LiveReplicas::watch(&edge).unwrap();
 
     // The replica's side: the two grounding queryables and its token.
-    let _plain = answering(&replica, keys::GROUNDING_ALL_UAVS, "cloud-a").await;
-    let _addressed = answering(
-        &replica,
-        &keys::grounding_at_replica_all_uavs(&cloud_a),
-        "cloud-a",
-    )
-    .await;
-    let _token = replica
-        .liveliness()
-        .declare_token(keys::cloud_replica(&cloud_a))
-        .await
-        .unwrap();
+    let _replica = stand_in_replica(&replica, &cloud_a).await;
 
     // The hostile drone and a rogue operator: every trick at once.
     let (stolen_camera, _s2) = subscribe(&hostile, &camera).await;
@@ -507,12 +477,7 @@ async fn a_hostile_python_client_gets_nothing_of_another_drone() {
     let world2 = router.session("uav-2").await;
     let edge = router.session("uav-1").await;
     let replica = router.session("cloud-a").await;
-    let _plain = answering(&replica, keys::GROUNDING_ALL_UAVS, "cloud-a").await;
-    let _token = replica
-        .liveliness()
-        .declare_token(keys::cloud_replica(&cloud_a))
-        .await
-        .unwrap();
+    let _replica = stand_in_replica(&replica, &cloud_a).await;
     let missions = Inbox::default();
     let seen = missions.clone();
     let _mission = edge
@@ -595,14 +560,7 @@ async fn broken_paths(router: &SecureRouter, patience: Duration) -> Vec<&'static
     let (camera, _s1) = subscribe(&edge, &keys::sensor(&uav1, Sensor::Camera)).await;
     let (status, _s2) = subscribe(&operator, &keys::status(&uav1)).await;
     let _mission = answering(&edge, &keys::mission(&uav1), "accepted").await;
-    let _plain = answering(&replica, keys::GROUNDING_ALL_UAVS, "cloud-a").await;
-    let addressed = keys::grounding_at_replica_all_uavs(&cloud_a);
-    let _addressed = answering(&replica, &addressed, "cloud-a").await;
-    let _token = replica
-        .liveliness()
-        .declare_token(keys::cloud_replica(&cloud_a))
-        .await
-        .unwrap();
+    let _replica = stand_in_replica(&replica, &cloud_a).await;
     let (edge_live, _w1) = LiveReplicas::watch(&edge).unwrap();
     let (operator_live, _w2) = LiveReplicas::watch(&operator).unwrap();
     let mut open: Vec<&'static str> = vec![

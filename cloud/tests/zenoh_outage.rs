@@ -14,7 +14,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::routed::{answering_replica, plain_zenohd};
+use common::routed::{plain_zenohd, stand_in_replica};
 use common::*;
 use fly0_chaos::{Chaos, ProxySpec, Toxic};
 use fly0_proto::keys::{self, KeyId};
@@ -68,7 +68,7 @@ async fn outage(lease_ms: Option<u64>) -> f64 {
     )
     .unwrap();
     let cloud_a = id("cloud-a");
-    let _queryable = answering_replica(&replica, &cloud_a).await;
+    let _replica = stand_in_replica(&replica, &cloud_a).await;
     let edge = within!(
         T,
         zenoh::open(client(format!("tcp/{}", proxy.listen)).to_zenoh().unwrap())

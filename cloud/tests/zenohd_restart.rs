@@ -19,7 +19,7 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use common::routed::{answering_replica, plain_zenohd};
+use common::routed::{plain_zenohd, stand_in_replica};
 use common::*;
 use fly0_edge::service::replicas::LiveReplicas;
 use fly0_proto::keys::{self, KeyId};
@@ -73,12 +73,7 @@ async fn restart(retry: Option<(u64, u64)>) -> (f64, f64) {
     };
     let replica = within!(T, zenoh::open(settings.to_zenoh().unwrap())).unwrap();
     let cloud_a = id("cloud-a");
-    let _queryable = answering_replica(&replica, &cloud_a).await;
-    let _token = replica
-        .liveliness()
-        .declare_token(keys::cloud_replica(&cloud_a))
-        .await
-        .unwrap();
+    let _replica = stand_in_replica(&replica, &cloud_a).await;
     let edge = within!(T, zenoh::open(settings.to_zenoh().unwrap())).unwrap();
     let (live, _watch) = LiveReplicas::watch(&edge).unwrap();
     let key = keys::grounding_at_replica(&id("uav-1"), &cloud_a);

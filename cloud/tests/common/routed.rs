@@ -25,13 +25,62 @@ pub async fn plain_zenohd(port: u16) -> tokio::process::Child {
         .kill_on_drop(true)
         .spawn()
         .unwrap();
+    wait_for_router(port).await;
+    router
+}
+
+/// Waits (bounded) until a router accepts TCP connections on `port`.
+pub async fn wait_for_router(port: u16) {
     let what = format!("zenohd to listen on 127.0.0.1:{port}");
     wait_until_async(&what, T, Duration::from_millis(5), || {
         tokio::net::TcpStream::connect(("127.0.0.1", port))
     })
     .await
     .unwrap_or_else(|e| panic!("{e}"));
-    router
+}
+
+/// A queryable on `key` that answers every query at once with `who`.
+pub async fn answering(
+    session: &zenoh::Session,
+    key: &str,
+    who: &str,
+) -> zenoh::query::Queryable<()> {
+    let who = who.to_owned();
+    session
+        .declare_queryable(key.to_owned())
+        .callback(move |query| {
+            let who = who.clone();
+            tokio::spawn(async move {
+                let _ = query.reply(query.key_expr().clone(), who).await;
+            });
+        })
+        .await
+        .unwrap()
+}
+
+/// What a stand-in replica declares; dropped, it is gone.
+pub struct StandInReplica {
+    _plain: zenoh::query::Queryable<()>,
+    _addressed: zenoh::query::Queryable<()>,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// A stand-in replica on `session`, declared as `fly0-cloud serve` does:
+/// the plain and the addressed grounding queryables, answering every query
+/// at once with the replica's id (the link is under test, not the model),
+/// and its liveliness token.
+pub async fn stand_in_replica(session: &zenoh::Session, replica: &KeyId) -> StandInReplica {
+    use fly0_proto::keys;
+    let addressed = keys::grounding_at_replica_all_uavs(replica);
+    StandInReplica {
+        _plain: answering(session, keys::GROUNDING_ALL_UAVS, replica.as_str()).await,
+        _addressed: answering(session, &addressed, replica.as_str()).await,
+        _token: session
+            .liveliness()
+            .declare_token(keys::cloud_replica(replica))
+            .await
+            .unwrap(),
+    }
 }
 
 /// A session config: `router` listens on `port`, anything else connects to it.
@@ -104,22 +153,4 @@ pub async fn wait_for_replicas(live: &LiveReplicas, want: &[&str]) {
     })
     .await
     .unwrap_or_else(|e| panic!("{e}"));
-}
-
-/// A stand-in replica on `session`: its addressed grounding queryable,
-/// answering every query at once with `"grounded"` (the link is under test,
-/// not the model). Keep it for the queryable to stay declared.
-pub async fn answering_replica(
-    session: &zenoh::Session,
-    replica: &KeyId,
-) -> zenoh::query::Queryable<()> {
-    session
-        .declare_queryable(fly0_proto::keys::grounding_at_replica_all_uavs(replica))
-        .callback(|query| {
-            tokio::spawn(async move {
-                let _ = query.reply(query.key_expr().clone(), "grounded").await;
-            });
-        })
-        .await
-        .unwrap()
 }
