@@ -135,20 +135,14 @@ fn write_new(path: &Path, text: &str, secret: bool) -> Result<(), PkiError> {
         .map_err(|e| file_error(path, e))
 }
 
-/// The key, then the certificate; if the certificate cannot be written the
-/// key is removed again, so that a retry is not refused by a half pair.
+/// The key, then the certificate, each refused if it exists already; if the
+/// certificate cannot be written the key is removed again, so that nothing
+/// is left of a pair that was not made.
 fn write_pair(key_path: &Path, key: &str, cert_path: &Path, cert: &str) -> Result<(), PkiError> {
     write_new(key_path, key, true)?;
     write_new(cert_path, cert, false).inspect_err(|_| {
         let _ = std::fs::remove_file(key_path);
     })
-}
-
-fn refuse_existing(paths: &[&Path]) -> Result<(), PkiError> {
-    match paths.iter().find(|p| p.exists()) {
-        Some(p) => Err(PkiError::Exists(p.to_path_buf())),
-        None => Ok(()),
-    }
 }
 
 fn distinguished(common_name: &str) -> DistinguishedName {
@@ -164,7 +158,6 @@ impl Authority {
     pub fn create(dir: &Path, name: &str, validity: Validity) -> Result<Authority, PkiError> {
         std::fs::create_dir_all(dir).map_err(|e| file_error(dir, e))?;
         let (cert_path, key_path) = (dir.join(CA_CERT), dir.join(CA_KEY));
-        refuse_existing(&[&cert_path, &key_path])?;
         let mut params = CertificateParams::default();
         params.distinguished_name = distinguished(name);
         params.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
@@ -248,7 +241,6 @@ impl Authority {
         std::fs::create_dir_all(dir).map_err(|e| file_error(dir, e))?;
         let cert_path = dir.join(format!("{name}.pem"));
         let key_path = dir.join(format!("{name}.key"));
-        refuse_existing(&[&cert_path, &key_path])?;
         let mut params = CertificateParams::new(alt_names.to_vec())?;
         params.distinguished_name = distinguished(name);
         params.is_ca = IsCa::ExplicitNoCa;
