@@ -159,29 +159,29 @@ impl SecureFiles {
         }
     }
 
+    /// `name`'s `[zenoh.tls]` table, written by the TOML serialiser (so that
+    /// any path is quoted as TOML wants it).
+    fn tls_table(&self, name: &str) -> Result<String, LiveError> {
+        let table = toml::to_string(&self.tls(name))
+            .map_err(|e| LiveError::Zenoh(format!("{name}'s TLS files: {e}")))?;
+        Ok(format!("[zenoh.tls]\n{table}"))
+    }
+
     /// The `[zenoh.tls]` and `[cloud]` tables the edge's file gains.
-    pub fn edge_tables(&self) -> String {
-        let tls = self.tls(UAV);
-        format!(
+    pub fn edge_tables(&self) -> Result<String, LiveError> {
+        Ok(format!(
             "\n# fly0-sim demo --live --secure: the link through zenohd, as uav-1.\n\
-             [zenoh.tls]\nca = {:?}\ncertificate = {:?}\nprivate_key = {:?}\n\n\
-             [cloud]\nreplicas = [\"{REPLICA}\"]\n",
-            tls.ca.display().to_string(),
-            tls.certificate.display().to_string(),
-            tls.private_key.display().to_string(),
-        )
+             {}\n[cloud]\nreplicas = [\"{REPLICA}\"]\n",
+            self.tls_table(UAV)?
+        ))
     }
 
     /// The cloud's `[zenoh]` table: a client of the router, as the replica.
-    pub fn cloud_zenoh_table(&self) -> String {
-        let tls = self.tls(REPLICA);
-        format!(
-            "[zenoh]\nmode = \"client\"\nconnect = [\"{}\"]\nlisten = []\nmulticast_scouting = false\n\n\
-             [zenoh.tls]\nca = {:?}\ncertificate = {:?}\nprivate_key = {:?}\n",
+    pub fn cloud_zenoh_table(&self) -> Result<String, LiveError> {
+        Ok(format!(
+            "[zenoh]\nmode = \"client\"\nconnect = [\"{}\"]\nlisten = []\nmulticast_scouting = false\n\n{}",
             self.endpoint,
-            tls.ca.display().to_string(),
-            tls.certificate.display().to_string(),
-            tls.private_key.display().to_string(),
-        )
+            self.tls_table(REPLICA)?
+        ))
     }
 }
